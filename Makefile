@@ -1,0 +1,30 @@
+# Bootstraps a virtual environment in .venv on first use; every target works on a fresh clone.
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: demo test lint bench clean
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --quiet --upgrade pip
+	$(BIN)/pip install --quiet -e '.[test,dev]'
+	touch $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/station demo --out out/demo
+
+test: $(STAMP)
+	$(BIN)/python -m pytest
+
+lint: $(STAMP)
+	$(BIN)/ruff check protocol devicesim station tests
+	$(BIN)/mypy protocol devicesim
+	$(BIN)/lint-imports
+
+bench: $(STAMP)
+	OPENBLAS_NUM_THREADS=1 $(BIN)/station bench device --json out/bench-device.json
+
+clean:
+	rm -rf $(VENV) out .pytest_cache .hypothesis

@@ -1,0 +1,1 @@
+"""The display-processor protocol, sans-I/O: bytes in, events out (see SPEC.md)."""

@@ -1,0 +1,333 @@
+"""Every command and reply of the protocol, as frozen dataclasses that validate themselves.
+
+The semantics of each command are specified in ``SPEC.md`` (section "Device model"); the
+byte layout of each payload is specified there too and implemented in ``codec``.  A
+dataclass checks only what it can know alone (field ranges of the wire format); the device
+checks the rest against its profile and answers with an ``ErrorReply``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import IntEnum
+
+__all__ = [
+    "Opcode", "ErrorCode", "Source", "AluOp", "Route", "DisplayMode", "LutKind",
+    "Command", "Reply",
+    "Identify", "Reset", "Status", "LoadBank", "ReadBank", "BankChecksum", "LoadLut",
+    "SetSelector", "SetAlu", "SetRouting", "SetDisplay", "Commit", "TriggerPass", "ReadFrame",
+    "IdentifyReply", "Ack", "StatusReply", "BankData", "ChecksumReply", "CommitReply",
+    "PassReply", "FrameData", "ErrorReply",
+]
+
+
+class Opcode(IntEnum):
+    """Command opcodes; a reply to command ``op`` has opcode ``op | 0x80``."""
+
+    IDENTIFY = 0x01
+    RESET = 0x02
+    STATUS = 0x03
+    LOAD_BANK = 0x10
+    READ_BANK = 0x11
+    BANK_CHECKSUM = 0x12
+    LOAD_LUT = 0x20
+    SET_SELECTOR = 0x30
+    SET_ALU = 0x31
+    SET_ROUTING = 0x32
+    SET_DISPLAY = 0x33
+    COMMIT = 0x40
+    TRIGGER_PASS = 0x41
+    READ_FRAME = 0x50
+    ERROR = 0x7F  #: reply only: the command was refused
+
+
+class ErrorCode(IntEnum):
+    """Typed reasons a device refuses a command (carried by ``ErrorReply``)."""
+
+    UNKNOWN_OPCODE = 1  #: the opcode is not a command this device knows
+    BAD_PAYLOAD = 2  #: payload length or layout does not match the opcode
+    OUT_OF_RANGE = 3  #: an index, offset or length lies outside the profile's limits
+    UNSUPPORTED = 4  #: valid command the profile does not offer (e.g. bank pairs)
+    BAD_STATE = 5  #: the command is not valid in the current configuration
+    INTERNAL = 6  #: the device failed; the command had no effect
+
+
+class Source(IntEnum):
+    """What an input path reads (SET_SELECTOR)."""
+
+    BANK = 0  #: bank ``index`` through an input LUT of ``input_lut_entries``
+    PREVIOUS = 1  #: output channel ``index`` (0=R,1=G,2=B) of the previous processor
+    BANK_PAIR = 2  #: banks ``index`` (high byte) and ``index2`` (low byte), pair LUT
+
+
+class AluOp(IntEnum):
+    ADD = 0  #: A + B
+    SUB = 1  #: A - B
+
+
+class Route(IntEnum):
+    """Where a processor's output goes when it is evaluated."""
+
+    DISPLAY = 0  #: nowhere but the live display (if the display shows this processor)
+    WRITEBACK = 1  #: a triggered pass writes output channel ``channel`` into bank ``bank``
+
+
+class DisplayMode(IntEnum):
+    LIVE = 0  #: show processor ``processor``'s R, G, B output, recomputed from live state
+    BANKS = 1  #: show banks ``banks[0..2]`` as R, G, B
+
+
+class LutKind(IntEnum):
+    INPUT = 0  #: input LUT of (processor, path ``index``): signed 16-bit values
+    OUTPUT = 1  #: output LUT of (processor, channel ``index``): unsigned 8-bit values
+
+
+# --------------------------------------------------------------------------- commands
+
+
+@dataclass(frozen=True)
+class Command:
+    """Base of every command."""
+
+
+@dataclass(frozen=True)
+class Reply:
+    """Base of every reply."""
+
+
+def _check(cond: bool, what: str) -> None:
+    if not cond:
+        # Imported here to keep this module importable on its own for the codec.
+        from .errors import EncodeError
+
+        raise EncodeError(what)
+
+
+def _u8(v: int, name: str) -> None:
+    _check(0 <= v <= 0xFF, f"{name}={v} not in 0..255")
+
+
+def _u32(v: int, name: str) -> None:
+    _check(0 <= v <= 0xFFFFFFFF, f"{name}={v} not in 0..2**32-1")
+
+
+@dataclass(frozen=True)
+class Identify(Command):
+    """Ask for the device's identity and profile."""
+
+
+@dataclass(frozen=True)
+class Reset(Command):
+    """Clear banks, LUTs and configuration; ``width``/``height`` 0 keep the profile's size."""
+
+    width: int = 0
+    height: int = 0
+
+    def __post_init__(self) -> None:
+        _check(0 <= self.width <= 0xFFFF and 0 <= self.height <= 0xFFFF, "size not in 0..65535")
+
+
+@dataclass(frozen=True)
+class Status(Command):
+    """Ask for frame counter, displayed-frame CRC and pending state."""
+
+
+@dataclass(frozen=True)
+class LoadBank(Command):
+    """Write ``data`` into bank ``bank`` at byte ``offset`` (row-major, width * height)."""
+
+    bank: int
+    offset: int
+    data: bytes
+
+    def __post_init__(self) -> None:
+        _u8(self.bank, "bank")
+        _u32(self.offset, "offset")
+
+
+@dataclass(frozen=True)
+class ReadBank(Command):
+    """Read ``length`` bytes of bank ``bank`` from byte ``offset``."""
+
+    bank: int
+    offset: int
+    length: int
+
+    def __post_init__(self) -> None:
+        _u8(self.bank, "bank")
+        _u32(self.offset, "offset")
+        _u32(self.length, "length")
+
+
+@dataclass(frozen=True)
+class BankChecksum(Command):
+    """Ask for the CRC-32 of the whole of bank ``bank``."""
+
+    bank: int
+
+    def __post_init__(self) -> None:
+        _u8(self.bank, "bank")
+
+
+@dataclass(frozen=True)
+class LoadLut(Command):
+    """Stage entries ``offset ..`` of one LUT; ``data`` is little-endian (int16 or uint8)."""
+
+    kind: LutKind
+    processor: int
+    index: int  #: path (INPUT) or channel (OUTPUT)
+    offset: int
+    data: bytes
+
+    def __post_init__(self) -> None:
+        _u8(self.processor, "processor")
+        _u8(self.index, "index")
+        _u32(self.offset, "offset")
+        if self.kind == LutKind.INPUT:
+            _check(len(self.data) % 2 == 0, "input LUT data must be whole int16 values")
+
+
+@dataclass(frozen=True)
+class SetSelector(Command):
+    """Stage what input path ``path`` of processor ``processor`` reads."""
+
+    processor: int
+    path: int
+    source: Source
+    index: int = 0
+    index2: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("processor", "path", "index", "index2"):
+            _u8(getattr(self, name), name)
+
+
+@dataclass(frozen=True)
+class SetAlu(Command):
+    """Stage the ALU of a processor: ``sat13((A op B) >> shift)``."""
+
+    processor: int
+    op: AluOp
+    shift: int = 0
+
+    def __post_init__(self) -> None:
+        _u8(self.processor, "processor")
+        _check(0 <= self.shift <= 15, f"shift={self.shift} not in 0..15")
+
+
+@dataclass(frozen=True)
+class SetRouting(Command):
+    """Stage where a processor's output goes."""
+
+    processor: int
+    route: Route
+    channel: int = 0
+    bank: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("processor", "channel", "bank"):
+            _u8(getattr(self, name), name)
+
+
+@dataclass(frozen=True)
+class SetDisplay(Command):
+    """Stage what the video output shows."""
+
+    mode: DisplayMode
+    processor: int = 0
+    banks: tuple[int, int, int] = (0, 0, 0)
+
+    def __post_init__(self) -> None:
+        _u8(self.processor, "processor")
+        _check(len(self.banks) == 3, "display needs three banks")
+        for b in self.banks:
+            _u8(b, "bank")
+
+
+@dataclass(frozen=True)
+class Commit(Command):
+    """Make everything staged visible together at the next vertical blank."""
+
+
+@dataclass(frozen=True)
+class TriggerPass(Command):
+    """Evaluate processor ``processor`` once over the frame and route its output."""
+
+    processor: int
+
+    def __post_init__(self) -> None:
+        _u8(self.processor, "processor")
+
+
+@dataclass(frozen=True)
+class ReadFrame(Command):
+    """Read ``length`` bytes of the displayed RGB frame (row-major, 3 bytes a pixel)."""
+
+    offset: int
+    length: int
+
+    def __post_init__(self) -> None:
+        _u32(self.offset, "offset")
+        _u32(self.length, "length")
+
+
+# --------------------------------------------------------------------------- replies
+
+
+@dataclass(frozen=True)
+class IdentifyReply(Reply):
+    """Identity and profile.  ``profile`` is a ``protocol.profile.Profile``."""
+
+    device: str
+    version: str
+    timing: str  #: "faithful" or "fast"
+    profile: object  # Profile; typed loosely to keep this module free of cycles
+
+
+@dataclass(frozen=True)
+class Ack(Reply):
+    """The command was done (or staged)."""
+
+
+@dataclass(frozen=True)
+class StatusReply(Reply):
+    frame: int  #: number of the frame now displayed (counts vertical blanks)
+    frame_crc: int  #: CRC-32 of the displayed RGB frame
+    pending: bool  #: staged changes not yet committed
+    committing: bool  #: a commit waits for the next vertical blank
+    errors: int  #: frames rejected so far (bad CRC, framing, refused commands)
+
+
+@dataclass(frozen=True)
+class BankData(Reply):
+    bank: int
+    offset: int
+    data: bytes
+
+
+@dataclass(frozen=True)
+class ChecksumReply(Reply):
+    crc: int
+
+
+@dataclass(frozen=True)
+class CommitReply(Reply):
+    frame: int  #: the first frame that shows the committed state
+
+
+@dataclass(frozen=True)
+class PassReply(Reply):
+    frame: int  #: the frame during which the pass ran
+
+
+@dataclass(frozen=True)
+class FrameData(Reply):
+    frame: int
+    offset: int
+    data: bytes
+
+
+@dataclass(frozen=True)
+class ErrorReply(Reply):
+    code: ErrorCode
+    message: str

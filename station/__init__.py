@@ -1,0 +1,1 @@
+"""The host of the aspect-simulation station."""

@@ -1,0 +1,63 @@
+"""The ``station`` command line: one subcommand per job, errors as one line and an exit code.
+
+Each subsystem registers its own subcommands (a ``register(subparsers)`` function in the
+modules listed in ``_COMMAND_MODULES``), so this file only wires them together.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from .errors import StationError
+
+_COMMAND_MODULES = (
+    "station.link_cli",  # ident
+    "station.physics.cli",  # sun
+    "station.scene.cli",  # shade, scene build/info
+    "station.compiler.cli",  # render
+    "station.sessions.cli",  # run
+    "station.figures",  # figures
+    "station.demo",  # demo
+    "station.bench.cli",  # bench device
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="station",
+        description="Host of the aspect-simulation station: scenes, physics, device programs.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name in _COMMAND_MODULES:
+        try:
+            module = importlib.import_module(name)
+        except ModuleNotFoundError as exc:
+            if exc.name != name:
+                raise
+            continue  # subsystem not installed in this build
+        module.register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point; each subcommand sets ``func(args) -> int`` via ``set_defaults``."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except StationError as exc:
+        print(f"station {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"station {args.command}: interrupted", file=sys.stderr)
+        return 130
+    except (OSError, ValueError) as exc:
+        print(f"station {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
