@@ -1,0 +1,208 @@
+"""``station shade`` and ``station scene build|info``: the scene pipeline on the command line."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import SceneError
+
+__all__ = ["register"]
+
+
+def _floats(text: str, n: int, what: str) -> tuple[float, ...]:
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{what}: expected {n} comma-separated numbers") from None
+    if len(values) != n:
+        raise argparse.ArgumentTypeError(f"{what}: expected {n} comma-separated numbers")
+    return values
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError("size: expected WxH, e.g. 512x384") from None
+    if w < 1 or h < 1:
+        raise argparse.ArgumentTypeError("size: width and height must be positive")
+    return w, h
+
+
+def register(subparsers: Any) -> None:
+    """Add ``shade`` and ``scene`` (``build``, ``info``) to the station's subcommands."""
+    shade = subparsers.add_parser(
+        "shade", help="gdaldem-style hillshade of a DEM (Horn's method, float64 reference)",
+        description="1 + 254 max(0, S.N) with the outer ring 0 (nodata) unless --compute-edges.",
+    )
+    shade.add_argument("--dem", required=True, help="DEM file or sample:jacksboro/topobathy")
+    shade.add_argument("--az", type=float, default=315.0, help="sun azimuth, degrees from north")
+    shade.add_argument("--alt", type=float, default=45.0, help="sun elevation, degrees")
+    shade.add_argument("--z", type=float, default=1.0, help="vertical exaggeration")
+    shade.add_argument("--compute-edges", action="store_true",
+                       help="shade the border cells too (extrapolated neighbours)")
+    shade.add_argument("--cell-size", type=float, default=None,
+                       help="cell size in metres for DEMs without georeferencing (.npy)")
+    shade.add_argument("--out", required=True, help="FILE.npy (float64 0..255) or FILE.png")
+    shade.set_defaults(func=_cmd_shade)
+
+    scene = subparsers.add_parser("scene", help="build or inspect a scene bundle")
+    sub = scene.add_subparsers(dest="scene_command", required=True, metavar="ACTION")
+    build = sub.add_parser("build", help="build a scene bundle from a DEM (and a photo)")
+    build.add_argument("--dem", required=True, help="DEM file, sample:NAME or synthetic:WxH")
+    build.add_argument("--photo", default=None,
+                       help="aerial photo file, or 'sample' for the sample DEM's own")
+    build.add_argument("--photo-sun", type=lambda t: _floats(t, 2, "--photo-sun"),
+                       default=None, metavar="AZ,EL", help="sun of the photo (else estimated)")
+    build.add_argument("--coding", default="paper44",
+                       choices=("paper44", "palette", "linear3", "pair88"))
+    build.add_argument("--view", default="plan", choices=("plan", "perspective"))
+    build.add_argument("--eye", type=lambda t: _floats(t, 3, "--eye"), default=None,
+                       metavar="X,Y,Z", help="perspective eye, world metres (x east from the "
+                       "west column, y north from the south row, z elevation)")
+    build.add_argument("--look", type=lambda t: _floats(t, 2, "--look"), default=None,
+                       metavar="AZ,PITCH", help="look azimuth and pitch (negative down), degrees")
+    build.add_argument("--fov", type=float, default=60.0, help="horizontal field of view")
+    build.add_argument("--size", type=_size, default=(512, 384), metavar="WxH")
+    build.add_argument("--observer", type=lambda t: _floats(t, 3, "--observer"), default=None,
+                       metavar="X,Y,Z", help="plan view observer for depth (world metres)")
+    build.add_argument("--albedo", default=None, choices=("constant", "photo"))
+    build.add_argument("--z", type=float, default=1.0, help="vertical exaggeration")
+    build.add_argument("--out", required=True, help="scene bundle file to write")
+    build.set_defaults(func=_cmd_build)
+    info = sub.add_parser("info", help="describe a scene bundle")
+    info.add_argument("scene", help="scene bundle file (or sample:NAME)")
+    info.add_argument("--json", action="store_true", help="machine-readable output")
+    info.set_defaults(func=_cmd_info)
+    quality = sub.add_parser("quality", help="measured error of every orientation coding")
+    quality.add_argument("--dem", default="sample:jacksboro", help="DEM (plan view)")
+    quality.add_argument("--json", action="store_true", help="machine-readable output")
+    quality.set_defaults(func=_cmd_quality)
+
+
+def _cmd_shade(args: argparse.Namespace) -> int:
+    from .dem import load_dem
+    from .orientation import hillshade
+
+    dem = load_dem(args.dem, cell_size=args.cell_size)
+    shaded = hillshade(dem.elevation, dem.cell_x, dem.cell_y, args.az, args.alt, args.z,
+                       compute_edges=args.compute_edges)
+    shaded[dem.nodata] = 0.0
+    out = Path(args.out)
+    if out.suffix.lower() == ".npy":
+        np.save(out, shaded)
+    elif out.suffix.lower() == ".png":
+        from PIL import Image
+
+        Image.fromarray(np.clip(np.rint(shaded), 0, 255).astype(np.uint8)).save(out)
+    else:
+        raise SceneError(f"--out {str(out)!r}: use a .npy or .png file")
+    print(f"{out}: {shaded.shape[1]}x{shaded.shape[0]} hillshade az {args.az} alt {args.alt}")
+    return 0
+
+
+def _cmd_build(args: argparse.Namespace) -> int:
+    from .bundle import build_scene
+
+    albedo = args.albedo or ("photo" if args.photo else "constant")
+    photo = args.photo
+    if albedo == "photo" and photo is None:
+        photo = "sample"
+    bundle = build_scene(
+        args.dem, coding=args.coding, view=args.view, photo=photo, photo_sun=args.photo_sun,
+        albedo=albedo, eye=args.eye, look=args.look, fov=args.fov, size=args.size,
+        observer=args.observer, z_factor=args.z,
+    )
+    path = bundle.save(args.out)
+    print(f"{path}: {_summary_line(bundle.manifest())}")
+    return 0
+
+
+def _summary_line(m: dict[str, Any]) -> str:
+    w, h = m["size"]
+    return (f"{w}x{h} {m['geometry']['view']} view, orientation {m['orientation']}, "
+            f"albedo {m['albedo']['mode']}, banks {', '.join(m['banks'])}")
+
+
+def _cmd_info(args: argparse.Namespace) -> int:
+    from .bundle import load_scene
+
+    bundle = load_scene(args.scene)
+    m = bundle.manifest()
+    info = {
+        "scene": args.scene,
+        "format": m["format"],
+        "version": m["version"],
+        "size": m["size"],
+        "view": m["geometry"],
+        "orientation": m["orientation"],
+        "albedo": m["albedo"],
+        "banks": {name: {"coding": _coding_json(m["codings"][name]),
+                         "summary": _coding_summary(m["codings"][name])} for name in m["banks"]},
+        "terrain_fraction": float(bundle.attributes.mask.mean()),
+        "provenance": m["provenance"],
+        "dem": m.get("dem", {}),
+    }
+    if args.json:
+        json.dump(info, sys.stdout, indent=1, sort_keys=True)
+        sys.stdout.write("\n")
+        return 0
+    print(f"{args.scene}: {m['format']} v{m['version']}, {_summary_line(m)}")
+    g = m["geometry"]
+    if g["view"] == "plan":
+        print(f"  view: plan, cell {g['cell'][0]:.2f} x {g['cell'][1]:.2f} m, "
+              f"observer {', '.join(f'{v:.0f}' for v in g['observer'])} m")
+    else:
+        c = g["camera"]
+        print(f"  view: perspective, eye {', '.join(f'{v:.0f}' for v in c['eye'])} m, "
+              f"look az {c['azimuth']:.1f} pitch {c['pitch']:.1f}, fov {c['fov']:.1f}, "
+              f"sky {100 * g.get('sky_fraction', 0):.1f}%")
+    for name, desc in info["banks"].items():
+        print(f"  bank {name:<9} {desc['summary']}")
+    p = m["provenance"]
+    print(f"  source {p['source']}, photo {p.get('photo') or '-'}, built {p['built']}, "
+          f"{p['software']}")
+    return 0
+
+
+def _cmd_quality(args: argparse.Namespace) -> int:
+    from .quality import DEFAULT_SUNS, coding_error_table, format_table
+
+    rows = coding_error_table(args.dem)
+    if args.json:
+        json.dump(rows, sys.stdout, indent=1)
+        sys.stdout.write("\n")
+    else:
+        print(f"{args.dem}: Lambert error 255 max(0, S.N) over {len(DEFAULT_SUNS)} suns")
+        print(format_table(rows))
+    return 0
+
+
+def _coding_json(c: dict[str, Any]) -> dict[str, Any]:
+    """The coding as stored, with a palette's 256 codewords counted rather than listed."""
+    if "codebook" in c:
+        return {**{k: v for k, v in c.items() if k != "codebook"}, "codewords": len(c["codebook"])}
+    return c
+
+
+def _coding_summary(c: dict[str, Any]) -> str:
+    t = c["type"]
+    if t in ("paper44", "pair88"):
+        return (f"{t}: p in [{c['p_range'][0]:.3f}, {c['p_range'][1]:.3f}], "
+                f"q in [{c['q_range'][0]:.3f}, {c['q_range'][1]:.3f}]")
+    if t == "palette":
+        return "palette: 256 unit normals"
+    if t == "component":
+        return f"n{c['component']} in [{c['lo']:.4f}, {c['hi']:.4f}] (8 bits uniform)"
+    if t == "albedo":
+        return f"albedo {c['channel']}: {c['scale']}"
+    if t == "depth":
+        sky = f", sky code {c['sky_code']}" if c.get("sky_code") is not None else ""
+        return f"depth: log-uniform {c['lo']:.0f}..{c['hi']:.0f} m{sky}"
+    return t

@@ -1,0 +1,488 @@
+"""How scene attributes are quantised into 8-bit memory banks, and how to decode them.
+
+Every coding records what is needed to decode it (``to_json`` / :func:`coding_from_json`)
+and gives the compiler the decoded value of every code:
+
+- orientation on one bank (``paper44``, ``palette``): ``normals() -> (256, 3)`` unit normals;
+- orientation on a bank pair (``pair88``): ``normals() -> (65536, 3)``, index ``256 hi + lo``;
+- one normal component per bank (``linear3``: banks ``nx``, ``ny``, ``nz``), albedo per
+  channel, depth: ``values() -> (256,)``.
+
+An *orientation coding* (:class:`OrientationCoding`) is fitted to a scene's normals
+(``fit``), writes its banks (``encode``) and names the per-bank codings the bundle stores
+(``bank_codings``). Uniform codings are cell-centred: code ``k`` covers
+``[lo + k step, lo + (k + 1) step)`` and decodes to the cell centre, i.e. the nearest level.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+
+from ..errors import SceneError
+
+__all__ = [
+    "BankCoding",
+    "OrientationCoding",
+    "Paper44Coding",
+    "PaletteCoding",
+    "ComponentCoding",
+    "Linear3Coding",
+    "Pair88Coding",
+    "AlbedoCoding",
+    "DepthCoding",
+    "ORIENTATION_CODINGS",
+    "coding_from_json",
+    "fit_orientation",
+]
+
+_FIT_SAMPLES = 1 << 21  # the palette is fitted on at most this many normals
+
+
+def _range(values: np.ndarray) -> tuple[float, float]:
+    """(min, max) of ``values`` with a strictly positive width (a flat scene gets a tiny one)."""
+    if values.size == 0:
+        return (-1.0, 1.0)
+    lo, hi = float(values.min()), float(values.max())
+    pad = 1e-9 * max(1.0, abs(lo), abs(hi))
+    if hi - lo < pad:
+        lo, hi = lo - pad, hi + pad
+    return lo, hi
+
+
+def _uniform_codes(v: np.ndarray, lo: float, hi: float, levels: int) -> np.ndarray:
+    k = np.subtract(v, lo)
+    k *= levels / (hi - lo)
+    np.clip(k, 0, levels - 1, out=k)  # before the cast: truncation = floor for k >= 0
+    return k.astype(np.uint8 if levels <= 256 else np.uint16)
+
+
+def _masked(values: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """values[mask] as (N, ...) without a copy when every pixel is terrain."""
+    if mask.all():
+        return values.reshape((-1,) + values.shape[mask.ndim :])
+    return values[mask]
+
+
+def _uniform_centres(lo: float, hi: float, levels: int) -> np.ndarray:
+    return lo + (np.arange(levels) + 0.5) * ((hi - lo) / levels)
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+def _slopes(normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(p, q) = (nx/nz, ny/nz) = (-dz/dx, -dz/dy): the paper's N1, N2."""
+    nz = np.maximum(normals[..., 2], 1e-12)
+    return normals[..., 0] / nz, normals[..., 1] / nz
+
+
+class BankCoding(ABC):
+    """The quantisation of one bank (or of a bank pair), with its decoded values."""
+
+    type: ClassVar[str]
+    _registry: ClassVar[dict[str, type[BankCoding]]] = {}
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if "type" in cls.__dict__:
+            BankCoding._registry[cls.type] = cls
+
+    @abstractmethod
+    def to_json(self) -> dict[str, Any]:
+        """A JSON-serialisable description (``{"type": ..., ...}``) that decodes the bank."""
+
+    @classmethod
+    @abstractmethod
+    def from_json(cls, data: dict[str, Any]) -> BankCoding:
+        """Rebuild from :meth:`to_json`'s output."""
+
+
+def coding_from_json(data: dict[str, Any]) -> BankCoding:
+    """The coding described by ``data`` (its ``type`` picks the class); SceneError if unknown."""
+    try:
+        cls = BankCoding._registry[data["type"]]
+        return cls.from_json(data)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise SceneError(f"invalid bank coding in manifest: {data!r} ({exc})") from exc
+
+
+class OrientationCoding(BankCoding):
+    """A coding of the unit normal onto one or more banks."""
+
+    name: ClassVar[str]
+
+    @classmethod
+    @abstractmethod
+    def fit(cls, normals: np.ndarray, mask: np.ndarray) -> OrientationCoding:
+        """Fit to the normals (H, W, 3) of the terrain pixels (``mask``)."""
+
+    @abstractmethod
+    def encode(self, normals: np.ndarray) -> dict[str, np.ndarray]:
+        """The banks (uint8, (H, W)) for normals (H, W, 3)."""
+
+    @abstractmethod
+    def decode(self, banks: dict[str, np.ndarray]) -> np.ndarray:
+        """Decoded normals (H, W, 3) as the device sees them (linear3: not renormalised)."""
+
+    @abstractmethod
+    def bank_codings(self) -> dict[str, BankCoding]:
+        """Per-bank codings for the bundle (bank name -> coding)."""
+
+
+# ------------------------------------------------------------------ paper44
+
+
+@dataclass(frozen=True)
+class Paper44Coding(OrientationCoding):
+    """The paper's coding (Figure 4): N = (N1, N2, 1) normalised, N1 and N2 on 4 bits each.
+
+    ``N1 = p = -dz/dx`` and ``N2 = q = -dz/dy`` are uniform over the scene's own slope range;
+    one bank ``orient`` holds ``16 i1 + i2``.
+    """
+
+    p_range: tuple[float, float]
+    q_range: tuple[float, float]
+    type: ClassVar[str] = "paper44"
+    name: ClassVar[str] = "paper44"
+
+    @classmethod
+    def fit(cls, normals: np.ndarray, mask: np.ndarray) -> Paper44Coding:
+        p, q = _slopes(_masked(normals, mask))
+        return cls(_range(p), _range(q))
+
+    def encode(self, normals: np.ndarray) -> dict[str, np.ndarray]:
+        p, q = _slopes(normals)
+        i1 = _uniform_codes(p, *self.p_range, 16)
+        i2 = _uniform_codes(q, *self.q_range, 16)
+        return {"orient": (i1 * 16 + i2).astype(np.uint8)}
+
+    def normals(self) -> np.ndarray:
+        """(256, 3) unit normal of each code's cell centre."""
+        pc = _uniform_centres(*self.p_range, 16)
+        qc = _uniform_centres(*self.q_range, 16)
+        p, q = np.repeat(pc, 16), np.tile(qc, 16)
+        return _unit(np.stack([p, q, np.ones(256)], axis=-1))
+
+    def decode(self, banks: dict[str, np.ndarray]) -> np.ndarray:
+        return self.normals()[banks["orient"]]
+
+    def bank_codings(self) -> dict[str, BankCoding]:
+        return {"orient": self}
+
+    def to_json(self) -> dict[str, Any]:
+        return {"type": self.type, "p_range": list(self.p_range), "q_range": list(self.q_range),
+                "layout": "16*i(p)+i(q), cell centres, p=-dz/dx, q=-dz/dy"}
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> Paper44Coding:
+        return cls(tuple(map(float, data["p_range"])), tuple(map(float, data["q_range"])))
+
+
+# ------------------------------------------------------------------ palette
+
+
+@dataclass(frozen=True, eq=False)
+class PaletteCoding(OrientationCoding):
+    """A scene-specific codebook of 256 unit normals on one bank ``orient``.
+
+    Chosen to minimise shading error over all sun directions: for a sun uniform on the upper
+    hemisphere the mean Lambert error ``|S.(N - N')|`` is proportional to ``|N - N'|``, i.e.
+    to the angle between the normals, so the codebook minimises the pixel-weighted angular
+    error (spherical k-means), with its worst angle bounded by that of the paper's 4+4
+    coding of the same scene (see :mod:`station.scene.palette`). For speed the normals are
+    first binned on a fine (nx, ny) histogram (bin sums, so centroids are exact), Lloyd runs
+    on the occupied bins, and each pixel is then assigned exactly to its nearest codeword
+    (largest dot product).
+    """
+
+    codebook: np.ndarray  # (256, 3) unit normals
+    type: ClassVar[str] = "palette"
+    name: ClassVar[str] = "palette"
+
+    @classmethod
+    def fit(
+        cls,
+        normals: np.ndarray,
+        mask: np.ndarray,
+        *,
+        bins: int = 128,
+        max_angle_deg: float | None = None,
+        seed: int = 0,
+    ) -> PaletteCoding:
+        """Fit the codebook to the terrain normals.
+
+        ``max_angle_deg``: the largest angular error aimed at (default: 0.9x the paper44
+        coding's maximum on the same scene's normal bins, so the palette is no worse than
+        the paper's coding at its worst; the 10% margin covers the bins' own spread).
+        """
+        from .palette import fit_codebook, normal_histogram
+
+        n = _masked(normals, mask)
+        if len(n) == 0:
+            return cls(np.tile([0.0, 0.0, 1.0], (256, 1)))
+        if len(n) > _FIT_SAMPLES:  # a regular subsample holds the same distribution
+            n = n[:: -(-len(n) // _FIT_SAMPLES)]
+        reps, weights, _ = normal_histogram(n, bins)
+        if max_angle_deg is None:
+            p44 = Paper44Coding.fit(normals, mask)
+            dec = p44.normals()[p44.encode(reps)["orient"]]
+            cos = np.clip(np.sum(dec * reps, axis=1), -1.0, 1.0)
+            limit = 0.9 * float(np.arccos(cos).max())
+        else:
+            limit = math.radians(max_angle_deg)
+        codebook = fit_codebook(reps, weights, 256, max_angle=limit, seed=seed)
+        return cls(np.ascontiguousarray(codebook))
+
+    def encode(self, normals: np.ndarray) -> dict[str, np.ndarray]:
+        from .palette import assign
+
+        flat = normals.reshape(-1, 3)
+        codes = assign(flat, self.codebook).astype(np.uint8)
+        return {"orient": codes.reshape(normals.shape[:-1])}
+
+    def normals(self) -> np.ndarray:
+        """(256, 3) the codebook's unit normals."""
+        return self.codebook.copy()
+
+    def decode(self, banks: dict[str, np.ndarray]) -> np.ndarray:
+        return self.codebook[banks["orient"]]
+
+    def bank_codings(self) -> dict[str, BankCoding]:
+        return {"orient": self}
+
+    def to_json(self) -> dict[str, Any]:
+        return {"type": self.type, "codebook": self.codebook.tolist()}
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> PaletteCoding:
+        cb = np.asarray(data["codebook"], dtype=np.float64)
+        if cb.shape != (256, 3):
+            raise ValueError(f"palette codebook must be (256, 3), got {cb.shape}")
+        return cls(cb)
+
+
+# ------------------------------------------------------------------ linear3
+
+
+@dataclass(frozen=True)
+class ComponentCoding(BankCoding):
+    """One component of the unit normal on 8 bits, uniform over the scene's range of it."""
+
+    component: str  # "x", "y" or "z"
+    lo: float
+    hi: float
+    type: ClassVar[str] = "component"
+
+    def encode(self, v: np.ndarray) -> np.ndarray:
+        return _uniform_codes(v, self.lo, self.hi, 256)
+
+    def values(self) -> np.ndarray:
+        """(256,) the component value of each code (cell centre = nearest level)."""
+        return _uniform_centres(self.lo, self.hi, 256)
+
+    def to_json(self) -> dict[str, Any]:
+        return {"type": self.type, "component": self.component, "lo": self.lo, "hi": self.hi}
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> ComponentCoding:
+        if data["component"] not in ("x", "y", "z"):
+            raise ValueError(f"bad component {data['component']!r}")
+        return cls(str(data["component"]), float(data["lo"]), float(data["hi"]))
+
+
+@dataclass(frozen=True)
+class Linear3Coding(OrientationCoding):
+    """nx, ny, nz each on 8 bits over the scene's own range: banks ``nx``, ``ny``, ``nz``.
+
+    Lambert shading ``S.N`` is linear in N before its clamp, so the device can sum three
+    per-bank LUTs ``S_c * values()`` through the adder: exact up to quantisation.
+    """
+
+    x: ComponentCoding
+    y: ComponentCoding
+    z: ComponentCoding
+    type: ClassVar[str] = "linear3"
+    name: ClassVar[str] = "linear3"
+
+    @classmethod
+    def fit(cls, normals: np.ndarray, mask: np.ndarray) -> Linear3Coding:
+        n = _masked(normals, mask)
+        parts = [ComponentCoding(c, *_range(n[:, i])) for i, c in enumerate("xyz")]
+        return cls(*parts)
+
+    def encode(self, normals: np.ndarray) -> dict[str, np.ndarray]:
+        return {f"n{c.component}": c.encode(normals[..., i])
+                for i, c in enumerate((self.x, self.y, self.z))}
+
+    def decode(self, banks: dict[str, np.ndarray]) -> np.ndarray:
+        return np.stack([c.values()[banks[f"n{c.component}"]]
+                         for c in (self.x, self.y, self.z)], axis=-1)
+
+    def bank_codings(self) -> dict[str, BankCoding]:
+        return {"nx": self.x, "ny": self.y, "nz": self.z}
+
+    def to_json(self) -> dict[str, Any]:
+        return {"type": self.type, "nx": self.x.to_json(), "ny": self.y.to_json(),
+                "nz": self.z.to_json()}
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> Linear3Coding:
+        return cls(*(ComponentCoding.from_json(data[b]) for b in ("nx", "ny", "nz")))
+
+
+# ------------------------------------------------------------------ pair88
+
+
+@dataclass(frozen=True)
+class Pair88Coding(OrientationCoding):
+    """The normal on a bank pair for the extended profile: p and q on 8 bits each.
+
+    ``n_hi`` holds the code of ``p = -dz/dx`` and ``n_lo`` that of ``q = -dz/dy``, both
+    uniform over the scene's slope range; the pair addresses ``256 hi + lo``.
+    """
+
+    p_range: tuple[float, float]
+    q_range: tuple[float, float]
+    type: ClassVar[str] = "pair88"
+    name: ClassVar[str] = "pair88"
+
+    @classmethod
+    def fit(cls, normals: np.ndarray, mask: np.ndarray) -> Pair88Coding:
+        p, q = _slopes(_masked(normals, mask))
+        return cls(_range(p), _range(q))
+
+    def encode(self, normals: np.ndarray) -> dict[str, np.ndarray]:
+        p, q = _slopes(normals)
+        return {"n_hi": _uniform_codes(p, *self.p_range, 256),
+                "n_lo": _uniform_codes(q, *self.q_range, 256)}
+
+    def normals(self) -> np.ndarray:
+        """(65536, 3) unit normal of each address ``256 hi + lo``."""
+        pc = _uniform_centres(*self.p_range, 256)
+        qc = _uniform_centres(*self.q_range, 256)
+        p, q = np.repeat(pc, 256), np.tile(qc, 256)
+        return _unit(np.stack([p, q, np.ones(65536)], axis=-1))
+
+    def decode(self, banks: dict[str, np.ndarray]) -> np.ndarray:
+        idx = banks["n_hi"].astype(np.intp) * 256 + banks["n_lo"]
+        return self.normals()[idx]
+
+    def bank_codings(self) -> dict[str, BankCoding]:
+        return {"n_hi": self, "n_lo": self}
+
+    def to_json(self) -> dict[str, Any]:
+        return {"type": self.type, "p_range": list(self.p_range), "q_range": list(self.q_range),
+                "layout": "256*hi+lo, hi=i(p), lo=i(q), cell centres"}
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> Pair88Coding:
+        return cls(tuple(map(float, data["p_range"])), tuple(map(float, data["q_range"])))
+
+
+ORIENTATION_CODINGS: dict[str, type[OrientationCoding]] = {
+    "paper44": Paper44Coding,
+    "palette": PaletteCoding,
+    "linear3": Linear3Coding,
+    "pair88": Pair88Coding,
+}
+
+
+def fit_orientation(name: str, normals: np.ndarray, mask: np.ndarray) -> OrientationCoding:
+    """Fit the named orientation coding (``paper44``, ``palette``, ``linear3``, ``pair88``)."""
+    try:
+        cls = ORIENTATION_CODINGS[name]
+    except KeyError:
+        raise SceneError(
+            f"unknown orientation coding {name!r}; known: {', '.join(ORIENTATION_CODINGS)}"
+        ) from None
+    return cls.fit(normals, mask)
+
+
+# ------------------------------------------------------------------ albedo and depth
+
+
+@dataclass(frozen=True)
+class AlbedoCoding(BankCoding):
+    """One albedo channel on 8 bits: code ``k`` is albedo ``k / 255`` (as photographs are)."""
+
+    channel: str  # "r", "g" or "b"
+    type: ClassVar[str] = "albedo"
+
+    def encode(self, albedo: np.ndarray) -> np.ndarray:
+        return np.rint(np.clip(albedo, 0.0, 1.0) * 255.0).astype(np.uint8)
+
+    def values(self) -> np.ndarray:
+        """(256,) albedo of each code, 0..1."""
+        return np.arange(256) / 255.0
+
+    def to_json(self) -> dict[str, Any]:
+        return {"type": self.type, "channel": self.channel, "scale": "code/255"}
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> AlbedoCoding:
+        return cls(str(data["channel"]))
+
+
+@dataclass(frozen=True)
+class DepthCoding(BankCoding):
+    """Depth on 8 bits, uniform in log(depth) between the scene's nearest and farthest point.
+
+    The haze term is ``t = exp(-Z D)``. A depth error ``dD`` changes it by ``Z D t dD / D``;
+    with a log coding ``dD / D`` is constant, so the transmittance error is bounded by
+    ``(x e^-x) * step`` with ``x = Z D``, at most ``step / e`` whatever the visibility: the
+    error is uniform over the visibility range (a linear coding errs most at short
+    visibilities and near depths, where ``Z`` is large). Each code decodes to the geometric
+    centre of its cell (the centre in log depth).
+
+    When the view has sky (pixels without terrain), ``sky_code`` (255) is reserved for them
+    and decodes to ``sky_depth`` (a finite stand-in for infinity: ``exp(-Z sky_depth)`` is 0
+    for any visibility below 10^5 km); terrain then uses codes 0..254.
+    """
+
+    lo: float  # metres, > 0
+    hi: float
+    sky_code: int | None = None
+    sky_depth: float = 1e9
+    type: ClassVar[str] = "depth"
+
+    @classmethod
+    def fit(cls, depth: np.ndarray, mask: np.ndarray) -> DepthCoding:
+        d = _masked(depth, mask)
+        lo, hi = _range(np.log(np.maximum(d, 1e-3))) if d.size else (0.0, 1.0)
+        return cls(math.exp(lo), math.exp(hi), sky_code=None if mask.all() else 255)
+
+    @property
+    def levels(self) -> int:
+        return 256 if self.sky_code is None else 255
+
+    def encode(self, depth: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
+        logd = np.log(np.maximum(depth, 1e-3))
+        codes = _uniform_codes(logd, math.log(self.lo), math.log(self.hi), self.levels)
+        if self.sky_code is not None and mask is not None:
+            codes[~mask] = self.sky_code
+        return codes
+
+    def values(self) -> np.ndarray:
+        """(256,) metres per code: geometric cell centre; the sky code gives ``sky_depth``."""
+        v = np.full(256, self.hi)
+        v[: self.levels] = np.exp(_uniform_centres(math.log(self.lo), math.log(self.hi),
+                                                   self.levels))
+        if self.sky_code is not None:
+            v[self.sky_code] = self.sky_depth
+        return v
+
+    def to_json(self) -> dict[str, Any]:
+        return {"type": self.type, "scale": "log", "lo": self.lo, "hi": self.hi,
+                "sky_code": self.sky_code, "sky_depth": self.sky_depth}
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> DepthCoding:
+        sky = data.get("sky_code")
+        return cls(float(data["lo"]), float(data["hi"]),
+                   None if sky is None else int(sky), float(data.get("sky_depth", 1e9)))

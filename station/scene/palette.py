@@ -1,0 +1,202 @@
+"""A scene-specific palette of unit normals: weighted spherical k-means with a bounded maximum.
+
+Why this objective: for a sun uniform on the upper hemisphere the mean Lambert error
+``|S.(N - N')|`` is proportional to ``|N - N'|``, i.e. to the angle between the normals, so
+the palette minimises the pixel-weighted squared angle (spherical k-means). Plain k-means
+leaves rare, steep normals far from any codeword (on Jacksboro: 8 degrees, 35 DN), so the
+fit then bounds the worst angle by dual ascent on per-normal weights (``fit_codebook``);
+the bound defaults to 0.9x the paper's 4+4 coding's own maximum on the scene, so the
+palette is no worse than it at its worst.
+
+Speed (a 4096^2 DEM in a few seconds): the normals are binned on an (nx, ny) histogram whose
+bin sums make the centroids exact; Lloyd runs on the occupied bins; each pixel is then
+assigned exactly to its nearest codeword by testing only the codewords that can be nearest
+for its bin (triangle inequality on angles), not all 256.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["normal_histogram", "fit_codebook", "assign"]
+
+_CHUNK = 1 << 19
+
+
+def _range(v: np.ndarray) -> tuple[float, float]:
+    lo, hi = float(v.min()), float(v.max())
+    pad = 1e-9 * max(1.0, abs(lo), abs(hi))
+    return (lo - pad, hi + pad) if hi - lo < pad else (lo, hi)
+
+
+def normal_histogram(normals: np.ndarray, bins: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Bin unit normals (M, 3) on a bins x bins (nx, ny) grid over their range.
+
+    Returns ``reps`` (B, 3) the unit mean normal of each occupied bin, ``weights`` (B,) its
+    pixel count and ``index`` (M,) the occupied-bin index of every normal.
+    """
+    x, y = normals[:, 0], normals[:, 1]
+    (xl, xh), (yl, yh) = _range(x), _range(y)
+    ix = np.clip(((x - xl) * (bins / (xh - xl))).astype(np.intp), 0, bins - 1)
+    iy = np.clip(((y - yl) * (bins / (yh - yl))).astype(np.intp), 0, bins - 1)
+    flat = ix * bins + iy
+    counts = np.bincount(flat, minlength=bins * bins)
+    occupied = np.flatnonzero(counts)
+    compact = np.full(bins * bins, -1, dtype=np.intp)
+    compact[occupied] = np.arange(occupied.size)
+    sums = np.stack([np.bincount(flat, weights=normals[:, c], minlength=bins * bins)[occupied]
+                     for c in range(3)], axis=1)
+    reps = sums / np.linalg.norm(sums, axis=1, keepdims=True)
+    return reps, counts[occupied].astype(np.float64), compact[flat]
+
+
+def _unit_from_xy(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    z = np.sqrt(np.maximum(1.0 - x * x - y * y, 0.0))
+    v = np.stack([x, y, z], axis=-1)
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+def _bin_centres(normals: np.ndarray, bins: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Occupied (nx, ny) bins: unit vectors at their centres, their angular radius, and the
+    bin of every normal.
+
+    The radius is the largest angle from the centre to the bin's corners: on the upper
+    hemisphere a spherical cap projects to a convex region of the (nx, ny) plane, so the
+    angle to the centre is largest at a corner of the rectangular bin.
+    """
+    x, y = normals[:, 0], normals[:, 1]
+    (xl, xh), (yl, yh) = _range(x), _range(y)
+    sx, sy = bins / (xh - xl), bins / (yh - yl)
+    ix = np.clip(((x - xl) * sx).astype(np.intp), 0, bins - 1)
+    iy = np.clip(((y - yl) * sy).astype(np.intp), 0, bins - 1)
+    flat = ix * bins + iy
+    occupied = np.flatnonzero(np.bincount(flat, minlength=bins * bins))
+    compact = np.full(bins * bins, -1, dtype=np.intp)
+    compact[occupied] = np.arange(occupied.size)
+    bx, by = occupied // bins, occupied % bins
+    reps = _unit_from_xy(xl + (bx + 0.5) / sx, yl + (by + 0.5) / sy)
+    radius = np.zeros(occupied.size)
+    for cx in (0, 1):
+        for cy in (0, 1):
+            corner = _unit_from_xy(xl + (bx + cx) / sx, yl + (by + cy) / sy)
+            cos = np.clip(np.sum(corner * reps, axis=1), -1.0, 1.0)
+            np.maximum(radius, np.arccos(cos), out=radius)
+    return reps, radius, compact[flat]
+
+
+def _kmeans_pp(points: np.ndarray, weights: np.ndarray, k: int,
+               rng: np.random.Generator) -> np.ndarray:
+    n = len(points)
+    centres = np.empty((k, 3))
+    centres[0] = points[int(np.argmax(weights))]
+    best = points @ centres[0]
+    for i in range(1, k):
+        d = weights * np.maximum(1.0 - best, 0.0)
+        total = d.sum()
+        j = int(rng.choice(n, p=d / total)) if total > 0 else int(rng.integers(n))
+        centres[i] = points[j]
+        np.maximum(best, points @ centres[i], out=best)
+    return centres
+
+
+def _lloyd(points: np.ndarray, weights: np.ndarray, centres: np.ndarray, fixed: np.ndarray,
+           iterations: int) -> np.ndarray:
+    """Weighted spherical Lloyd iterations; ``fixed`` codewords do not move."""
+    k = len(centres)
+    wp = points * weights[:, None]
+    p32 = points.astype(np.float32)
+    for _ in range(iterations):
+        label = np.argmax(p32 @ np.ascontiguousarray(centres.T, dtype=np.float32), axis=1)
+        sums = np.stack([np.bincount(label, weights=wp[:, c], minlength=k) for c in range(3)], 1)
+        norm = np.linalg.norm(sums, axis=1)
+        move = (norm > 0) & ~fixed
+        new = centres.copy()
+        new[move] = sums[move] / norm[move, None]
+        shift = float(np.max(1.0 - np.sum(new * centres, axis=1)))
+        centres = new
+        if shift < 1e-9:
+            break
+    return centres
+
+
+def fit_codebook(
+    reps: np.ndarray,
+    weights: np.ndarray,
+    k: int = 256,
+    *,
+    max_angle: float | None = None,
+    iterations: int = 15,
+    rounds: int = 40,
+    seed: int = 0,
+) -> np.ndarray:
+    """A (k, 3) codebook of unit normals for weighted unit points (bins).
+
+    ``max_angle`` (radians) bounds the worst angular error by dual ascent: after k-means, the
+    weight of every point served worse than the bound is multiplied by
+    ``min((angle / bound) ** 8, 10)`` and a few Lloyd iterations follow, until no point
+    violates it (a Lagrange multiplier per point, so codewords drift to the rare normals
+    only as much as needed; on Jacksboro this costs far less RMS than pinning codewords on
+    them). If the bound is not met within ``rounds``, the codebook with the smallest
+    maximum is returned.
+    """
+    n = len(reps)
+    if n <= k:
+        return np.concatenate([reps, np.repeat(reps[:1], k - n, axis=0)])
+    rng = np.random.default_rng(seed)
+    centres = _kmeans_pp(reps, weights, k, rng)
+    fixed = np.zeros(k, dtype=bool)
+    centres = _lloyd(reps, weights, centres, fixed, iterations)
+    if max_angle is None:
+        return centres
+    p32 = reps.astype(np.float32)
+    mu = np.ones(n)
+    best: tuple[float, np.ndarray] | None = None
+    for _ in range(rounds):
+        sim = (p32 @ np.ascontiguousarray(centres.T, dtype=np.float32)).max(axis=1)
+        angle = np.arccos(np.clip(sim.astype(np.float64), -1.0, 1.0))
+        worst = float(angle.max())
+        if best is None or worst < best[0]:
+            best = (worst, centres)
+        if worst <= max_angle:
+            return centres
+        mu *= np.where(angle > max_angle, np.minimum((angle / max_angle) ** 8, 10.0), 1.0)
+        centres = _lloyd(reps, weights * mu, centres, fixed, 4)
+    assert best is not None
+    return best[1]
+
+
+def assign(normals: np.ndarray, codebook: np.ndarray, bins: int = 384) -> np.ndarray:
+    """Exact nearest codeword (largest dot product) of each unit normal (M, 3), fast.
+
+    For a bin of centre ``c`` whose normals lie within angle ``r`` of it, the nearest
+    codeword of any of them is within ``theta_best(c) + 2 r`` of ``c``. A bin with a single
+    such candidate (most bins: they are much smaller than a codeword's cell) gives its code
+    to all its normals at once; only the normals of the other bins are tested, against
+    their bin's candidates alone.
+    """
+    m = len(normals)
+    if m == 0:
+        return np.zeros(0, dtype=np.intp)
+    reps, radius, index = _bin_centres(normals, bins)
+    sim = reps @ codebook.T
+    best = np.argmax(sim, axis=1)
+    theta_best = np.arccos(np.clip(sim[np.arange(len(reps)), best], -1.0, 1.0))
+    bound = np.cos(np.minimum(theta_best + 2.0 * radius + 1e-6, np.pi))
+    ncand = (sim >= bound[:, None]).sum(axis=1)
+    out = best[index]
+    ambiguous = np.flatnonzero(ncand > 1)
+    if ambiguous.size == 0:
+        return out
+    kmax = int(min(ncand[ambiguous].max(), len(codebook)))
+    slot = np.full(len(reps), -1, dtype=np.intp)
+    slot[ambiguous] = np.arange(ambiguous.size)
+    sub = -sim[ambiguous]
+    cand = np.argpartition(sub, kmax - 1, axis=1)[:, :kmax] if kmax < sub.shape[1] else (
+        np.broadcast_to(np.arange(sub.shape[1]), sub.shape))
+    pixels = np.flatnonzero(slot[index] >= 0)
+    for start in range(0, pixels.size, _CHUNK):
+        px = pixels[start : start + _CHUNK]
+        c = cand[slot[index[px]]]  # (n, K)
+        dots = np.einsum("nkj,nj->nk", codebook[c], normals[px])
+        out[px] = np.take_along_axis(c, np.argmax(dots, axis=1)[:, None], axis=1)[:, 0]
+    return out
