@@ -8,7 +8,7 @@ checks the rest against its profile and answers with an ``ErrorReply``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import IntEnum
 
 __all__ = [
@@ -286,7 +286,15 @@ class IdentifyReply(Reply):
 
 @dataclass(frozen=True)
 class Ack(Reply):
-    """The command was done (or staged)."""
+    """The command was done (or staged).
+
+    ``command`` is the opcode of the command acknowledged: it gives the reply its opcode
+    (``command | 0x80``) and is filled in when an Ack is decoded.  It does not take part in
+    equality, so ``Ack() == Ack(command=Opcode.RESET)``; a device may build a bare ``Ack()``
+    and let ``Connection.send`` fill in the command it is replying to.
+    """
+
+    command: Opcode | None = field(default=None, compare=False)
 
 
 @dataclass(frozen=True)
