@@ -1,0 +1,72 @@
+"""The ``devicesim`` command line: ``devicesim serve`` runs an emulated display processor."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from protocol.profile import PROFILES, Profile, get_profile
+
+from .endpoint import TIMINGS, Timing
+
+__all__ = ["build_parser", "main"]
+
+
+def _size(text: str) -> tuple[int, int]:
+    width, sep, height = text.lower().partition("x")
+    try:
+        if not sep:
+            raise ValueError
+        return int(width), int(height)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"size must look like 512x512, not {text!r}") from None
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="devicesim",
+        description="An emulated GMR-270-style display processor behind a pseudo-terminal.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    serve = sub.add_parser(
+        "serve",
+        help="serve the device on a new pty until SIGINT/SIGTERM",
+        description=(
+            "Create a pseudo-terminal and a shared-memory video output, print one JSON line "
+            '{"port", "video", "profile", "timing", "pid"} on stdout, then serve the '
+            "protocol until SIGINT or SIGTERM."
+        ),
+    )
+    serve.add_argument("--profile", default="gmr270", choices=sorted(PROFILES),
+                       help="device profile (default: gmr270)")
+    serve.add_argument("--timing", default="faithful", choices=TIMINGS,
+                       help="faithful: commits and passes wait for the 30 Hz vertical blank; "
+                            "fast: they happen at once (default: faithful)")
+    serve.add_argument("--size", type=_size, metavar="WxH",
+                       help="frame size at start-up, within the profile's maximum")
+    serve.add_argument("--engine", default="fast", choices=("fast", "staged"),
+                       help="emulation engine: fast path or stage-by-stage reference")
+    return parser
+
+
+def _profile(name: str, size: tuple[int, int] | None) -> Profile:
+    profile = get_profile(name)
+    return profile if size is None else profile.with_size(*size)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        profile = _profile(args.profile, args.size)
+    except ValueError as exc:
+        parser.error(str(exc))
+    from .server import run  # imported late: --help stays quick
+
+    timing: Timing = args.timing
+    try:
+        return run(profile, timing, args.engine)
+    except OSError as exc:
+        print(f"devicesim: error: {exc}", file=sys.stderr)
+        return 2

@@ -1,0 +1,1 @@
+"""Benchmarks of the station and the device it drives (``station bench ...``)."""

@@ -1,0 +1,134 @@
+"""``station bench device``: frame speed of the emulator and the link's rates, as one report.
+
+The frame figures come from the simulator's own benchmark, run as a separate program
+(``python -m devicesim.bench_frame --json``) so the station keeps to the protocol and never
+imports the device; the link figures come from ``station.bench.link``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any
+
+from ..errors import StationError
+from .link import FULL, QUICK, run_link_bench
+
+__all__ = ["register", "run_frame_bench", "format_table"]
+
+FRAME_BENCH_TIMEOUT_S = 900.0
+
+
+def register(subparsers: Any) -> None:
+    bench = subparsers.add_parser("bench", help="benchmarks", description="Benchmarks.")
+    sub = bench.add_subparsers(dest="bench_command", required=True, metavar="BENCHMARK")
+    device = sub.add_parser(
+        "device",
+        help="device frame speed and link rates against same-run baselines",
+        description=(
+            "Time device frames (fast path, staged reference, float32 NumPy, np.copyto) and "
+            "the link (raw pty rate, bank loads, LUT round trips, commit to video frame)."
+        ),
+    )
+    device.add_argument("--quick", action="store_true", help="fewer repeats (under a minute)")
+    device.add_argument("--json", type=Path, metavar="FILE", help="write the results here")
+    device.add_argument("--profile", default="gmr270", help="device profile for the link part")
+    device.add_argument("--skip-frame", action="store_true",
+                        help="only the link part (no device frame benchmark)")
+    device.set_defaults(func=_bench_device)
+
+
+def _environment() -> dict[str, str]:
+    env = dict(os.environ)
+    env["OPENBLAS_NUM_THREADS"] = "1"  # idle OpenBLAS threads spin on the other core
+    return env
+
+
+def run_frame_bench(quick: bool) -> dict[str, Any]:
+    """The simulator's frame benchmark, run as a separate program; its per-size results."""
+    with tempfile.TemporaryDirectory(prefix="bench-frame-") as tmp:
+        out = Path(tmp) / "frame.json"
+        args = [sys.executable, "-m", "devicesim.bench_frame", "--json", str(out)]
+        if quick:
+            args.append("--quick")
+        try:
+            done = subprocess.run(args, capture_output=True, text=True, env=_environment(),
+                                  timeout=FRAME_BENCH_TIMEOUT_S, stdin=subprocess.DEVNULL)
+        except (OSError, subprocess.TimeoutExpired) as exc:
+            raise StationError(f"frame benchmark did not run: {exc}") from None
+        if done.returncode != 0:
+            raise StationError(
+                f"frame benchmark failed (exit {done.returncode}): {done.stderr.strip()[-500:]}"
+            )
+        try:
+            result = json.loads(out.read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            raise StationError(f"frame benchmark wrote no JSON: {exc}") from None
+    frames = result.get("frame") if isinstance(result, dict) else None
+    if not isinstance(frames, dict):
+        raise StationError("frame benchmark JSON has no per-size results")
+    return frames
+
+
+def _number(value: Any) -> str:
+    if isinstance(value, bool):
+        return "yes" if value else "NO"
+    if isinstance(value, float) and value.is_integer() and abs(value) >= 1000:
+        return f"{int(value):,}"
+    if isinstance(value, float):
+        return f"{value:,.3f}" if abs(value) < 100 else f"{value:,.1f}"
+    return str(value)
+
+
+def format_table(report: dict[str, Any]) -> str:
+    """A readable table of ``report`` (the structure written with ``--json``)."""
+    lines: list[str] = []
+    frames = {k: v for k, v in (report.get("frame") or {}).items() if isinstance(v, dict)}
+    if frames:
+        keys: list[str] = []
+        for row in frames.values():
+            keys += [k for k, v in row.items() if k not in keys and isinstance(v, (int, float))]
+        lines.append("device frame (ms; ratios plain)".ljust(28)
+                     + "".join(f"{size}^2".rjust(12) for size in frames))
+        for key in keys:
+            lines.append(f"  {key:<26}"
+                         + "".join(_number(row.get(key, "")).rjust(12) for row in frames.values()))
+    link = report.get("link")
+    if link:
+        lines.append("link")
+        rows = [
+            ("raw pty (baseline)", link["raw_pty_MBps"], "MB/s"),
+            ("bank load, verified", link["bank_load_MBps"], "MB/s"),
+            ("  bank load / raw", link["bank_load_vs_raw"],
+             f"target >= {link['targets']['bank_load_vs_raw_min']:.2f}: "
+             + _number(link["targets"]["bank_load_ok"])),
+            ("LUT round trip, median", link["lut_rtt_us_median"],
+             f"us  target < {link['targets']['lut_rtt_us_max']:.0f}: "
+             + _number(link["targets"]["lut_rtt_ok"])),
+            ("LUT round trip, p99", link["lut_rtt_us_p99"], "us"),
+            ("commit to video, median", link["commit_to_frame_ms_median"], "ms"),
+            ("commit to video, p99", link["commit_to_frame_ms_p99"], "ms"),
+            ("  same, faithful timing", link["commit_to_frame_ms_median_faithful"], "ms"),
+        ]
+        for name, value, unit in rows:
+            lines.append(f"  {name:<26}{_number(value):>12}  {unit}")
+    return "\n".join(lines)
+
+
+def _bench_device(args: argparse.Namespace) -> int:
+    os.environ["OPENBLAS_NUM_THREADS"] = "1"
+    report: dict[str, Any] = {}
+    if not args.skip_frame:
+        report["frame"] = run_frame_bench(args.quick)
+    report["link"] = run_link_bench(QUICK if args.quick else FULL, profile=args.profile)
+    report["quick"] = bool(args.quick)
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(report, indent=2) + "\n")
+    print(format_table(report))
+    return 0

@@ -1,0 +1,264 @@
+"""Link benchmark: the pty's raw rate, bank loads, LUT round trips, commit to picture.
+
+Every speed is set against a baseline measured in the same run, because the machines are
+noisy: ``raw_pty_MBps`` pushes bytes through a fresh pseudo-terminal pair between two
+processes with nothing else on the line (the ceiling of any protocol over a pty), and
+``bank_load_MBps`` moves whole verified banks through the full protocol to a real
+``devicesim serve --timing fast``.  Throughputs are medians over repeats, in 10**6 bytes
+per second.
+
+- ``lut_rtt_us_*``: one LOAD_LUT of a 256-entry input LUT (the trackball's usual change),
+  from the call to its acknowledgement;
+- ``commit_to_frame_ms_median``: from sending COMMIT after staging an output-LUT change
+  until the new picture is in the video output (shared memory, polled as the console's
+  monitor would); the same in faithful timing is reported beside it for comparison with
+  the hardware's one frame.
+"""
+
+from __future__ import annotations
+
+import os
+import statistics
+import subprocess
+import sys
+import time
+import tty
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from protocol import commands as c
+
+from ..device_process import DeviceProcess
+from ..errors import StationError
+from ..link import Link
+from ..video import VideoReader
+
+__all__ = [
+    "LinkBenchConfig", "QUICK", "FULL", "RawPty", "raw_pty_MBps", "run_link_bench", "TARGETS",
+]
+
+MB = 1e6
+TARGETS = {"bank_load_vs_raw_min": 0.35, "lut_rtt_us_max": 1000.0}
+
+
+@dataclass(frozen=True)
+class LinkBenchConfig:
+    raw_bytes: int  #: bytes per raw-pty repeat
+    repeats: int  #: repeats of each throughput measurement
+    banks_per_repeat: int  #: full banks loaded per bank-load repeat
+    lut_round_trips: int
+    commits: int
+
+
+QUICK = LinkBenchConfig(raw_bytes=8 << 20, repeats=5, banks_per_repeat=8,
+                        lut_round_trips=400, commits=20)
+FULL = LinkBenchConfig(raw_bytes=16 << 20, repeats=9, banks_per_repeat=24,
+                       lut_round_trips=3000, commits=60)
+
+# The far end of the raw measurement: read exactly N bytes from the pty master it inherits,
+# in large blocks as the device server does, and say when they are all in.
+_SINK = """
+import os, sys
+fd = int(sys.argv[1])
+for line in sys.stdin:
+    total, got = int(line), 0
+    print("ready", flush=True)
+    while got < total:
+        got += len(os.read(fd, 1 << 20))
+    print("done", flush=True)
+"""
+
+
+class RawPty:
+    """A fresh pty pair whose master is read by a separate sink process, for the baseline.
+
+    ``measure(total)`` writes ``total`` bytes into the slave ``block`` bytes at a time (as
+    a link writes frames) and returns the rate at which the sink received them.  The pair
+    stays open between measurements, so they can be interleaved with the protocol's own
+    and both see the same load on a noisy machine.
+    """
+
+    def __init__(self, block: int = 1 << 16) -> None:
+        master, slave = os.openpty()
+        try:
+            tty.setraw(slave)
+            self._sink = subprocess.Popen(
+                [sys.executable, "-c", _SINK, str(master)], pass_fds=(master,),
+                stdout=subprocess.PIPE, stdin=subprocess.PIPE, text=True,
+            )
+        except BaseException:
+            os.close(master)
+            os.close(slave)
+            raise
+        os.close(master)  # the sink holds it now
+        self._slave: int | None = slave
+        self._payload = memoryview(
+            np.random.default_rng(0).integers(0, 256, block, np.uint8).tobytes()
+        )
+        self.block = block
+
+    def measure(self, total: int) -> float:
+        assert self._slave is not None and self._sink.stdin and self._sink.stdout
+        self._sink.stdin.write(f"{total}\n")
+        self._sink.stdin.flush()
+        if self._sink.stdout.readline().strip() != "ready":
+            raise StationError("raw pty sink did not answer")
+        start = time.perf_counter()
+        sent = 0
+        while sent < total:
+            sent += os.write(self._slave, self._payload[: min(self.block, total - sent)])
+        if self._sink.stdout.readline().strip() != "done":
+            raise StationError("raw pty sink stopped early")
+        return total / (time.perf_counter() - start) / MB
+
+    def close(self) -> None:
+        if self._slave is not None:
+            os.close(self._slave)
+            self._slave = None
+        for stream in (self._sink.stdin, self._sink.stdout):
+            if stream is not None:
+                stream.close()
+        try:
+            self._sink.wait(10)
+        except subprocess.TimeoutExpired:
+            self._sink.kill()
+            self._sink.wait()
+
+    def __enter__(self) -> RawPty:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def raw_pty_MBps(total: int, repeats: int, block: int = 1 << 16) -> list[float]:
+    """The raw pty rate, ``repeats`` times (MB/s each)."""
+    with RawPty(block) as raw:
+        return [raw.measure(total) for _ in range(repeats)]
+
+
+def _bank_load_rate(link: Link, banks: list[np.ndarray], count: int) -> float:
+    """Load ``count`` whole banks (verified by checksum); MB/s."""
+    start = time.perf_counter()
+    for i in range(count):
+        link.load_bank(i % len(banks), banks[i % len(banks)], verify=True)
+    return count * banks[0].size / (time.perf_counter() - start) / MB
+
+
+def _throughputs(link: Link, config: LinkBenchConfig) -> tuple[list[float], list[float]]:
+    """Raw pty and bank-load rates, measured in turns so that both see the same load."""
+    profile = link.profile
+    assert profile is not None
+    size = profile.width * profile.height
+    rng = np.random.default_rng(1)
+    banks = [rng.integers(0, 256, size, dtype=np.uint8) for _ in range(profile.banks)]
+    raw_rates, bank_rates = [], []
+    with RawPty() as raw:
+        raw.measure(1 << 20)  # warm-up
+        _bank_load_rate(link, banks, 1)
+        for _ in range(config.repeats):
+            raw_rates.append(raw.measure(config.raw_bytes))
+            bank_rates.append(_bank_load_rate(link, banks, config.banks_per_repeat))
+    for b in range(min(profile.banks, config.banks_per_repeat)):  # the bytes really arrived
+        if link.read_bank(b) != banks[b].tobytes():
+            raise StationError(f"bank {b} read back differs from what was loaded")
+    return raw_rates, bank_rates
+
+
+def _lut_round_trips(link: Link, count: int) -> list[float]:
+    rng = np.random.default_rng(2)
+    tables = [rng.integers(-4000, 4000, 256).astype(np.int16) for _ in range(8)]
+    link.load_lut(c.LutKind.INPUT, 0, 0, tables[0])  # warm-up
+    times = []
+    for i in range(count):
+        start = time.perf_counter()
+        link.load_lut(c.LutKind.INPUT, 0, 0, tables[i % len(tables)])
+        times.append((time.perf_counter() - start) * 1e6)
+    return times
+
+
+def _commit_to_frame(link: Link, video: str, count: int) -> list[float]:
+    """Stage a new red output LUT, commit, poll the video output until the picture shows
+    it; milliseconds per commit.  The last picture is checked pixel for pixel."""
+    profile = link.profile
+    assert profile is not None
+    size = profile.width * profile.height
+    bank = np.random.default_rng(3).integers(0, 256, size, dtype=np.uint8)
+    link.reset()
+    link.load_bank(0, bank)
+    link.load_lut(c.LutKind.INPUT, 0, 0, np.arange(256))  # A = bank value, B = 0
+    link.set_display(c.DisplayMode.LIVE, 0)
+    link.commit()
+    times = []
+    entries = np.arange(profile.output_lut_entries)
+    # Commits at random moments of the video clock: right after a picture shows, the next
+    # commit would always just miss a blank and wait a whole frame in faithful timing.
+    phase = np.random.default_rng(4).uniform(0.0, 1.0 / profile.frame_rate, count)
+    shown: np.ndarray | None = None
+    with VideoReader(video) as reader:
+        table = entries
+        for i in range(count):
+            table = ((entries * (i + 3)) // 7 % 256).astype(np.uint8)
+            time.sleep(phase[i])
+            link.load_lut(c.LutKind.OUTPUT, 0, 0, table)
+            start = time.perf_counter()
+            shows_at = link.commit()
+            deadline = start + 5.0
+            while True:
+                got = reader.read()
+                if got is not None and got[0] >= shows_at:
+                    shown = got[1]
+                    break
+                if time.perf_counter() > deadline:
+                    raise StationError("the committed frame never reached the video output")
+            times.append((time.perf_counter() - start) * 1e3)
+        expected = table[bank.astype(np.intp) + profile.output_lut_entries // 2]
+        if shown is None or not np.array_equal(shown[..., 0].ravel(), expected):
+            raise StationError("the video output does not show the committed LUT")
+    return times
+
+
+def _percentile(values: list[float], q: float) -> float:
+    return float(np.percentile(np.asarray(values), q))
+
+
+def run_link_bench(config: LinkBenchConfig, profile: str = "gmr270") -> dict[str, Any]:
+    """All link figures, as a JSON-ready dict."""
+    with DeviceProcess.start(profile=profile, timing="fast") as device:
+        with Link.open(device.port) as link:
+            raw, banks = _throughputs(link, config)
+            luts = _lut_round_trips(link, config.lut_round_trips)
+            commits = _commit_to_frame(link, device.video, config.commits)
+    with DeviceProcess.start(profile=profile, timing="faithful") as device:
+        with Link.open(device.port) as link:
+            faithful = _commit_to_frame(link, device.video, max(5, config.commits // 4))
+    raw_median, bank_median = statistics.median(raw), statistics.median(banks)
+    lut_median = statistics.median(luts)
+    return {
+        "raw_pty_MBps": raw_median,
+        "bank_load_MBps": bank_median,
+        "lut_rtt_us_median": lut_median,
+        "lut_rtt_us_p99": _percentile(luts, 99),
+        "commit_to_frame_ms_median": statistics.median(commits),
+        "commit_to_frame_ms_p99": _percentile(commits, 99),
+        "commit_to_frame_ms_median_faithful": statistics.median(faithful),
+        "bank_load_vs_raw": bank_median / raw_median,
+        "bank_load_vs_raw_paired": statistics.median(
+            b / r for b, r in zip(banks, raw, strict=True)
+        ),
+        "targets": {
+            **TARGETS,
+            "bank_load_ok": bank_median / raw_median >= TARGETS["bank_load_vs_raw_min"],
+            "lut_rtt_ok": lut_median < TARGETS["lut_rtt_us_max"],
+        },
+        "samples": {
+            "raw_pty_MBps": raw, "bank_load_MBps": banks, "lut_round_trips": len(luts),
+            "commits": len(commits), "commits_faithful": len(faithful),
+        },
+        "config": {
+            "profile": profile, "raw_bytes": config.raw_bytes, "repeats": config.repeats,
+            "banks_per_repeat": config.banks_per_repeat,
+        },
+    }

@@ -1,0 +1,444 @@
+"""``station bench physics``: the sun's cost and accuracy, the reference renderer, deshading.
+
+Every time is set against a baseline measured in the same run (the machines are shared and
+noisy):
+
+- ``sun``: one :func:`~station.physics.sun.sun_position` call (microseconds, ``timeit``
+  over a fixed list of instants and places) against one call of NREL's SPA as pvlib
+  implements it (``spa_python`` on a one-instant index, the way a per-event caller would
+  use it; pvlib's per-point cost on a long index is given beside it), and against a fixed
+  pure-Python workload so the figure survives without pvlib. With pvlib the angle between
+  the two sun directions is measured over a seeded grid (years 1900-2100, latitudes -70 to
+  70, apparent elevations above 1 degree). pvlib is a test-only dependency: without it
+  those figures are null.
+- ``reference``: one float64 reference frame of the Jacksboro plan view
+  (:func:`~station.physics.reference.render_reference`), clear and hazy, against the same
+  frame computed directly in float32 NumPy, and against ``np.copyto`` of the frame.
+- ``photo``: registration and deshading of the sample synthetic photograph
+  (:func:`~station.scene.photo.albedo_from_photo`) with the photo's sun given and
+  estimated: the pose errors against the transform the photograph was made with, the
+  relative albedo error on the cells the photo shows (lit, unsaturated, covered terrain),
+  and the run time.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # idle BLAS threads spin on the other core
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import math  # noqa: E402
+import statistics  # noqa: E402
+import time  # noqa: E402
+import timeit  # noqa: E402
+from collections.abc import Callable, Sequence  # noqa: E402
+from datetime import UTC, datetime  # noqa: E402
+from pathlib import Path  # noqa: E402
+from typing import Any  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from ..physics.atmosphere import Atmosphere  # noqa: E402
+from ..physics.lighting import Lighting  # noqa: E402
+from ..physics.reference import render_reference  # noqa: E402
+from ..physics.sun import sun_position, sun_vector  # noqa: E402
+from ..physics.tone import ToneCurve  # noqa: E402
+from ..scene.bundle import build_scene  # noqa: E402
+from ..scene.dem import load_dem  # noqa: E402
+from ..scene.orientation import horn_normals  # noqa: E402
+from ..scene.photo import albedo_from_photo, sample_photo  # noqa: E402
+
+__all__ = ["PHOTO_CASES", "add_parser", "bench_photo", "bench_reference", "bench_sun",
+           "format_table", "run"]
+
+SOURCE = "sample:jacksboro"
+PHOTO_CASES: tuple[str, ...] = ("known_sun", "estimated_sun")
+SUN = (135.0, 40.0)  # the reference frames' sun (azimuth, elevation)
+VISIBILITY_KM = 20.0  # the hazy reference frame
+_T0 = datetime(1900, 1, 1, tzinfo=UTC).timestamp()
+_T1 = datetime(2100, 12, 31, 23, 59, tzinfo=UTC).timestamp()
+_LATITUDES = (-70.0, 70.0)
+_MIN_ELEVATION = 1.0  # degrees: SPA and the sun differ most in refraction near the horizon
+
+
+def _median(values: Sequence[float]) -> float:
+    return float(statistics.median(values))
+
+
+def _per_call_us(fn: Callable[[], object], calls: int, repeats: int) -> float:
+    """Median over ``repeats`` of the time of one call (us), ``calls`` calls per sample."""
+    fn()  # warm caches and imports outside the samples
+    samples = timeit.repeat(fn, number=calls, repeat=repeats)
+    return _median(samples) / calls * 1e6
+
+
+def _frame_ms(fn: Callable[[], object], repeats: int) -> float:
+    fn()
+    samples = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        samples.append((time.perf_counter() - t) * 1e3)
+    return _median(samples)
+
+
+# ------------------------------------------------------------------ sun
+
+
+def _python_workload(when: datetime, lat: float, lon: float) -> float:
+    """The pure-Python baseline: a timestamp and 30 scalar transcendental calls."""
+    x = when.timestamp() * 1e-9 + lat * 1e-3
+    acc = 0.0
+    for k in range(10):
+        acc += math.sin(x + k) + math.cos(lon * 1e-3 + k) + math.atan2(x, k + 1.0)
+    return acc
+
+
+def _instants(rng: np.random.Generator, count: int) -> list[datetime]:
+    secs = np.round(rng.uniform(_T0, _T1, count))
+    return [datetime.fromtimestamp(float(s), tz=UTC) for s in secs]
+
+
+def _import_pvlib() -> Any | None:
+    try:
+        import pvlib
+    except ImportError:
+        return None
+    return pvlib
+
+
+def _spa(pvlib: Any, times: Any, lat: float, lon: float) -> Any:
+    # 1010 hPa and 10 C: the standard atmosphere of Bennett's refraction, as sun_position.
+    return pvlib.solarposition.spa_python(times, lat, lon, pressure=101000.0, temperature=10.0,
+                                          delta_t=None)
+
+
+def _angle_deg(az1: float, el1: float, az2: float, el2: float) -> float:
+    dot = float(sun_vector(az1, el1) @ sun_vector(az2, el2))
+    return math.degrees(math.acos(min(1.0, max(-1.0, dot))))
+
+
+def spa_accuracy(pvlib: Any, latitudes: int, instants: int, seed: int = 1982) -> dict[str, Any]:
+    """Angle between ``sun_position`` and SPA over a seeded grid of instants and places."""
+    import pandas as pd
+
+    rng = np.random.default_rng(seed)
+    angles, d_el, d_az = [], [], []
+    for lat in np.linspace(*_LATITUDES, latitudes):
+        lon = float(rng.uniform(-180.0, 180.0))
+        times = pd.DatetimeIndex(_instants(rng, instants))
+        spa = _spa(pvlib, times, float(lat), lon)
+        for t, az, el in zip(times, spa["azimuth"], spa["apparent_elevation"], strict=True):
+            if el <= _MIN_ELEVATION:
+                continue
+            pos = sun_position(t.to_pydatetime(), float(lat), lon)
+            angles.append(_angle_deg(pos.azimuth, pos.elevation, float(az), float(el)))
+            d_el.append(abs(pos.elevation - float(el)))
+            d_az.append(abs((pos.azimuth - float(az) + 180.0) % 360.0 - 180.0))
+    a = np.asarray(angles)
+    if a.size == 0:
+        return {"points": 0, "angle_max_deg": None, "angle_rms_deg": None,
+                "elevation_max_deg": None, "azimuth_max_deg": None}
+    return {
+        "points": int(a.size),
+        "latitudes": int(latitudes),
+        "instants_per_latitude": int(instants),
+        "seed": seed,
+        "angle_max_deg": float(a.max()),
+        "angle_rms_deg": float(np.sqrt(np.mean(a**2))),
+        "elevation_max_deg": float(max(d_el)),
+        "azimuth_max_deg": float(max(d_az)),  # large only near the zenith, where it is moot
+    }
+
+
+def bench_sun(quick: bool, *, calls: int | None = None, latitudes: int | None = None,
+              instants: int | None = None, seed: int = 1982) -> dict[str, Any]:
+    """Per-call cost of ``sun_position`` against SPA and a Python baseline; SPA accuracy."""
+    rng = np.random.default_rng(seed)
+    n = calls or (1000 if quick else 5000)
+    whens = _instants(rng, n)
+    lats = rng.uniform(-70.0, 70.0, n).tolist()
+    lons = rng.uniform(-180.0, 180.0, n).tolist()
+    inputs = list(zip(whens, lats, lons, strict=True))
+    repeats = 5 if quick else 9
+
+    def ours() -> None:
+        for w, la, lo in inputs:
+            sun_position(w, la, lo)
+
+    def python_baseline() -> None:
+        for w, la, lo in inputs:
+            _python_workload(w, la, lo)
+
+    base_us = _per_call_us(python_baseline, 1, repeats) / n
+    ours_us = _per_call_us(ours, 1, repeats) / n
+    out: dict[str, Any] = {
+        "calls": n,
+        "sun_position_us": ours_us,
+        "python_baseline_us": base_us,
+        "python_baseline": "datetime.timestamp() + 30 math.sin/cos/atan2 calls",
+        "vs_python_baseline": ours_us / base_us,
+        "pvlib": None,
+        "spa_us_per_call": None,
+        "spa_us_per_point_vectorised": None,
+        "vs_spa": None,
+        "accuracy": None,
+    }
+    pvlib = _import_pvlib()
+    if pvlib is None:
+        return out
+    import pandas as pd
+
+    one = pd.DatetimeIndex([whens[0]])
+    many = pd.DatetimeIndex(whens)
+    spa_calls = 10 if quick else 40
+    spa_us = _per_call_us(lambda: _spa(pvlib, one, lats[0], lons[0]), spa_calls, repeats)
+    spa_vec = _per_call_us(lambda: _spa(pvlib, many, lats[0], lons[0]), 1, repeats) / n
+    out.update(
+        pvlib=str(pvlib.__version__),
+        spa_us_per_call=spa_us,
+        spa_us_per_point_vectorised=spa_vec,
+        vs_spa=ours_us / spa_us,
+        accuracy=spa_accuracy(pvlib, latitudes or 15, instants or (100 if quick else 400), seed),
+    )
+    return out
+
+
+# ------------------------------------------------------------------ reference renderer
+
+
+def _float32_frame(normals: np.ndarray, mask: np.ndarray, depth: np.ndarray, sun: np.ndarray,
+                   direct: float, zk: np.ndarray | None, horizon: np.ndarray | None,
+                   gain: float) -> np.ndarray:
+    """Equations (3)-(5) in float32 NumPy, constant white albedo: the baseline frame."""
+    shade = normals @ sun
+    np.clip(shade, 0.0, 1.0, out=shade)
+    shade *= np.float32(direct)
+    shade[~mask] = 0.0
+    lit = np.repeat(shade[..., None], 3, axis=2)
+    if zk is not None and horizon is not None:
+        t = np.exp(depth[..., None] * -zk)  # sky: depth is +inf, t = 0
+        lit -= horizon
+        lit *= t
+        lit += horizon
+    lit *= np.float32(255.0 * gain)
+    np.clip(lit, 0.0, 255.0, out=lit)
+    return lit
+
+
+def bench_reference(quick: bool, *, frames: int | None = None,
+                    source: str = SOURCE) -> dict[str, Any]:
+    """Per-frame time of the float64 reference renderer against a float32 NumPy frame."""
+    attrs = build_scene(source, coding="paper44").attributes
+    h, w = attrs.shape
+    lighting = Lighting.from_sun(*SUN)
+    tone = ToneCurve()
+    repeats = frames or (10 if quick else 30)
+    n32 = attrs.normals.astype(np.float32)
+    d32 = np.where(attrs.mask, attrs.depth, np.inf).astype(np.float32)
+    s32 = lighting.sun.astype(np.float32)
+    scratch = np.empty((h, w, 3))
+    frame64 = np.zeros((h, w, 3))
+    copy_ms = _frame_ms(lambda: np.copyto(scratch, frame64), repeats)
+    cases: dict[str, Any] = {}
+    for name, atmosphere in (("clear", None), ("haze", Atmosphere.from_visibility(VISIBILITY_KM))):
+        zk = hz = None
+        if atmosphere is not None:
+            zk = np.asarray(atmosphere.scattering, dtype=np.float32)
+            hz = np.asarray(atmosphere.horizon, dtype=np.float32) * np.float32(lighting.sky)
+
+        def ref(atmosphere: Atmosphere | None = atmosphere) -> np.ndarray:
+            return render_reference(attrs, lighting, atmosphere, tone, albedo="constant")
+
+        def f32(zk: np.ndarray | None = zk, hz: np.ndarray | None = hz) -> np.ndarray:
+            return _float32_frame(n32, attrs.mask, d32, s32, lighting.direct, zk, hz, tone.gain)
+
+        ref_ms, f32_ms = _frame_ms(ref, repeats), _frame_ms(f32, repeats)
+        diff = np.abs(ref() - f32())
+        cases[name] = {
+            "reference_ms": ref_ms,
+            "float32_ms": f32_ms,
+            "vs_float32": ref_ms / f32_ms,
+            "vs_copyto": ref_ms / copy_ms,
+            "float32_max_diff_dn": float(diff.max()),  # the baseline computes the same frame
+            "visibility_km": None if atmosphere is None else VISIBILITY_KM,
+        }
+    return {"source": source, "shape": [h, w], "sun": list(SUN), "frames": repeats,
+            "copyto_ms": copy_ms, "cases": cases}
+
+
+# ------------------------------------------------------------------ photo
+
+
+def _photo_case(image: np.ndarray, normals: np.ndarray, mask: np.ndarray, truth: Any,
+                sun: tuple[float, float] | None, copy_ms: float) -> dict[str, Any]:
+    t = time.perf_counter()
+    result = albedo_from_photo(image, normals, mask, sun=sun)
+    run_ms = (time.perf_counter() - t) * 1e3
+    reg, pose = result.registration, truth.transform
+    used = mask & ~result.filled  # lit, unsaturated, covered terrain: what the photo shows
+    rel = np.abs(result.albedo - truth.truth_albedo)[used] / truth.truth_albedo[used]
+    sun_error = _angle_deg(*result.sun, *truth.sun)
+    return {
+        "run_ms": run_ms,
+        "vs_copyto": run_ms / copy_ms,
+        "sun": list(result.sun),
+        "sun_estimated": bool(result.sun_estimated),
+        "sun_error_deg": sun_error,
+        "shift_error_px": float(math.hypot(reg.shift[0] - pose.shift[0],
+                                           reg.shift[1] - pose.shift[1])),
+        "rotation_error_deg": abs(reg.rotation_deg - pose.rotation_deg),
+        "scale_error": abs(reg.scale - pose.scale),
+        "correlation": float(reg.correlation),
+        "albedo_rel_error_median": float(np.median(rel)) if rel.size else None,
+        "albedo_rel_error_p95": float(np.percentile(rel, 95)) if rel.size else None,
+        "albedo_cells": int(used.sum()),
+        "albedo_cells_fraction": float(used.sum() / max(1, mask.sum())),
+    }
+
+
+def bench_photo(cases: Sequence[str] = PHOTO_CASES, sample: str = "jacksboro") -> dict[str, Any]:
+    """Registration and deshading error and time on the sample photograph, per case."""
+    unknown = [c for c in cases if c not in PHOTO_CASES]
+    if unknown:
+        raise ValueError(f"unknown photo cases {unknown}; known: {', '.join(PHOTO_CASES)}")
+    t = time.perf_counter()
+    truth = sample_photo(sample)
+    make_ms = (time.perf_counter() - t) * 1e3  # 0 when cached in-process
+    dem = load_dem(f"sample:{sample}")
+    normals = horn_normals(dem.elevation, dem.cell_x, dem.cell_y)
+    mask = ~dem.nodata
+    scratch, frame = np.empty(normals.shape), np.zeros(normals.shape)
+    copy_ms = _frame_ms(lambda: np.copyto(scratch, frame), 10)
+    pose = truth.transform
+    out: dict[str, Any] = {
+        "sample": sample,
+        "photo_shape": [int(v) for v in truth.image.shape[:2]],
+        "dem_shape": [int(v) for v in normals.shape[:2]],
+        "truth": {"shift": list(pose.shift), "rotation_deg": pose.rotation_deg,
+                  "scale": pose.scale, "sun": list(truth.sun)},
+        "make_photo_ms": make_ms,
+        "copyto_ms": copy_ms,
+        "cases": {},
+    }
+    for case in cases:
+        sun = truth.sun if case == "known_sun" else None
+        out["cases"][case] = _photo_case(truth.image, normals, mask, truth, sun, copy_ms)
+    return out
+
+
+# ------------------------------------------------------------------ report
+
+
+def run(quick: bool, *, sun_calls: int | None = None, latitudes: int | None = None,
+        instants: int | None = None, frames: int | None = None,
+        photo_cases: Sequence[str] = PHOTO_CASES) -> dict[str, Any]:
+    """The whole physics benchmark as a JSON-ready dict.
+
+    Parameters
+    ----------
+    quick : bool
+        Fewer calls, grid points and frames.
+    sun_calls : int, optional
+        ``sun_position`` calls per timing sample.
+    latitudes, instants : int, optional
+        The SPA accuracy grid: latitudes from -70 to 70, random instants per latitude.
+    frames : int, optional
+        Reference frames per timing (median).
+    photo_cases : sequence of {"known_sun", "estimated_sun"}
+        Deshading runs; empty skips the photo part.
+    """
+    t = time.perf_counter()
+    report: dict[str, Any] = {
+        "benchmark": "physics",
+        "quick": bool(quick),
+        "OPENBLAS_NUM_THREADS": os.environ.get("OPENBLAS_NUM_THREADS"),
+        "sun": bench_sun(quick, calls=sun_calls, latitudes=latitudes, instants=instants),
+        "reference": bench_reference(quick, frames=frames),
+    }
+    report["photo"] = bench_photo(photo_cases) if photo_cases else None
+    report["elapsed_s"] = time.perf_counter() - t
+    return report
+
+
+def _v(value: float | None, fmt: str = ",.2f") -> str:
+    return "n/a" if value is None else format(value, fmt)
+
+
+def format_table(report: dict[str, Any]) -> str:
+    """The report as readable tables."""
+    s = report["sun"]
+    lines = [
+        f"sun position, per call (median of {s['calls']}-call samples)",
+        f"  {'sun_position':<34}{_v(s['sun_position_us']):>12} us",
+        f"  {'pure-Python baseline':<34}{_v(s['python_baseline_us']):>12} us   ratio "
+        f"{_v(s['vs_python_baseline'])}",
+        f"  {'pvlib SPA, one instant':<34}{_v(s['spa_us_per_call']):>12} us   ratio "
+        f"{_v(s['vs_spa'], '.4f')}   (pvlib {s['pvlib'] or 'not installed'})",
+        f"  {'pvlib SPA, vectorised, per point':<34}{_v(s['spa_us_per_point_vectorised']):>12}"
+        " us",
+    ]
+    acc = s.get("accuracy")
+    if acc and acc["points"]:
+        lines.append(f"  against SPA over {acc['points']} points (1900-2100, lat -70..70, "
+                     f"el > 1 deg): angle max {acc['angle_max_deg']:.4f} deg, RMS "
+                     f"{acc['angle_rms_deg']:.4f} deg; elevation max "
+                     f"{acc['elevation_max_deg']:.4f} deg")
+    else:
+        lines.append("  against SPA: n/a (pvlib not installed)")
+    r = report["reference"]
+    h, w = r["shape"]
+    lines.append(f"reference renderer, {r['source']} {w}x{h}, per frame (median of "
+                 f"{r['frames']}); np.copyto of the frame {_v(r['copyto_ms'], '.3f')} ms")
+    lines.append(f"  {'case':<8}{'float64 ref ms':>15}{'float32 ms':>12}{'/float32':>10}"
+                 f"{'/copyto':>9}{'max diff DN':>13}")
+    for name, c in r["cases"].items():
+        lines.append(f"  {name:<8}{_v(c['reference_ms'], '.3f'):>15}{_v(c['float32_ms'], '.3f'):>12}"
+                     f"{_v(c['vs_float32']):>10}{_v(c['vs_copyto'], '.1f'):>9}"
+                     f"{c['float32_max_diff_dn']:>13.2e}")
+    p = report.get("photo")
+    if p:
+        t = p["truth"]
+        lines.append(f"photo registration and deshading, sample {p['sample']} "
+                     f"(truth: shift {t['shift'][0]:+.2f},{t['shift'][1]:+.2f} px, rotation "
+                     f"{t['rotation_deg']} deg, scale {t['scale']})")
+        lines.append(f"  {'case':<14}{'run ms':>9}{'/copyto':>9}{'shift px':>10}{'rot deg':>9}"
+                     f"{'scale':>9}{'sun deg':>9}{'albedo med':>12}{'p95':>8}{'cells':>7}")
+        for name, c in p["cases"].items():
+            lines.append(
+                f"  {name:<14}{_v(c['run_ms'], ',.0f'):>9}{_v(c['vs_copyto'], ',.0f'):>9}"
+                f"{c['shift_error_px']:>10.3f}{c['rotation_error_deg']:>9.3f}"
+                f"{c['scale_error']:>9.4f}{c['sun_error_deg']:>9.2f}"
+                f"{_v(c['albedo_rel_error_median'], '.2%'):>12}"
+                f"{_v(c['albedo_rel_error_p95'], '.1%'):>8}{c['albedo_cells_fraction']:>7.0%}"
+            )
+    return "\n".join(lines)
+
+
+def _main(args: argparse.Namespace) -> int:
+    report = run(args.quick, photo_cases=() if args.skip_photo else PHOTO_CASES)
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(report, indent=2) + "\n")
+    print(format_table(report))
+    return 0
+
+
+def add_parser(bench_subparsers: Any) -> None:
+    """Add ``physics`` to the ``station bench`` subcommands."""
+    p = bench_subparsers.add_parser(
+        "physics",
+        help="sun position against SPA, reference renderer, photo deshading",
+        description=(
+            "Time sun_position per call against pvlib's SPA and a pure-Python baseline and "
+            "measure its angular error against SPA (when pvlib is installed); time the "
+            "float64 reference renderer against a float32 frame; measure registration and "
+            "deshading error and time on the sample synthetic photograph."
+        ),
+    )
+    p.add_argument("--quick", action="store_true", help="fewer calls, points and frames")
+    p.add_argument("--skip-photo", action="store_true", help="no registration / deshading")
+    p.add_argument("--json", type=Path, metavar="FILE", help="write the results here")
+    p.set_defaults(func=_main)
