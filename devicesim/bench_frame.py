@@ -1,0 +1,290 @@
+"""Frame benchmark of the device core: fast path against its baselines, measured in one run.
+
+For each frame size the workload is the real one: processor 0, paths A and B reading two
+different 8-bit banks of random content, all three output LUTs, LIVE display.  Reported
+(milliseconds, median of several repeats):
+
+``fast_ms``
+    the fast engine after a one-byte write into one of the two input banks: the frame is
+    recomputed in full (gather and RGB); the cached index is updated where written;
+``fast_bank_ms``
+    the same after rewriting a whole input bank: the index is rebuilt too;
+``fast_lut_ms``
+    the fast engine after a committed output-LUT change (a sun or haze move): composed table
+    rebuilt, cached index reused;
+``pass_ms``
+    a write-back pass of the same processor into a third bank, after a one-byte input write;
+``fast_ms_1thread`` / ``fast_ms_2threads``
+    ``fast_ms`` with one thread, and with the rows always split across two;
+``cached_ms``
+    ``frame()`` when nothing changed (a cache hit);
+``cascade_ms``
+    a three-bank cascade (processor 1 reads processor 0's output and a third bank,
+    LIVE 1), after a one-byte write into the third bank: the general path;
+``staged_ms``
+    the stage-by-stage reference engine;
+``float32_ms``
+    the same kind of frame computed directly in float32 NumPy from float attributes,
+    equations (3) and (4): ``I = R max(0, S.N)``, then ``I00 + (I - I00) exp(-Z D)`` per
+    channel, scaled to 8 bits;
+``copy_ms``
+    ``np.copyto`` of the bytes the frame must read and write (2 input + 3 output a pixel);
+``copy_hot_ms``
+    the same copy repeated back to back on its own (its buffers stay hot in the caches,
+    unlike a frame's inputs after other work: the strictest baseline).
+
+The cases take turns within each round of repeats, and every ratio is the median over
+rounds of the ratio within one round (``speedup_vs_float32`` = float32 / fast,
+``fast_over_copy`` = fast / copy, ``lut_over_copy`` for the LUT case), so load from other
+processes on a shared machine hits both sides alike; ``fast_over_copy_best`` compares the
+fastest rounds, ``fast_over_copy_hot`` compares with ``copy_hot_ms``.
+
+Run as ``python -m devicesim.bench_frame --sizes 512 1024 [--quick] [--json FILE]``.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # idle BLAS threads would spin on a core
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import statistics  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from collections.abc import Callable, Sequence  # noqa: E402
+
+import numpy as np  # noqa: E402
+import numpy.typing as npt  # noqa: E402
+
+from protocol.commands import DisplayMode, LutKind, Route, Source  # noqa: E402
+from protocol.profile import get_profile  # noqa: E402
+
+from .core import Device  # noqa: E402
+
+__all__ = ["run", "main"]
+
+F32 = npt.NDArray[np.float32]
+
+
+Case = tuple[Callable[[], object], Callable[[], object] | None]
+
+
+def _median_ms(fn: Callable[[], object], repeats: int,
+               before: Callable[[], object] | None = None) -> float:
+    """Median wall time of ``fn`` in ms; ``before`` runs untimed ahead of each repeat."""
+    return statistics.median(_interleaved({"x": (fn, before)}, repeats)["x"])
+
+
+def _interleaved(cases: dict[str, Case], repeats: int) -> dict[str, list[float]]:
+    """Times in ms of every case, the cases taking turns within each round.
+
+    Taking turns exposes every case to the same load from other processes, so the ratios
+    of one round compare like with like on a shared machine.
+    """
+    for fn, before in cases.values():  # warm-up
+        if before is not None:
+            before()
+        fn()
+    times: dict[str, list[float]] = {name: [] for name in cases}
+    for _ in range(repeats):
+        for name, (fn, before) in cases.items():
+            if before is not None:
+                before()
+            t0 = time.perf_counter()
+            fn()
+            times[name].append(1e3 * (time.perf_counter() - t0))
+    return times
+
+
+def _device(size: int, engine: str, rng: np.random.Generator, **options: int) -> Device:
+    """The benchmark program: two random banks through processor 0, LIVE display."""
+    dev = Device(get_profile("extended").with_size(size, size), engine, **options)
+    for bank in (0, 1):
+        dev.load_bank(bank, 0, rng.integers(0, 256, size * size, dtype=np.uint8).tobytes())
+    dev.set_selector(0, 0, Source.BANK, 0)
+    dev.set_selector(0, 1, Source.BANK, 1)
+    for path in (0, 1):
+        values = rng.integers(-3000, 3000, 256).astype("<i2")
+        dev.load_lut(LutKind.INPUT, 0, path, 0, values.tobytes())
+    for c in range(3):
+        dev.load_lut(LutKind.OUTPUT, 0, c, 0, rng.integers(0, 256, 8192, dtype=np.uint8).tobytes())
+    dev.commit()
+    dev.vblank()
+    return dev
+
+
+def _touch_bank(dev: Device, counter: list[int]) -> None:
+    """Change one byte of input bank 0 (invalidates the frame and the cached index)."""
+    counter[0] += 1
+    dev.load_bank(0, 0, bytes([counter[0] % 256]))
+
+
+def _rewrite_bank(dev: Device, counter: list[int]) -> None:
+    """Rewrite the whole of input bank 0 (the cached index must be rebuilt)."""
+    counter[0] += 1
+    data = dev.read_bank(0, 0, dev.profile.width * dev.profile.height)
+    dev.load_bank(0, 0, bytes([counter[0] % 256]) + data[1:])
+
+
+def _touch_lut(dev: Device, counter: list[int]) -> None:
+    """Commit a changed output LUT (what a sun or haze move does)."""
+    counter[0] += 1
+    dev.load_lut(LutKind.OUTPUT, 0, 0, 4096, bytes([counter[0] % 256]))
+    dev.commit()
+    dev.vblank()
+
+
+class _Float32Frame:
+    """Equations (3) and (4) straight in float32 NumPy, in place where NumPy allows."""
+
+    def __init__(self, size: int, rng: np.random.Generator) -> None:
+        shape = (size, size)
+        n = rng.normal(size=(3,) + shape).astype(np.float32)
+        n[2] = np.abs(n[2]) + 0.5
+        n /= np.sqrt((n * n).sum(axis=0))
+        self.normals = n
+        self.albedo = rng.uniform(0, 1, (3,) + shape).astype(np.float32)
+        self.depth = rng.uniform(100, 20000, shape).astype(np.float32)
+        self.sun = np.array([0.3, 0.5, 0.81], dtype=np.float32)
+        self.scatter = np.array([2e-4, 1.5e-4, 1e-4], dtype=np.float32)
+        self.horizon = np.array([0.8, 0.85, 0.9], dtype=np.float32)
+        self.cos = np.empty(shape, np.float32)
+        self.tmp = np.empty(shape, np.float32)
+        self.trans = np.empty(shape, np.float32)
+        self.out = np.empty(shape + (3,), np.uint8)
+
+    def __call__(self) -> npt.NDArray[np.uint8]:
+        n, s, cos, tmp, t = self.normals, self.sun, self.cos, self.tmp, self.trans
+        np.multiply(n[0], s[0], out=cos)  # (3): max(0, S.N)
+        np.multiply(n[1], s[1], out=tmp)
+        cos += tmp
+        np.multiply(n[2], s[2], out=tmp)
+        cos += tmp
+        np.maximum(cos, 0, out=cos)
+        for k in range(3):
+            np.multiply(self.depth, -self.scatter[k], out=t)  # (4): exp(-Z_k D)
+            np.exp(t, out=t)
+            np.multiply(self.albedo[k], cos, out=tmp)  # I'_k = R_k max(0, S.N)
+            tmp -= self.horizon[k]
+            tmp *= t
+            tmp += self.horizon[k]  # I''_k = I00 + (I' - I00) exp(-Z D)
+            tmp *= 255.0
+            np.clip(tmp, 0, 255, out=tmp)
+            self.out[..., k] = tmp
+        return self.out
+
+
+def _cascade_device(size: int, rng: np.random.Generator) -> Device:
+    """Processor 1 reads processor 0's G output and a third bank; LIVE 1."""
+    dev = _device(size, "fast", np.random.default_rng(size))
+    dev.load_bank(2, 0, rng.integers(0, 256, size * size, dtype=np.uint8).tobytes())
+    dev.set_selector(1, 0, Source.PREVIOUS, 1)
+    dev.set_selector(1, 1, Source.BANK, 2)
+    for path in (0, 1):
+        values = rng.integers(-3000, 3000, 256).astype("<i2")
+        dev.load_lut(LutKind.INPUT, 1, path, 0, values.tobytes())
+    for c in range(3):
+        dev.load_lut(LutKind.OUTPUT, 1, c, 0, rng.integers(0, 256, 8192, dtype=np.uint8).tobytes())
+    dev.set_display(DisplayMode.LIVE, 1)
+    dev.commit()
+    dev.vblank()
+    return dev
+
+
+def _measure(size: int, quick: bool) -> dict[str, float]:
+    repeats = 3 if quick else (15 if size <= 1024 else 7)
+    rng = np.random.default_rng(size)
+    counter = [0]
+    main = _device(size, "fast", rng)
+    lut = _device(size, "fast", np.random.default_rng(size))
+    passes = _device(size, "fast", np.random.default_rng(size))
+    passes.set_routing(0, Route.WRITEBACK, 1, 3)
+    passes.commit()
+    passes.vblank()
+    cascade = _cascade_device(size, rng)
+    one = _device(size, "fast", np.random.default_rng(size), threads=1)
+    two = _device(size, "fast", np.random.default_rng(size), threads=2, thread_pixels=0)
+    float_frame = _Float32Frame(size, rng)
+    src = np.ones(5 * size * size, np.uint8)
+    dst = np.empty_like(src)
+    cases: dict[str, Case] = {
+        "fast_ms": (main.frame, lambda: _touch_bank(main, counter)),
+        "float32_ms": (float_frame, None),
+        "copy_ms": (lambda: np.copyto(dst, src), None),
+        "fast_bank_ms": (main.frame, lambda: _rewrite_bank(main, counter)),
+        "fast_lut_ms": (lut.frame, lambda: _touch_lut(lut, counter)),
+        "cached_ms": (main.frame, None),
+        "pass_ms": (lambda: passes.trigger_pass(0), lambda: _touch_bank(passes, counter)),
+        "cascade_ms": (cascade.frame, lambda: cascade.load_bank(2, 0, bytes([counter[0] % 256]))),
+        "fast_ms_1thread": (one.frame, lambda: _touch_bank(one, counter)),
+        "fast_ms_2threads": (two.frame, lambda: _touch_bank(two, counter)),
+    }
+    try:
+        times = _interleaved(cases, repeats)
+    finally:
+        for dev in (main, lut, passes, cascade, one, two):
+            dev.close()
+    staged = _device(size, "staged", np.random.default_rng(size))
+    times["staged_ms"] = _interleaved({"s": (staged.frame, None)},
+                                      max(1, repeats // 3 if size > 1024 else repeats))["s"]
+    # The copy again on its own, back to back: its buffers stay hot in the caches.
+    times["copy_hot_ms"] = _interleaved({"c": (lambda: np.copyto(dst, src), None)}, repeats)["c"]
+    result: dict[str, float] = {"pixels": float(size * size)}
+    result.update({name: statistics.median(t) for name, t in times.items()})
+
+    def ratio(num: str, den: str) -> float:
+        """Median over rounds of the ratio within a round."""
+        return statistics.median(a / b for a, b in zip(times[num], times[den], strict=True))
+
+    result["speedup_vs_float32"] = ratio("float32_ms", "fast_ms")
+    result["fast_over_copy"] = ratio("fast_ms", "copy_ms")
+    result["fast_over_copy_best"] = min(times["fast_ms"]) / min(times["copy_ms"])
+    result["fast_over_copy_hot"] = result["fast_ms"] / result["copy_hot_ms"]
+    result["lut_speedup_vs_float32"] = ratio("float32_ms", "fast_lut_ms")
+    result["lut_over_copy"] = ratio("fast_lut_ms", "copy_ms")
+    return result
+
+
+def run(sizes: Sequence[int], quick: bool = False) -> dict[str, dict[str, dict[str, float]]]:
+    """Measure every size; ``{"frame": {"512": {...}, ...}}``."""
+    return {"frame": {str(size): _measure(size, quick) for size in sizes}}
+
+
+COLUMNS = ["fast_ms", "fast_bank_ms", "fast_lut_ms", "cached_ms", "cascade_ms", "pass_ms",
+           "fast_ms_1thread", "fast_ms_2threads", "staged_ms", "float32_ms", "copy_ms",
+           "copy_hot_ms", "speedup_vs_float32", "fast_over_copy", "fast_over_copy_best",
+           "fast_over_copy_hot", "lut_over_copy"]
+
+
+def format_table(results: dict[str, dict[str, dict[str, float]]]) -> str:
+    """A readable table, one row per frame size."""
+    header = ["size"] + COLUMNS
+    rows = [[f"{size}^2"] + [f"{r[c]:.3f}" if c.endswith("_ms") else f"{r[c]:.2f}"
+                             for c in COLUMNS]
+            for size, r in results["frame"].items()]
+    widths = [max(len(h), *(len(row[i]) for row in rows)) for i, h in enumerate(header)]
+    lines = ["  ".join(h.rjust(w) for h, w in zip(header, widths, strict=True))]
+    lines += ["  ".join(v.rjust(w) for v, w in zip(row, widths, strict=True)) for row in rows]
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--sizes", type=int, nargs="+", default=[512, 1024])
+    parser.add_argument("--quick", action="store_true", help="fewer repeats")
+    parser.add_argument("--json", metavar="FILE", help="also write the results as JSON")
+    args = parser.parse_args(argv)
+    if any(not 1 <= s <= 4096 for s in args.sizes):
+        parser.error("sizes must lie in 1..4096")
+    results = run(args.sizes, args.quick)
+    print(format_table(results))
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(results, f, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

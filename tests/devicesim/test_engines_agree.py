@@ -1,0 +1,160 @@
+"""Property: over random programs the fast engine's frames and banks equal the reference's."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from devicesim.core import Device
+from devicesim.errors import DeviceFault
+from protocol.commands import AluOp, DisplayMode, LutKind, Route, Source
+from protocol.profile import get_profile
+
+BANKS = st.integers(0, 3)  # few banks, so paths often share one
+SCALES = st.sampled_from([1, 3, 64, 2048, 4096, 32768])
+
+
+def _op() -> st.SearchStrategy[tuple[Any, ...]]:
+    seed = st.integers(0, 2**32 - 1)
+    proc = st.integers(0, 1)
+    return st.one_of(
+        st.tuples(st.just("bank"), BANKS, seed, st.booleans()),
+        st.tuples(st.just("in_lut"), proc, st.integers(0, 1), seed, SCALES, st.booleans()),
+        st.tuples(st.just("out_lut"), proc, st.integers(0, 2), seed, st.booleans()),
+        st.tuples(st.just("selector"), proc, st.integers(0, 1), st.sampled_from(list(Source)),
+                  BANKS, BANKS),
+        st.tuples(st.just("alu"), proc, st.sampled_from(list(AluOp)), st.integers(0, 15)),
+        st.tuples(st.just("routing"), proc, st.sampled_from(list(Route)), st.integers(0, 2),
+                  BANKS),
+        st.tuples(st.just("display"), st.sampled_from(list(DisplayMode)), proc,
+                  st.tuples(BANKS, BANKS, BANKS)),
+        st.tuples(st.just("commit")),
+        st.tuples(st.just("vblank")),
+        st.tuples(st.just("go_live")),
+        st.tuples(st.just("pass"), proc),
+        st.tuples(st.just("frame")),
+    )
+
+
+def _setup() -> st.SearchStrategy[list[tuple[Any, ...]]]:
+    """A complete random configuration made live: every bank, LUT, selector and ALU."""
+    seed = st.integers(0, 2**32 - 1)
+    banks = st.tuples(*[st.tuples(st.just("bank"), st.just(b), seed, st.just(False))
+                        for b in range(4)])
+    paths = st.tuples(*[
+        st.tuples(
+            st.tuples(st.just("in_lut"), st.just(p), st.just(path), seed, SCALES,
+                      st.just(False)),
+            st.tuples(st.just("selector"), st.just(p), st.just(path),
+                      st.sampled_from(list(Source)[p == 0:]), BANKS, BANKS),
+        )
+        for p in range(2) for path in range(2)
+    ])
+    per_processor = st.tuples(*[
+        st.tuples(
+            st.tuples(st.just("alu"), st.just(p), st.sampled_from(list(AluOp)),
+                      st.integers(0, 15)),
+            st.tuples(st.just("routing"), st.just(p), st.sampled_from(list(Route)),
+                      st.integers(0, 2), BANKS),
+            *[st.tuples(st.just("out_lut"), st.just(p), st.just(c), seed, st.booleans())
+              for c in range(3)],
+        )
+        for p in range(2)
+    ])
+    display = st.tuples(st.just("display"), st.sampled_from(list(DisplayMode)),
+                        st.integers(0, 1), st.tuples(BANKS, BANKS, BANKS))
+    return st.tuples(banks, paths, per_processor, display).map(
+        lambda parts: [*parts[0], *[op for pair in parts[1] for op in pair],
+                       *[op for group in parts[2] for op in group], parts[3],
+                       ("go_live",), ("frame",)]
+    )
+
+
+def _apply(dev: Device, op: tuple[Any, ...]) -> object:
+    """Run one operation; returns what is observable (a fault code or None)."""
+    kind, *args = op
+    pixels = dev.profile.width * dev.profile.height
+    try:
+        if kind == "bank":
+            bank, seed, partial = args
+            rng = np.random.default_rng(seed)
+            offset = int(rng.integers(0, pixels)) if partial else 0
+            data = rng.integers(0, 256, pixels - offset, dtype=np.uint8)
+            dev.load_bank(bank, offset, data.tobytes())
+        elif kind == "in_lut":
+            p, path, seed, scale, partial = args
+            rng = np.random.default_rng(seed)
+            size = max(dev.profile.input_lut_entries, dev.profile.pair_lut_entries)
+            offset = int(rng.integers(0, size)) if partial else 0
+            values = rng.integers(-scale, scale, size - offset)
+            values = np.clip(values, -32768, 32767).astype("<i2")
+            dev.load_lut(LutKind.INPUT, p, path, offset, values.tobytes())
+        elif kind == "out_lut":
+            p, c, seed, ramp = args
+            rng = np.random.default_rng(seed)
+            values = (np.arange(8192) * int(rng.integers(1, 7)) // 32 % 256 if ramp
+                      else rng.integers(0, 256, 8192))
+            dev.load_lut(LutKind.OUTPUT, p, c, 0, values.astype(np.uint8).tobytes())
+        elif kind == "selector":
+            dev.set_selector(*args)
+        elif kind == "alu":
+            dev.set_alu(*args)
+        elif kind == "routing":
+            dev.set_routing(*args)
+        elif kind == "display":
+            dev.set_display(*args)
+        elif kind == "commit":
+            dev.commit()
+        elif kind == "vblank":
+            return dev.vblank()
+        elif kind == "go_live":
+            dev.commit()
+            return dev.vblank()
+        elif kind == "pass":
+            dev.trigger_pass(*args)
+        else:
+            return dev.frame().tobytes()
+    except DeviceFault as fault:
+        return fault.code
+    return None
+
+
+def _observe(dev: Device) -> tuple[object, ...]:
+    pixels = dev.profile.width * dev.profile.height
+    banks = tuple(dev.read_bank(b, 0, pixels) for b in range(4))
+    return (dev.frame().tobytes(), banks, dev.frame_number, dev.pending, dev.committing)
+
+
+def _check(profile: str, size: tuple[int, int], ops: list[tuple[Any, ...]],
+           **fast_options: int) -> None:
+    prof = get_profile(profile).with_size(*size)
+    with Device(prof, "fast", **fast_options) as fast:
+        staged = Device(prof, "staged")
+        for op in ops:
+            assert _apply(fast, op) == _apply(staged, op), op
+        assert _observe(fast) == _observe(staged)
+
+
+PROGRAMS = st.tuples(_setup(), st.lists(_op(), max_size=20)).map(lambda p: p[0] + p[1])
+
+
+@settings(max_examples=80, deadline=None)
+@given(PROGRAMS)
+def test_fast_equals_staged_extended(ops: list[tuple[Any, ...]]) -> None:
+    _check("extended", (16, 8), ops)
+
+
+@settings(max_examples=40, deadline=None)
+@given(PROGRAMS)
+def test_fast_equals_staged_gmr270(ops: list[tuple[Any, ...]]) -> None:
+    _check("gmr270", (7, 5), ops)
+
+
+@settings(max_examples=30, deadline=None)
+@given(PROGRAMS)
+def test_fast_equals_staged_with_threads(ops: list[tuple[Any, ...]]) -> None:
+    # Splitting a 33-pixel frame across two threads exercises the span boundaries.
+    _check("extended", (11, 3), ops, threads=2, thread_pixels=1)

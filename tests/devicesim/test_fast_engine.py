@@ -1,0 +1,110 @@
+"""The fast engine's caches and threads: what is reused, what is recomputed, same bytes."""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+import pytest
+
+from devicesim.core import Device
+from protocol.commands import DisplayMode, Source
+
+from .helpers import go_live, in_lut, load, out_lut, small
+
+
+def _program(dev: Device, seed: int = 0) -> None:
+    """Processor 0 reads banks 0 and 1; processor 1 cascades and adds bank 2."""
+    rng = np.random.default_rng(seed)
+    pixels = dev.profile.width * dev.profile.height
+    for b in range(3):
+        load(dev, b, rng.integers(0, 256, pixels))
+    dev.set_selector(0, 1, Source.BANK, 1)
+    dev.set_selector(1, 0, Source.PREVIOUS, 2)
+    dev.set_selector(1, 1, Source.BANK, 2)
+    for p in range(2):
+        for path in range(2):
+            in_lut(dev, p, path, rng.integers(-5000, 5000, 256).tolist())
+        for c in range(3):
+            out_lut(dev, p, c, rng.integers(0, 256, 8192))
+    go_live(dev)
+
+
+def test_unchanged_inputs_reuse_the_frame() -> None:
+    dev = small(width=8, height=8)
+    _program(dev)
+    first = dev.frame()
+    assert not first.flags.writeable
+    assert dev.frame() is first
+    go_live(dev)  # an identical commit changes no input
+    assert dev.frame() is first
+    dev.load_bank(5, 0, b"\1")  # a bank the display does not read
+    assert dev.frame() is first
+    out_lut(dev, 1, 0, [1] * 8192)  # processor 1 is not displayed
+    go_live(dev)
+    assert dev.frame() is first
+    dev.load_bank(1, 3, b"\7")
+    second = dev.frame()
+    assert second is not first
+    reference = small(width=8, height=8, engine="staged")
+    _program(reference)
+    out_lut(reference, 1, 0, [1] * 8192)
+    go_live(reference)
+    reference.load_bank(1, 3, b"\7")
+    assert second.tobytes() == reference.frame().tobytes()
+
+
+@pytest.mark.parametrize("display", [0, 1])
+def test_chunked_loads_between_frames(display: int) -> None:
+    """Many partial writes (more than the write log keeps) with frames in between."""
+    devices = [small("extended", 32, 16, engine) for engine in ("fast", "staged")]
+    rng = np.random.default_rng(7)
+    for dev in devices:
+        _program(dev)
+        dev.set_display(DisplayMode.LIVE, display)
+        go_live(dev)
+    for step in range(420):  # no frame from 100 to 410: the write log overflows
+        bank = step % 3
+        offset = int(rng.integers(0, 512))
+        data = rng.integers(0, 256, int(rng.integers(1, 40)), dtype=np.uint8).tobytes()
+        data = data[: 512 - offset]
+        frames = []
+        for dev in devices:
+            dev.load_bank(bank, offset, data)
+            if step % 7 == 0 and step < 100 or step > 410:
+                frames.append(dev.frame().tobytes())
+        assert len(set(frames)) <= 1, step
+
+
+def test_threads_give_the_same_bytes_and_stop_on_close() -> None:
+    before = threading.active_count()
+    threaded = small("extended", 64, 33, threads=2, thread_pixels=1)
+    single = small("extended", 64, 33, threads=1)
+    for dev in (threaded, single):
+        _program(dev, seed=3)
+    for processor in (0, 1):
+        for dev in (threaded, single):
+            dev.set_display(DisplayMode.LIVE, processor)
+            go_live(dev)
+        assert threaded.frame().tobytes() == single.frame().tobytes()
+    assert threading.active_count() > before
+    threaded.close()
+    assert threading.active_count() == before
+
+
+def test_frame_is_contiguous_rgb() -> None:
+    dev = small("extended", 5, 3)
+    _program(dev)
+    frame = dev.frame()
+    assert frame.shape == (3, 5, 3) and frame.flags.c_contiguous
+    assert len(frame.tobytes()) == 45
+
+
+@pytest.mark.parametrize(("width", "height"), [(1, 1), (2, 1), (3, 1)])
+def test_tiny_frames_split_across_threads(width: int, height: int) -> None:
+    fast = small("extended", width, height, threads=4, thread_pixels=1)
+    staged = small("extended", width, height, engine="staged")
+    for dev in (fast, staged):
+        _program(dev, seed=5)
+    assert fast.frame().tobytes() == staged.frame().tobytes()
+    fast.close()
