@@ -1,0 +1,141 @@
+"""``station render``: show one aspect of a scene on a device and write the picture.
+
+Connects to a device at ``--port`` or starts its own ``devicesim serve`` (with
+``--profile``), compiles the aspect, sends it, reads the frame back, writes the scene region
+as a PNG and (with ``--report``) a JSON report of the error against the float64 reference,
+the plan, the wire cost and the timing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import math
+import time
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..aspect import Aspect
+from ..errors import StationError
+
+__all__ = ["register", "aspect_from_args", "render"]
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "render", help="render an aspect of a scene on the device and write a PNG",
+        description="Compile an aspect (sun, haze, albedo) for the device, send it, read the "
+                    "frame back and compare it with the float64 reference.")
+    p.add_argument("--scene", required=True, help="bundle file or sample:NAME")
+    p.add_argument("--coding", default="paper44",
+                   choices=("paper44", "palette", "linear3", "pair88"),
+                   help="orientation coding for sample scenes (default paper44)")
+    p.add_argument("--profile", default=None,
+                   help="device profile for a self-started device (default gmr270; "
+                        "extended for pair88)")
+    sun = p.add_argument_group("sun (azimuth/elevation, or time and place)")
+    sun.add_argument("--sun-az", type=float, help="sun azimuth, degrees clockwise from north")
+    sun.add_argument("--sun-el", type=float, help="sun elevation, degrees")
+    sun.add_argument("--time", help="ISO 8601 date and time (naive = UTC)")
+    sun.add_argument("--lat", type=float, help="latitude, degrees north")
+    sun.add_argument("--lon", type=float, help="longitude, degrees east")
+    p.add_argument("--visibility", type=float, default=math.inf,
+                   help="visibility in km (default: no haze)")
+    p.add_argument("--albedo", default="constant", choices=("constant", "photo"))
+    p.add_argument("--colour", type=float, nargs=3, default=(1.0, 1.0, 1.0),
+                   metavar=("R", "G", "B"), help="constant albedo per channel")
+    p.add_argument("--monochrome", action="store_true", help="one channel, shown grey")
+    p.add_argument("--view", default="plan", choices=("plan", "perspective"))
+    p.add_argument("--method", default="auto", choices=("auto", "multipass", "cascade"))
+    p.add_argument("--port", help="device port (path or pyserial URL); default: start one")
+    p.add_argument("--out", required=True, help="PNG file to write (the scene region)")
+    p.add_argument("--report", help="JSON report file")
+    p.set_defaults(func=_main)
+
+
+def aspect_from_args(args: argparse.Namespace) -> Aspect:
+    """The Aspect the command line asks for (ValueError when the sun is incomplete)."""
+    common: dict[str, Any] = dict(visibility_km=args.visibility, albedo=args.albedo,
+                                  colour=tuple(args.colour), method=args.method,
+                                  monochrome=bool(args.monochrome))
+    if args.sun_az is not None or args.sun_el is not None:
+        if args.sun_az is None or args.sun_el is None:
+            raise ValueError("give both --sun-az and --sun-el")
+        return Aspect(sun_azimuth=args.sun_az, sun_elevation=args.sun_el, **common)
+    if args.time is None or args.lat is None or args.lon is None:
+        raise ValueError("give --sun-az and --sun-el, or --time, --lat and --lon")
+    when = datetime.fromisoformat(args.time)
+    if when.tzinfo is None:
+        when = when.replace(tzinfo=UTC)
+    return Aspect(time=when, lat=args.lat, lon=args.lon, **common)
+
+
+def render(scene: Any, aspect: Aspect, link: Any, video: Any = None) -> dict[str, Any]:
+    """Apply ``aspect`` through a Station; returns the frame and the report dict."""
+    from ..controller import Station
+
+    station = Station(link, scene, video=video)
+    report = station.apply(aspect)
+    t0 = time.perf_counter()
+    frame = station.frame()
+    frame_ms = (time.perf_counter() - t0) * 1e3
+    err = station.error(frame)
+    out = {
+        "scene": scene.meta.get("provenance", {}).get("source") if hasattr(scene, "meta")
+        else None,
+        "aspect": aspect.to_json(),
+        "sun": dict(zip(("azimuth", "elevation"), aspect.sun(), strict=True)),
+        "error": err.to_json(),
+        "plan": report.plan,
+        "wire": report.wire.to_json(),
+        "timing": {"update_ms": round(report.update_ms, 3),
+                   "compile_ms": round(report.compile_ms, 3),
+                   "frame_ms": round(frame_ms, 3)},
+        "frame": report.frame,
+    }
+    return {"frame": frame, "report": out}
+
+
+def _write_png(path: str, rgb: np.ndarray) -> None:
+    from skimage import io
+
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    io.imsave(path, np.ascontiguousarray(rgb, dtype=np.uint8), check_contrast=False)
+
+
+def _main(args: argparse.Namespace) -> int:
+    from ..link import Link
+    from ..scene.bundle import load_scene
+
+    aspect = aspect_from_args(args)
+    scene = load_scene(args.scene, coding=args.coding, view=args.view, albedo=args.albedo)
+    profile = args.profile or ("extended" if args.coding == "pair88" else "gmr270")
+    with contextlib.ExitStack() as stack:
+        video = None
+        if args.port:
+            port = args.port
+        else:
+            from ..device_process import DeviceProcess
+            from ..video import VideoReader
+
+            dev = stack.enter_context(DeviceProcess.start(profile=profile))
+            port = dev.port
+            with contextlib.suppress(StationError, OSError):
+                video = stack.enter_context(VideoReader(dev.video))
+        link = stack.enter_context(Link.open(port))
+        result = render(scene, aspect, link, video)
+    _write_png(args.out, result["frame"])
+    rep = result["report"]
+    if args.report:
+        Path(args.report).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.report).write_text(json.dumps(rep, indent=2, default=str) + "\n")
+    e, w, t = rep["error"], rep["wire"], rep["timing"]
+    print(f"rendered {args.out}: {rep['plan']['coding']}/{rep['plan']['method']} "
+          f"{len(rep['plan']['passes'])} passes, {rep['plan']['banks_used']} banks; error rmse "
+          f"{e['rmse']:.3f} p99 {e['p99']:.2f} max {e['max']:.2f} DN; {w['bytes']} bytes, "
+          f"update {t['update_ms']:.1f} ms")
+    return 0

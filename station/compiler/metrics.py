@@ -1,0 +1,57 @@
+"""Error of a device frame against the float64 reference, in 8-bit levels (DN)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["ErrorStats", "error_stats"]
+
+
+@dataclass(frozen=True)
+class ErrorStats:
+    """RMS, 99th percentile and maximum of ``|frame - reference|`` in DN (unrounded reference,
+    so a perfect device still shows the rounding floor of 0.29 DN RMS)."""
+
+    rmse: float
+    p99: float
+    max: float
+
+    def to_json(self) -> dict[str, float]:
+        return {"rmse": round(self.rmse, 4), "p99": round(self.p99, 4), "max": round(self.max, 4)}
+
+    def __str__(self) -> str:
+        return f"rmse {self.rmse:.3f} DN, p99 {self.p99:.2f}, max {self.max:.2f}"
+
+
+def error_stats(frame: np.ndarray, reference: np.ndarray,
+                mask: np.ndarray | None = None) -> ErrorStats:
+    """Error statistics of a frame (uint8, (H, W, 3)) against a reference (float DN).
+
+    Parameters
+    ----------
+    frame : ndarray uint8
+        The device's picture, same shape as ``reference``.
+    reference : ndarray float
+        Unrounded DN from :func:`station.physics.reference.render_reference`.
+    mask : ndarray bool (H, W), optional
+        Pixels to include (default: all).
+
+    Examples
+    --------
+    >>> error_stats(np.full((1, 1, 3), 10, np.uint8), np.full((1, 1, 3), 10.5)).max
+    0.5
+    """
+    f = np.asarray(frame, dtype=np.float64)
+    r = np.asarray(reference, dtype=np.float64)
+    if f.shape != r.shape:
+        raise ValueError(f"frame {f.shape} and reference {r.shape} differ in shape")
+    d = np.abs(f - r)
+    if mask is not None:
+        d = d[np.asarray(mask, dtype=bool)]
+    d = d.reshape(-1)
+    if d.size == 0:
+        return ErrorStats(0.0, 0.0, 0.0)
+    return ErrorStats(float(np.sqrt(np.mean(d * d))), float(np.percentile(d, 99)),
+                      float(d.max()))

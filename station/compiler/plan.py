@@ -1,0 +1,375 @@
+"""The planner: which evaluations an aspect needs, on which processors, in which banks.
+
+An aspect becomes a small graph of *evaluations* (one processor, two input paths):
+
+- ``shade``  (paper44, palette, pair88): orientation code -> ``S.N`` (equation 3);
+- ``partial`` -> ``final`` (linear3): ``Sx nx + Sy ny`` on one processor, an 8-bit code of
+  it read by the next, which adds ``Sz nz``;
+- ``mult``: albedo x shading as ``exp(log a + log b)`` (Figure 5);
+- ``haze``: equation (4) from an 8-bit ``I'`` and the depth bank (Figure 6).
+
+An edge between two evaluations is a *cascade* (the consumer on processor p reads processor
+p-1's output through PREVIOUS: no bank, no pass) or a *write-back* (the producer's pass
+writes its output into a work bank that the consumer reads).  The two give identical bytes:
+the intermediate 8-bit value and every LUT are the same either way.
+
+Banks are a budget: scene banks (only those the aspect reads: no albedo bank for a constant
+albedo, no depth bank without haze), work banks and display banks must fit the profile; if
+they do not, :class:`~station.errors.PlanError` lists what would.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from ..errors import PlanError
+
+__all__ = ["NodeSpec", "StepPlan", "Schedule", "make_graph", "schedule", "plan_or_explain"]
+
+CHANNEL_NAMES = "rgb"
+
+
+@dataclass(frozen=True)
+class NodeSpec:
+    """One evaluation of the graph (see the module docstring)."""
+
+    name: str
+    kind: str  # shade | partial | final | mult | haze
+    a: tuple[str, ...]  # ("bank", name) | ("pair",) | ("node", name) | ("none",)
+    b: tuple[str, ...]
+    channels: tuple[int, ...] = ()  # displayed channels it computes (empty: intermediate)
+    channel: int | None = None  # colour channel whose parameters it uses (None: all / grey)
+
+    @property
+    def inputs(self) -> list[tuple[str, ...]]:
+        return [self.a, self.b]
+
+    def node_input(self) -> str | None:
+        for src in self.inputs:
+            if src[0] == "node":
+                return src[1]
+        return None
+
+    def banks_read(self) -> list[str]:
+        out: list[str] = []
+        for src in self.inputs:
+            if src[0] == "bank":
+                out.append(src[1])
+            elif src[0] == "pair":
+                out += ["n_hi", "n_lo"]
+        return out
+
+
+def make_graph(kind: str, photo: bool, hazy: bool, mono: bool) -> list[NodeSpec]:
+    """The evaluations of an aspect, in dependency order."""
+    groups: list[tuple[tuple[int, ...], int | None]] = (
+        [((0, 1, 2), None)] if mono else [((k,), k) for k in range(3)]
+    )
+    nodes: list[NodeSpec] = []
+    orient: tuple[str, ...] = ("pair",) if kind == "pair" else ("bank", "orient")
+    front: tuple[str, ...] | None = None  # shading source for mult/haze
+    if kind == "linear3":
+        nodes.append(NodeSpec("partial", "partial", ("bank", "nx"), ("bank", "ny")))
+        final_last = not photo and not hazy
+        nodes.append(NodeSpec("final", "final", ("node", "partial"), ("bank", "nz"),
+                              channels=(0, 1, 2) if final_last else ()))
+        front = ("node", "final")
+    elif not photo:
+        nodes.append(NodeSpec("shade", "shade", orient, ("none",),
+                              channels=(0, 1, 2) if not hazy else ()))
+        front = ("node", "shade")
+    albedo = {None: "albedo_g", 0: "albedo_r", 1: "albedo_g", 2: "albedo_b"}
+    for chans, k in groups:  # one channel's chain after the other: work banks free early
+        if photo:
+            src = front if front is not None else orient
+            nodes.append(NodeSpec(f"mult_{_tag(k)}", "mult", src, ("bank", albedo[k]),
+                                  channels=() if hazy else chans, channel=k))
+        if hazy:
+            hsrc = ("node", f"mult_{_tag(k)}") if photo else front
+            assert hsrc is not None
+            nodes.append(NodeSpec(f"haze_{_tag(k)}", "haze", hsrc, ("bank", "depth"),
+                                  channels=chans, channel=k))
+    return nodes
+
+
+def _tag(k: int | None) -> str:
+    return "grey" if k is None else CHANNEL_NAMES[k]
+
+
+@dataclass
+class StepPlan:
+    """Processors (-> evaluation) configured together, and the passes run after the commit."""
+
+    procs: dict[int, str]
+    passes: list[tuple[int, int, int]] = field(default_factory=list)  # (proc, bank, channel)
+
+
+@dataclass
+class Schedule:
+    """Processor assignment, passes and banks of a graph."""
+
+    method: str
+    steps: list[StepPlan]
+    live: tuple[int, str] | None  # (processor, node) displayed LIVE
+    display_banks: tuple[int, int, int] | None
+    bank_index: dict[str, int]  # scene bank name or "work:<node>" -> device bank
+    sources: dict[str, tuple[tuple[str, int, int], tuple[str, int, int]]]
+    cascade_edges: set[tuple[str, str]] = field(default_factory=set)
+    scene_banks: list[str] = field(default_factory=list)
+    work_banks: list[str] = field(default_factory=list)
+    banks_used: int = 0
+    writes: dict[str, int] = field(default_factory=dict)  # node -> bank its pass writes
+    aliased: list[str] = field(default_factory=list)  # work values kept in a display bank
+
+
+class _OverBudget(Exception):
+    def __init__(self, needed: int, detail: str) -> None:
+        super().__init__(detail)
+        self.needed = needed
+
+
+def schedule(nodes: list[NodeSpec], method: str, processors: int, banks: int) -> Schedule:
+    """Place the graph on the processors and banks (raises ``_OverBudget``)."""
+    by_name = {n.name: n for n in nodes}
+    consumers: dict[str, list[str]] = {n.name: [] for n in nodes}
+    for n in nodes:
+        src = n.node_input()
+        if src is not None:
+            consumers[src].append(n.name)
+    cascade = _cascade_edges(nodes, method, processors)
+    finals = [n for n in nodes if n.channels]
+    mono_final = len(finals) == 1 and finals[0].channels == (0, 1, 2)
+    live_node: str | None = None
+    if mono_final:
+        f = finals[0]
+        grey = f.kind in ("haze", "mult") and f.channel is None
+        # multipass shows a grey haze through a display bank, so a haze change is one pass
+        if len(nodes) == 1 or method == "cascade" or not grey:
+            live_node = f.name
+    units = _units(nodes, consumers, cascade, live_node)
+    steps, unit_step = _pack(units, processors)
+    scene_banks: list[str] = []
+    for n in nodes:
+        for b in n.banks_read():
+            if b not in scene_banks:
+                scene_banks.append(b)
+    order = [u[-1] for u in units if u[-1] != live_node]
+    n_display = 0 if live_node is not None else (1 if mono_final else 3)
+    index, display, writes, aliased = _allocate(order, by_name, consumers, cascade, live_node,
+                                                scene_banks, n_display, mono_final, banks)
+    sources = {n.name: _sources(n, index, writes, cascade) for n in nodes}
+    for u, (si, where) in zip(units, unit_step, strict=True):
+        name = u[-1]
+        if name == live_node:
+            continue
+        proc = next(p for p, nm in where.items() if nm == name)
+        node = by_name[name]
+        channel = 0 if (not node.channels or mono_final) else node.channels[0]
+        steps[si].passes.append((proc, writes[name], channel))
+    live = None
+    if live_node is not None:
+        where = unit_step[-1][1]
+        live = (next(p for p, nm in where.items() if nm == live_node), live_node)
+    disp = None
+    if live is None:
+        disp = (display[0],) * 3 if mono_final else (display[0], display[1], display[2])
+    used = sorted(set(index.values()) | set(display))
+    return Schedule(method, steps, live, disp, index, sources, cascade, scene_banks,
+                    [w for w in index if w.startswith("work:")], len(used), writes, aliased)
+
+
+def _cascade_edges(nodes: list[NodeSpec], method: str, processors: int) -> set[tuple[str, str]]:
+    """Edges evaluated by PREVIOUS: the producer (on p-1) must itself read only banks."""
+    level: dict[str, int] = {}
+    cascade: set[tuple[str, str]] = set()
+    for n in nodes:
+        src = n.node_input()
+        if src is not None and method == "cascade" and processors >= 2 and level[src] == 0:
+            cascade.add((src, n.name))
+            level[n.name] = 1
+        else:
+            level[n.name] = 0
+    return cascade
+
+
+def _units(nodes: list[NodeSpec], consumers: dict[str, list[str]],
+           cascade: set[tuple[str, str]], live_node: str | None) -> list[tuple[str, ...]]:
+    """Evaluations that run as passes (or live), each with its cascaded producer."""
+    linked = {n.name for n in nodes if any((n.name, c) not in cascade for c in consumers[n.name])}
+    units = [_unit(n, cascade) for n in nodes
+             if n.name in linked or (n.channels and n.name != live_node)]
+    if live_node is not None:
+        units.append(_unit(next(n for n in nodes if n.name == live_node), cascade))
+    return units
+
+
+def _pack(units: list[tuple[str, ...]],
+          processors: int) -> tuple[list[StepPlan], list[tuple[int, dict[int, str]]]]:
+    """Greedy packing of units onto processors, a new step (commit) when they run out."""
+    steps: list[StepPlan] = []
+    procs: dict[int, str] = {}
+    unit_step: list[tuple[int, dict[int, str]]] = []
+    for unit in units:
+        want = _placement(unit, procs, processors)
+        if want is None:
+            steps.append(StepPlan(procs))
+            procs = {}
+            want = _placement(unit, procs, processors)
+            if want is None:
+                raise PlanError(f"evaluation {unit} needs more processors than {processors}")
+        procs.update(want)
+        unit_step.append((len(steps), want))
+    steps.append(StepPlan(procs))
+    return steps, unit_step
+
+
+def _allocate(order: list[str], by_name: dict[str, NodeSpec], consumers: dict[str, list[str]],
+              cascade: set[tuple[str, str]], live_node: str | None, scene_banks: list[str],
+              n_display: int, mono_final: bool,
+              banks: int) -> tuple[dict[str, int], list[int], dict[str, int], list[str]]:
+    """Scene banks, then display banks, then work banks (shared only when over budget)."""
+    work_nodes = [n for n in order if not by_name[n].channels]
+    last_use = _last_use(order, by_name, cascade, live_node)
+    base = len(scene_banks) + n_display
+    reuse = base + len(work_nodes) > banks  # then free a work bank after its last reader
+    # ... and let a work value read only by one display pass live in that display bank.
+    alias = {w: consumers[w][0] for w in work_nodes
+             if reuse and len(consumers[w]) == 1 and consumers[w][0] in order
+             and by_name[consumers[w][0]].channels and not mono_final}
+    peak = _work_peak([o for o in order if o not in alias], by_name, last_use, reuse)
+    if base + peak > banks:
+        raise _OverBudget(base + peak,
+                          f"{len(scene_banks)} scene banks ({', '.join(scene_banks)}), "
+                          f"{peak} work and {n_display} display banks")
+    index: dict[str, int] = {b: i for i, b in enumerate(scene_banks)}
+    display = list(range(len(scene_banks), base))
+    free_work = list(range(base, banks))
+    writes: dict[str, int] = {}
+    held: dict[str, int] = {}
+    for i, name in enumerate(order):
+        if reuse:
+            for w, b in list(held.items()):
+                if last_use.get(w, -1) <= i:  # a pass may write the bank it reads
+                    free_work.insert(0, b)
+                    del held[w]
+        node = by_name[name]
+        if node.channels:
+            writes[name] = display[0 if mono_final else node.channels[0]]
+        elif name in alias:
+            writes[name] = display[by_name[alias[name]].channels[0]]
+            index[f"work:{name}"] = writes[name]
+        else:
+            writes[name] = free_work.pop(0)
+            held[name] = writes[name]
+            index[f"work:{name}"] = writes[name]
+    return index, display, writes, sorted(alias)
+
+
+def _sources(n: NodeSpec, index: dict[str, int], writes: dict[str, int],
+             cascade: set[tuple[str, str]]) -> tuple[tuple[str, int, int], tuple[str, int, int]]:
+    """What each input path of an evaluation reads on the device."""
+    pair: list[tuple[str, int, int]] = []
+    for src in n.inputs:
+        if src[0] == "bank":
+            pair.append(("bank", index[src[1]], 0))
+        elif src[0] == "pair":
+            pair.append(("pair", index["n_hi"], index["n_lo"]))
+        elif src[0] == "node":
+            if (src[1], n.name) in cascade:
+                pair.append(("prev", 0, 0))
+            else:
+                pair.append(("bank", writes[src[1]], 0))
+        else:  # an unused path reads the evaluation's first bank through a zero LUT
+            first = n.banks_read()
+            pair.append(("bank", index[first[0]] if first else 0, 0))
+    return pair[0], pair[1]
+
+
+def _unit(n: NodeSpec, cascade: set[tuple[str, str]]) -> tuple[str, ...]:
+    src = n.node_input()
+    if src is not None and (src, n.name) in cascade:
+        return (src, n.name)
+    return (n.name,)
+
+
+def _placement(unit: tuple[str, ...], procs: dict[int, str],
+               processors: int) -> dict[int, str] | None:
+    if len(unit) == 2:
+        for p in range(1, processors):
+            if procs.get(p - 1, unit[0]) == unit[0] and p not in procs:
+                return {p - 1: unit[0], p: unit[1]}
+        return None
+    for p in range(processors):
+        if p not in procs:
+            return {p: unit[0]}
+    return None
+
+
+def _last_use(order: list[str], by_name: dict[str, NodeSpec], cascade: set[tuple[str, str]],
+              live_node: str | None) -> dict[str, int]:
+    """Index (in pass order) of the last pass reading each work bank (live: never freed)."""
+    last: dict[str, int] = {}
+    for i, name in enumerate([*order, *([live_node] if live_node else [])]):
+        for u in _unit(by_name[name], cascade):
+            src = by_name[u].node_input()
+            if src is not None and (src, u) not in cascade:
+                last[src] = i if name != live_node else len(order) + 1
+    return last
+
+
+def _work_peak(order: list[str], by_name: dict[str, NodeSpec], last_use: dict[str, int],
+               reuse: bool) -> int:
+    held: set[str] = set()
+    peak = 0
+    for i, name in enumerate(order):
+        if reuse:
+            held = {w for w in held if last_use.get(w, -1) > i}
+        if not by_name[name].channels:
+            held.add(name)
+        peak = max(peak, len(held))
+    return peak
+
+
+def plan_or_explain(kind: str, photo: bool, hazy: bool, mono: bool, method: str,
+                    processors: int, banks: int, profile_name: str) -> tuple[list[NodeSpec],
+                                                                              Schedule]:
+    """Graph and schedule for the request, or PlanError saying what would fit."""
+    methods = ["cascade", "multipass"] if method == "auto" else [method]
+    nodes = make_graph(kind, photo, hazy, mono)
+    needed = None
+    for m in methods:
+        try:
+            return nodes, schedule(nodes, m, processors, banks)
+        except _OverBudget as exc:
+            if needed is None or exc.needed < needed.needed:
+                needed = exc
+    assert needed is not None
+    fits: list[str] = []
+    for alt_kind, label in (("single", "coding paper44 or palette (one orientation bank)"),
+                            ("pair", "coding pair88 (two banks, extended profile only)"),
+                            ("linear3", "coding linear3")):
+        if alt_kind != kind and _fits(alt_kind, photo, hazy, mono, methods, processors, banks):
+            fits.append(label)
+    if not mono and _fits(kind, photo, hazy, True, methods, processors, banks):
+        fits.append("monochrome")
+    if method != "auto" and _fits(kind, photo, hazy, mono, ["cascade", "multipass"],
+                                  processors, banks):
+        fits.append("method auto")
+    if _fits(kind, photo, hazy, mono, methods, processors, 16):
+        fits.append("the extended profile (16 banks)")
+    what = (f"{'colour' if not mono else 'monochrome'} {'photo' if photo else 'constant'} "
+            f"albedo{' + haze' if hazy else ''} with {kind} orientation ({', '.join(methods)})")
+    raise PlanError(f"{what} needs {needed.needed} banks, profile {profile_name} has {banks}: "
+                    f"{needed}; would fit: {', '.join(fits) if fits else 'nothing smaller'}")
+
+
+def _fits(kind: str, photo: bool, hazy: bool, mono: bool, methods: list[str], processors: int,
+          banks: int) -> bool:
+    nodes = make_graph(kind, photo, hazy, mono)
+    for m in methods:
+        try:
+            schedule(nodes, m, processors, banks)
+            return True
+        except (_OverBudget, PlanError):
+            continue
+    return False

@@ -1,0 +1,323 @@
+"""The incremental controller: show an aspect on the device, sending only what changed.
+
+``Station`` keeps two states: the program it wants (compiled from the aspect) and a mirror
+of what the device holds.  An update loads only banks whose content changed, sends only
+changed LUT slices (entries some pixel reaches), selectors, ALU, routing and display, then
+one COMMIT per configuration step, then only the passes whose inputs changed: each bank
+carries a signature (of its scene content, or of the pass configuration and input
+signatures that wrote it), so a haze change re-runs only the haze passes, a sun move on a
+constant-albedo scene sends one 256-entry input LUT, and an unchanged aspect sends nothing.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import time
+from dataclasses import dataclass, field
+from types import SimpleNamespace
+from typing import Any, cast
+
+import numpy as np
+
+from protocol import codec
+from protocol import commands as c
+from protocol.commands import Route
+
+from .aspect import Aspect
+from .compiler.build import compile_aspect, frame_for
+from .compiler.diff import DeviceMirror, Op, diff_step
+from .compiler.metrics import ErrorStats, error_stats
+from .compiler.program import DeviceProgram, PassSpec, Step
+from .errors import LinkError
+from .physics.reference import render_reference
+from .physics.tone import ToneCurve
+
+__all__ = ["Station", "UpdateReport", "WireCost", "classify_change"]
+
+VIDEO_TIMEOUT_S = 1.0
+
+
+@dataclass(frozen=True)
+class WireCost:
+    """What an update sent: bytes both ways, LUT slices, banks loaded, passes run."""
+
+    bytes: int
+    luts: int
+    banks: int
+    passes: int
+    commits: int = 0
+    bytes_sent: int = 0
+
+    def to_json(self) -> dict[str, int]:
+        return {"bytes": self.bytes, "bytes_sent": self.bytes_sent, "luts": self.luts,
+                "banks": self.banks, "passes": self.passes, "commits": self.commits}
+
+
+@dataclass(frozen=True)
+class UpdateReport:
+    change: str
+    wire: WireCost
+    update_ms: float
+    frame: int
+    plan: dict[str, Any] = field(default_factory=dict)
+    compile_ms: float = 0.0
+
+    def to_json(self) -> dict[str, Any]:
+        return {"change": self.change, "wire": self.wire.to_json(),
+                "update_ms": round(self.update_ms, 3), "compile_ms": round(self.compile_ms, 3),
+                "frame": self.frame, "plan": self.plan}
+
+
+def classify_change(old: Aspect | None, new: Aspect) -> str:
+    """Which parts of the aspect changed: sun, time, haze, albedo, method ("+"-joined)."""
+    if old is None:
+        return "scene"
+    parts = []
+    if (old.sun_azimuth, old.sun_elevation) != (new.sun_azimuth, new.sun_elevation):
+        parts.append("sun")
+    if (old.time, old.lat, old.lon) != (new.time, new.lat, new.lon):
+        parts.append("time")
+    if old.visibility_km != new.visibility_km:
+        parts.append("haze")
+    if (old.albedo, old.colour, old.monochrome) != (new.albedo, new.colour, new.monochrome):
+        parts.append("albedo")
+    if old.method != new.method:
+        parts.append("method")
+    return "+".join(parts) if parts else "none"
+
+
+def _hash(*parts: str) -> str:
+    return hashlib.blake2b("|".join(parts).encode(), digest_size=12).hexdigest()
+
+
+class Station:
+    """Shows aspects of one scene on the device behind ``link`` (see the module docstring).
+
+    Parameters
+    ----------
+    link : station.link.Link
+        An open link (anything with the Link methods and ``profile``/``stats``).
+    scene : SceneBundle
+    tone : ToneCurve
+        Radiance to DN; the output LUTs and the reference use the same curve.
+    video : station.video.VideoReader, optional
+        Used to wait until the new picture is in the video output; without it the frame is
+        read back over the link.
+    """
+
+    def __init__(self, link: Any, scene: Any, tone: ToneCurve | None = None,
+                 video: Any = None) -> None:
+        self.link = link
+        self.scene = scene
+        self.tone = tone or ToneCurve()
+        self.video = video
+        base = link.profile
+        h, w = frame_for(scene, base)
+        self.profile = base if (h, w) == (base.height, base.width) else base.with_size(w, h)
+        self.aspect: Aspect | None = None
+        self.program: DeviceProgram | None = None
+        self._mirror: DeviceMirror | None = None
+        self.last_report: UpdateReport | None = None
+
+    # ------------------------------------------------------------------ updates
+
+    def apply(self, aspect: Aspect) -> UpdateReport:
+        """Show ``aspect``: compile, send the difference, commit, run passes, wait for video."""
+        t0 = time.perf_counter()
+        if aspect == self.aspect and self.program is not None and self._mirror is not None:
+            report = UpdateReport("none", WireCost(0, 0, 0, 0), (time.perf_counter() - t0) * 1e3,
+                                  self.last_report.frame if self.last_report else -1,
+                                  self.program.plan)
+            self.last_report = report
+            return report
+        program = compile_aspect(self.scene, self.profile, aspect, self.tone)
+        t_compile = time.perf_counter()
+        change = classify_change(self.aspect, aspect)
+        seq0 = self._video_seq()
+        try:
+            wire, target = self._update(program)
+        except BaseException:
+            self._mirror = None  # unknown device state: the next update starts from a reset
+            raise
+        self.aspect, self.program = aspect, program
+        frame_no = self._wait_for_frame(target, seq0, wire.bytes > 0)
+        update_ms = (time.perf_counter() - t0) * 1e3
+        report = UpdateReport(change, wire, update_ms, frame_no, program.plan,
+                              (t_compile - t0) * 1e3)
+        self.last_report = report
+        return report
+
+    def invalidate(self) -> None:
+        """Forget what the device holds (someone else drove it): the next update resets it."""
+        self._mirror = None
+
+    def _update(self, program: DeviceProgram) -> tuple[WireCost, int]:
+        """Send the difference between ``program`` and the mirrored device state."""
+        stats = self.link.stats
+        sent0, recv0 = stats.bytes_sent, stats.bytes_received
+        if self._mirror is None:
+            base = self.link.profile
+            if (self.profile.width, self.profile.height) != (base.width, base.height):
+                self.link.reset(self.profile.width, self.profile.height)
+            else:
+                self.link.reset()
+            self._mirror = DeviceMirror.after_reset(self.profile)
+        m = self._mirror
+        banks = luts = passes = commits = 0
+        target = -1
+        for idx, data in program.banks.items():
+            sig = "scene:" + program.bank_digest[idx]
+            if m.bank_sig.get(idx) != sig:
+                self.link.load_bank(idx, np.ascontiguousarray(data).reshape(-1))
+                m.bank_sig[idx] = sig
+                banks += 1
+        last = len(program.steps) - 1
+        for si, step in enumerate(program.steps):
+            run, sigs = self._passes_to_run(step, m)
+            if not run and si != last:
+                continue
+            involved = {q for p in run for q in ((p.processor - 1, p.processor) if p.cascade
+                                                 else (p.processor,))}
+            if si == last and step.display is not None and step.display.mode == c.DisplayMode.LIVE:
+                p = step.display.processor
+                involved |= {p}
+                cfg = step.processors.get(p)
+                if cfg is not None and any(path.source == c.Source.PREVIOUS for path in cfg.paths):
+                    involved |= {p - 1}
+            ops = diff_step(step, m, only=involved, display=si == last)
+            luts += self._send(ops)
+            if ops:
+                target = max(target, self.link.commit())
+                commits += 1
+            for spec in run:
+                target = max(target, self.link.trigger_pass(spec.processor))
+                m.bank_sig[spec.bank] = sigs[id(spec)]
+                passes += 1
+        wire_sent = stats.bytes_sent - sent0
+        wire = WireCost(wire_sent + stats.bytes_received - recv0, luts, banks, passes, commits,
+                        wire_sent)
+        return wire, target
+
+    def _passes_to_run(self, step: Step, m: DeviceMirror) -> tuple[list[PassSpec], dict[int, str]]:
+        """Passes whose output would differ from what their bank holds (simulated in order)."""
+        bank_sig = dict(m.bank_sig)
+        run: list[PassSpec] = []
+        sigs: dict[int, str] = {}
+        for p in step.passes:
+            cfgs = [step.processors[p.processor]]
+            if p.cascade:
+                cfgs.insert(0, step.processors[p.processor - 1])
+            sig = _hash(*(c.signature() for c in cfgs), str(cfgs[-1].channel),
+                        *(f"{b}={bank_sig.get(b, '')}" for b in p.reads))
+            if bank_sig.get(p.bank) != sig:
+                run.append(p)
+                sigs[id(p)] = sig
+                bank_sig[p.bank] = sig
+        return run, sigs
+
+    def _send(self, ops: list[Op]) -> int:
+        """Send the commands of a diff, pipelined; returns the number of LUT slices.
+
+        Every command of a diff writes staged state at a distinct place, so their order does
+        not matter until the COMMIT that follows: they go out as one ``send_many`` batch
+        (one round trip of latency instead of one per LUT slice).
+        """
+        m = self._mirror
+        assert m is not None
+        commands = [cmd for op in ops for cmd in self._commands(op)]
+        if commands:
+            if hasattr(self.link, "send_many"):
+                self.link.send_many(commands)
+            else:  # pragma: no cover - a link without pipelining
+                for cmd in commands:
+                    self.link.send(cmd)
+        for op in ops:
+            m.apply(op)
+        return sum(1 for op in ops if op.what == "lut")
+
+    def _commands(self, op: Op) -> list[c.Command]:
+        if op.what == "lut":
+            s = op.lut
+            assert s is not None
+            if s.kind == c.LutKind.INPUT:
+                raw, size = np.asarray(s.values, dtype="<i2").tobytes(), 2
+            else:
+                raw, size = np.asarray(s.values, dtype=np.uint8).tobytes(), 1
+            step = (codec.max_data(c.LoadLut, self.profile.max_payload) // size) * size
+            return [c.LoadLut(s.kind, s.processor, s.index, s.offset + a // size,
+                              raw[a : a + step]) for a in range(0, len(raw), step)]
+        if op.what == "selector":
+            path, cfg = op.args
+            return [c.SetSelector(op.processor, int(path), cfg.source,  # type: ignore[call-overload,attr-defined]
+                                  cfg.index, cfg.index2)]  # type: ignore[attr-defined]
+        if op.what == "alu":
+            return [c.SetAlu(op.processor, *op.args)]  # type: ignore[arg-type]
+        if op.what == "routing":
+            route, channel, bank = cast(tuple[int, int, int], op.args)
+            return [c.SetRouting(op.processor, Route(route), channel, bank)]
+        d = op.args[0]
+        return [c.SetDisplay(d.mode, d.processor, tuple(d.banks))]  # type: ignore[attr-defined]
+
+    # ------------------------------------------------------------------ video
+
+    def _video_seq(self) -> int | None:
+        if self.video is None:
+            return None
+        try:
+            return int(self.video.sequence())
+        except (LinkError, OSError, ValueError):
+            return None
+
+    def _wait_for_frame(self, target: int, seq0: int | None, changed: bool) -> int:
+        """Block until the video output shows frame ``target`` (or read the frame back)."""
+        if self.video is None:
+            if changed:
+                self.link.read_frame()
+            return max(target, int(getattr(self.link, "last_frame_number", None) or target))
+        deadline = time.perf_counter() + VIDEO_TIMEOUT_S
+        while True:
+            got = self.video.latest()
+            seq = self._video_seq()
+            if got is not None and got[0] >= target and (not changed or seq != seq0):
+                return int(got[0])
+            if time.perf_counter() > deadline:
+                return int(got[0]) if got is not None else target
+            time.sleep(0.0002)
+
+    # ------------------------------------------------------------------ pictures
+
+    def frame(self) -> np.ndarray:
+        """The displayed frame read back over the link, cropped to the scene (H, W, 3)."""
+        full = self.link.read_frame()
+        h, w = np.asarray(self.scene.attributes.mask).shape
+        return np.ascontiguousarray(full[:h, :w])
+
+    def reference(self, aspect: Aspect | None = None) -> np.ndarray:
+        """The float64 reference (DN) of an aspect (default: the current one)."""
+        aspect = aspect or self.aspect
+        if aspect is None:
+            raise ValueError("no aspect applied yet")
+        return reference_for(self.scene, aspect, self.tone)
+
+    def error(self, frame: np.ndarray | None = None) -> ErrorStats:
+        """Error of the displayed (or given) frame against the reference of the aspect."""
+        if frame is None:
+            frame = self.frame()
+        return error_stats(frame, self.reference())
+
+    @property
+    def link_profile(self) -> Any:
+        return self.link.profile
+
+
+def reference_for(scene: Any, aspect: Aspect, tone: ToneCurve) -> np.ndarray:
+    """render_reference for what the aspect means (monochrome photo: the green albedo)."""
+    attrs = scene.attributes
+    if aspect.albedo == "photo" and aspect.monochrome:
+        g = np.asarray(attrs.albedo)[..., 1:2]
+        attrs = SimpleNamespace(normals=attrs.normals, albedo=np.repeat(g, 3, axis=2),
+                                depth=attrs.depth, mask=attrs.mask)
+    return render_reference(attrs, aspect.lighting(), aspect.atmosphere(), tone,
+                            albedo=aspect.albedo,  # type: ignore[arg-type]
+                            constant_albedo=aspect.albedo_colour())
+

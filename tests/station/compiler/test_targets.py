@@ -1,0 +1,36 @@
+"""The accuracy targets on the Jacksboro DEM (constant albedo, sun 315/45, DESIGN section 6)."""
+
+from __future__ import annotations
+
+import pytest
+
+from protocol.profile import get_profile
+from station.aspect import Aspect
+from station.controller import Station
+
+pytestmark = pytest.mark.slow
+
+SUN = Aspect(sun_azimuth=315.0, sun_elevation=45.0)
+
+
+def _error(coding: str, profile: str = "gmr270"):
+    from station.scene.bundle import load_scene
+
+    from .fakelink import FakeLink
+
+    scene = load_scene("sample:jacksboro", coding=coding)
+    st = Station(FakeLink(get_profile(profile), engine="staged"), scene)
+    st.apply(SUN)
+    return st.error()
+
+
+def test_jacksboro_targets():
+    paper = _error("paper44")
+    assert 3.0 <= paper.rmse <= 5.0  # the paper's coding: about 4-5 DN RMS
+    palette = _error("palette")
+    assert palette.rmse <= 0.75 * paper.rmse
+    assert palette.max <= paper.max + 1.0
+    linear3 = _error("linear3")
+    assert linear3.rmse <= 0.6 and linear3.max <= 2.0
+    pair = _error("pair88", "extended")
+    assert pair.rmse <= 0.4 and pair.max <= 1.0
