@@ -6,7 +6,8 @@ different 8-bit banks of random content, all three output LUTs, LIVE display.  R
 
 ``fast_ms``
     the fast engine after a one-byte write into one of the two input banks: the frame is
-    recomputed in full (gather and RGB); the cached index is updated where written;
+    recomputed in full (one gather of RGBX words into the frame); the cached index is
+    updated where written; default threads (one thread up to 1024^2);
 ``fast_bank_ms``
     the same after rewriting a whole input bank: the index is rebuilt too;
 ``fast_lut_ms``
@@ -18,6 +19,9 @@ different 8-bit banks of random content, all three output LUTs, LIVE display.  R
     ``fast_ms`` with one thread, and with the rows always split across two;
 ``cached_ms``
     ``frame()`` when nothing changed (a cache hit);
+``rgb_ms``
+    the packed RGB copy of a new frame (``Device.frame_rgb``), made on demand once per frame
+    for READ_FRAME and the STATUS CRC; the video output and ``frame()`` do without it;
 ``cascade_ms``
     a three-bank cascade (processor 1 reads processor 0's output and a third bank,
     LIVE 1), after a one-byte write into the third bank: the general path;
@@ -28,16 +32,25 @@ different 8-bit banks of random content, all three output LUTs, LIVE display.  R
     equations (3) and (4): ``I = R max(0, S.N)``, then ``I00 + (I - I00) exp(-Z D)`` per
     channel, scaled to 8 bits;
 ``copy_ms``
-    ``np.copyto`` of the bytes the frame must read and write (2 input + 3 output a pixel);
+    ``np.copyto`` of the bytes the frame must read and write: 2 input bytes and 4 output
+    bytes a pixel, since the device's frame is RGBX (6 bytes a pixel);
+``copy_rgb_ms``
+    the same for a packed RGB frame (2 + 3 = 5 bytes a pixel), the baseline before the
+    frame was kept as RGBX: the stricter one, for comparison;
 ``copy_hot_ms``
-    the same copy repeated back to back on its own (its buffers stay hot in the caches,
+    ``copy_ms``'s copy repeated back to back on its own (its buffers stay hot in the caches,
     unlike a frame's inputs after other work: the strictest baseline).
+
+The copies count the logical bytes only: the fast path actually reads an 8-byte cached
+``intp`` index a pixel instead of the two bank bytes (the price of skipping the key
+computation), so its own traffic is about 8 + 4 bytes a pixel.
 
 The cases take turns within each round of repeats, and every ratio is the median over
 rounds of the ratio within one round (``speedup_vs_float32`` = float32 / fast,
-``fast_over_copy`` = fast / copy, ``lut_over_copy`` for the LUT case), so load from other
-processes on a shared machine hits both sides alike; ``fast_over_copy_best`` compares the
-fastest rounds, ``fast_over_copy_hot`` compares with ``copy_hot_ms``.
+``fast_over_copy`` = fast / copy, the DESIGN target's ratio, ``fast_over_copy_rgb`` =
+fast / copy_rgb, ``lut_over_copy`` for the LUT case), so load from other processes on a
+shared machine hits both sides alike; ``fast_over_copy_best`` compares the fastest rounds,
+``fast_over_copy_hot`` compares with ``copy_hot_ms``.
 
 Run as ``python -m devicesim.bench_frame --sizes 512 1024 [--quick] [--json FILE]``.
 """
@@ -128,6 +141,12 @@ def _rewrite_bank(dev: Device, counter: list[int]) -> None:
     dev.load_bank(0, 0, bytes([counter[0] % 256]) + data[1:])
 
 
+def _new_frame(dev: Device, counter: list[int]) -> None:
+    """A one-byte write, then the new frame computed (so only its RGB copy is left)."""
+    _touch_bank(dev, counter)
+    dev.frame()
+
+
 def _touch_lut(dev: Device, counter: list[int]) -> None:
     """Commit a changed output LUT (what a sun or haze move does)."""
     counter[0] += 1
@@ -207,15 +226,20 @@ def _measure(size: int, quick: bool) -> dict[str, float]:
     one = _device(size, "fast", np.random.default_rng(size), threads=1)
     two = _device(size, "fast", np.random.default_rng(size), threads=2, thread_pixels=0)
     float_frame = _Float32Frame(size, rng)
-    src = np.ones(5 * size * size, np.uint8)
+    src = np.ones(6 * size * size, np.uint8)  # 2 banks in, RGBX out
     dst = np.empty_like(src)
+    src_rgb = np.ones(5 * size * size, np.uint8)  # 2 banks in, RGB out
+    dst_rgb = np.empty_like(src_rgb)
+    fresh = _device(size, "fast", np.random.default_rng(size))
     cases: dict[str, Case] = {
         "fast_ms": (main.frame, lambda: _touch_bank(main, counter)),
         "float32_ms": (float_frame, None),
         "copy_ms": (lambda: np.copyto(dst, src), None),
+        "copy_rgb_ms": (lambda: np.copyto(dst_rgb, src_rgb), None),
         "fast_bank_ms": (main.frame, lambda: _rewrite_bank(main, counter)),
         "fast_lut_ms": (lut.frame, lambda: _touch_lut(lut, counter)),
         "cached_ms": (main.frame, None),
+        "rgb_ms": (fresh.frame_rgb, lambda: _new_frame(fresh, counter)),
         "pass_ms": (lambda: passes.trigger_pass(0), lambda: _touch_bank(passes, counter)),
         "cascade_ms": (cascade.frame, lambda: cascade.load_bank(2, 0, bytes([counter[0] % 256]))),
         "fast_ms_1thread": (one.frame, lambda: _touch_bank(one, counter)),
@@ -224,7 +248,7 @@ def _measure(size: int, quick: bool) -> dict[str, float]:
     try:
         times = _interleaved(cases, repeats)
     finally:
-        for dev in (main, lut, passes, cascade, one, two):
+        for dev in (main, lut, passes, cascade, one, two, fresh):
             dev.close()
     staged = _device(size, "staged", np.random.default_rng(size))
     times["staged_ms"] = _interleaved({"s": (staged.frame, None)},
@@ -240,6 +264,7 @@ def _measure(size: int, quick: bool) -> dict[str, float]:
 
     result["speedup_vs_float32"] = ratio("float32_ms", "fast_ms")
     result["fast_over_copy"] = ratio("fast_ms", "copy_ms")
+    result["fast_over_copy_rgb"] = ratio("fast_ms", "copy_rgb_ms")
     result["fast_over_copy_best"] = min(times["fast_ms"]) / min(times["copy_ms"])
     result["fast_over_copy_hot"] = result["fast_ms"] / result["copy_hot_ms"]
     result["lut_speedup_vs_float32"] = ratio("float32_ms", "fast_lut_ms")
@@ -252,10 +277,10 @@ def run(sizes: Sequence[int], quick: bool = False) -> dict[str, dict[str, dict[s
     return {"frame": {str(size): _measure(size, quick) for size in sizes}}
 
 
-COLUMNS = ["fast_ms", "fast_bank_ms", "fast_lut_ms", "cached_ms", "cascade_ms", "pass_ms",
-           "fast_ms_1thread", "fast_ms_2threads", "staged_ms", "float32_ms", "copy_ms",
-           "copy_hot_ms", "speedup_vs_float32", "fast_over_copy", "fast_over_copy_best",
-           "fast_over_copy_hot", "lut_over_copy"]
+COLUMNS = ["fast_ms", "fast_bank_ms", "fast_lut_ms", "cached_ms", "rgb_ms", "cascade_ms",
+           "pass_ms", "fast_ms_1thread", "fast_ms_2threads", "staged_ms", "float32_ms",
+           "copy_ms", "copy_rgb_ms", "copy_hot_ms", "speedup_vs_float32", "fast_over_copy",
+           "fast_over_copy_rgb", "fast_over_copy_best", "fast_over_copy_hot", "lut_over_copy"]
 
 
 def format_table(results: dict[str, dict[str, dict[str, float]]]) -> str:

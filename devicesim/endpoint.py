@@ -89,7 +89,7 @@ class Endpoint:
         self.refused = 0  #: commands answered with an ErrorReply
         self.vblanks = 0  #: vertical blanks so far (from the clock or, fast, on demand)
         self.generation = 0  #: changes whenever the displayed frame may have changed
-        self._frame_cache: tuple[int, bytes] | None = None
+        self._frame_cache: tuple[int, memoryview] | None = None
         #: unexpected exceptions (device bugs) answered as INTERNAL; the server logs them
         self.internal_errors: deque[str] = deque(maxlen=_MAX_INTERNAL)
 
@@ -139,15 +139,19 @@ class Endpoint:
         return self._flush()
 
     def frame(self) -> NDArray[np.uint8]:
-        """The displayed frame, (height, width, 3) uint8 (read-only; the device's cache)."""
+        """The displayed frame, (height, width, 3) uint8 RGB (a read-only view)."""
         return self.device.frame()
 
-    def frame_bytes(self) -> bytes:
-        """The displayed frame's bytes, cached until the frame may change."""
+    def frame_rgbx(self) -> NDArray[np.uint8]:
+        """The displayed frame as (height, width, 4) RGBX, X = 0 (what the video carries)."""
+        return self.device.frame_rgbx()
+
+    def frame_bytes(self) -> memoryview:
+        """The displayed frame's RGB bytes (READ_FRAME's), cached until it may change."""
         cached = self._frame_cache
         if cached is not None and cached[0] == self.generation:
             return cached[1]
-        data = self.device.frame().tobytes()
+        data = self.device.frame_rgb().data.cast("B")  # no copy
         self._frame_cache = (self.generation, data)
         return data
 
@@ -299,7 +303,8 @@ class Endpoint:
                 c.ErrorCode.OUT_OF_RANGE,
                 f"bytes {command.offset}..{end} outside the frame of {len(data)} bytes",
             )
-        return c.FrameData(self.device.frame_number, command.offset, data[command.offset:end])
+        return c.FrameData(self.device.frame_number, command.offset,
+                           bytes(data[command.offset:end]))
 
     def _check_reply_size(self, kind: type[c.BankData] | type[c.FrameData], length: int) -> None:
         limit = max_data(kind, self.connection.max_payload)

@@ -114,7 +114,7 @@ class Server:
             return
         self._published = endpoint.generation
         try:
-            frame = endpoint.frame()
+            frame = endpoint.frame_rgbx()  # the device's RGBX buffer: one copy to publish
         except Exception as exc:  # a device bug: the link reports it as INTERNAL, go on
             self.log(f"devicesim: internal error computing the video frame: {exc!r}")
             return

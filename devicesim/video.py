@@ -9,21 +9,24 @@ Layout (all integers little-endian; offsets in bytes)::
 
     offset size  field
     0      4     magic        b"GMRV"
-    4      4     version      u32, 1
+    4      4     version      u32, 2
     8      8     sequence     u64 seqlock counter: odd while the header is being updated
     16     8     frame        u64 device frame number of the published frame
     24     4     width        u32 pixels
     28     4     height       u32 pixels
-    32     4     channels     u32, 3 (R, G, B interleaved)
+    32     4     channels     u32, 4 (R, G, B, X interleaved; X = 0)
     36     4     slot         u32 slot holding the published frame (0 or 1)
-    40     8     capacity     u64 bytes of one slot (max_width * max_height * 3)
+    40     8     capacity     u64 bytes of one slot (max_width * max_height * 4)
     48     8     publishes    u64 frames published so far
     56     8     reserved     zero
     64     C     slot 0       C = capacity
     64+C   C     slot 1
 
-A frame of ``width * height * 3`` bytes (row-major, row 0 at the top, RGB interleaved)
-occupies the start of its slot.
+A frame of ``width * height * 4`` bytes (row-major, row 0 at the top, RGBX interleaved: byte
+``4 * (y * width + x) + channel``, channel 3 always zero) occupies the start of its slot.
+Four bytes a pixel is how the device keeps its frame (like an XRGB8888 framebuffer), so
+publishing is one copy of the device's buffer, and a reader's ``rgbx[..., :3]`` is the RGB
+frame READ_FRAME returns.  (Version 1 carried packed RGB, 3 bytes a pixel.)
 
 Writer (one process): copy the new frame into the slot that is *not* published; then
 ``sequence += 1`` (odd), write frame, width, height, channels, slot and publishes;
@@ -56,10 +59,10 @@ __all__ = [
 ]
 
 MAGIC = b"GMRV"
-VERSION = 1
+VERSION = 2
 HEADER_SIZE = 64
 NAME_PREFIX = "gmrv_"
-CHANNELS = 3
+CHANNELS = 4  #: R, G, B, X (X = 0)
 
 _SEQ = struct.Struct("<Q")  # at offset 8
 _SEQ_OFFSET = 8
@@ -115,9 +118,15 @@ class VideoWriter:
         return self._publishes
 
     def publish(self, frame_number: int, frame: NDArray[np.uint8]) -> None:
-        """Make ``frame`` (H, W, 3) uint8 the published frame, without tearing any reader."""
-        if frame.dtype != np.uint8 or frame.ndim != 3 or frame.shape[2] != CHANNELS:
-            raise ValueError(f"frame must be (H, W, 3) uint8, got {frame.shape} {frame.dtype}")
+        """Make ``frame`` the published frame, without tearing any reader.
+
+        ``frame`` is (H, W, 4) uint8 RGBX with X = 0 (the device's ``frame_rgbx``, copied as
+        it is: one memcpy), or (H, W, 3) RGB, which is written with X = 0.
+        """
+        if frame.dtype != np.uint8 or frame.ndim != 3 or frame.shape[2] not in (3, CHANNELS):
+            raise ValueError(
+                f"frame must be (H, W, 4) or (H, W, 3) uint8, got {frame.shape} {frame.dtype}"
+            )
         height, width = int(frame.shape[0]), int(frame.shape[1])
         size = width * height * CHANNELS
         if size > self.capacity:
@@ -126,7 +135,12 @@ class VideoWriter:
         slot = 1 - self._slot
         start = HEADER_SIZE + slot * self.capacity
         target = np.frombuffer(buf, dtype=np.uint8, count=size, offset=start)
-        np.copyto(target.reshape(frame.shape), frame)
+        target = target.reshape(height, width, CHANNELS)
+        if frame.shape[2] == CHANNELS:
+            np.copyto(target, frame)
+        else:
+            np.copyto(target[..., :3], frame)
+            target[..., 3] = 0
         del target  # release the export so that close() can unmap
         self._publishes += 1
         self._seq += 1  # odd: header being updated

@@ -1,9 +1,10 @@
 """The monitor's side of the video output: read the device's frame from shared memory.
 
 The device server publishes its displayed frame into a named shared-memory segment whose
-layout is specified in ``protocol/SPEC.md`` section 4 (a seqlock header and two frame
-slots).  This reader re-states that layout instead of importing the simulator, because the
-station and the device are independent programs that share only the protocol's documents.
+layout is specified in ``protocol/SPEC.md`` section 4 (a seqlock header and two slots of
+RGBX frames, 4 bytes a pixel, X = 0).  This reader re-states that layout instead of
+importing the simulator, because the station and the device are independent programs that
+share only the protocol's documents.  It hands out the RGB part, ``rgbx[..., :3]``.
 A reader never sees a torn frame: it copies, then checks that the header's sequence did not
 move while it copied, and retries if it did.
 """
@@ -24,8 +25,9 @@ from .errors import LinkError
 __all__ = ["VideoReader", "VideoError"]
 
 MAGIC = b"GMRV"
-VERSION = 1
+VERSION = 2
 HEADER_SIZE = 64
+CHANNELS = 4  #: bytes a pixel in a slot: R, G, B, X (X = 0)
 _PREAMBLE = struct.Struct("<4sI")  # magic, version at 0
 _SEQ = struct.Struct("<Q")  # sequence at 8
 _BODY = struct.Struct("<QIIIIQQ")  # frame, width, height, channels, slot, capacity, publishes
@@ -104,8 +106,13 @@ class VideoReader:
         return value
 
     def read(self) -> tuple[int, NDArray[np.uint8]] | None:
-        """The newest frame as ``(frame_number, rgb)`` with ``rgb`` (H, W, 3) uint8, or
-        ``None`` if nothing new was published since the last call (or nothing yet)."""
+        """The newest frame as ``(frame_number, rgb)``, or ``None`` if nothing new was
+        published since the last call (or nothing yet).
+
+        ``rgb`` is (H, W, 3) uint8, a view of this reader's own copy of the RGBX frame
+        (``rgbx[..., :3]``, so not C-contiguous: ``np.ascontiguousarray`` it where packed RGB
+        bytes are needed).
+        """
         return self._read(only_new=True)
 
     def latest(self) -> tuple[int, NDArray[np.uint8]] | None:
@@ -140,15 +147,16 @@ class VideoReader:
         frame, width, height, channels, slot, capacity, publishes = _BODY.unpack_from(buf, 16)
         if publishes == 0:
             return None
-        size = width * height * channels
-        if slot > 1 or size > capacity or HEADER_SIZE + 2 * capacity > len(buf):
+        size = width * height * CHANNELS
+        if (channels != CHANNELS or slot > 1 or size > capacity
+                or HEADER_SIZE + 2 * capacity > len(buf)):
             return _RETRY  # read while inconsistent
         start = HEADER_SIZE + slot * capacity
-        rgb = np.frombuffer(buf, dtype=np.uint8, count=size, offset=start).copy()
+        rgbx = np.frombuffer(buf, dtype=np.uint8, count=size, offset=start).copy()
         if _SEQ.unpack_from(buf, 8)[0] != s1:
             return _RETRY  # a new frame was published while we copied: maybe torn
         self._last_seq = s1
-        return int(frame), rgb.reshape(height, width, channels)
+        return int(frame), rgbx.reshape(height, width, CHANNELS)[..., :3]
 
     def close(self) -> None:
         """Unmap the segment (the device still owns and removes it)."""

@@ -24,7 +24,7 @@ from .fast import FastEngine
 from .reference import ReferenceEngine
 from .state import Alu, DeviceState, Display, Routing, Selector, input_lut_size
 
-__all__ = ["Device", "ENGINES"]
+__all__ = ["Device", "ENGINES", "rgb_from_rgbx"]
 
 ENGINES = ("fast", "staged")
 
@@ -84,7 +84,8 @@ class Device:
             raise ValueError(f"unknown engine {engine!r}; known: {', '.join(ENGINES)}")
         self.engine = engine
         self._state = DeviceState(profile)
-        self._crc: tuple[U8, int] | None = None
+        self._view: tuple[U8, U8] | None = None  # (RGBX frame, its RGB view)
+        self._rgb: tuple[U8, U8, int | None] | None = None  # (RGBX frame, RGB copy, CRC)
         self._engine: FastEngine | ReferenceEngine = (
             FastEngine(threads, thread_pixels) if engine == "fast" else ReferenceEngine()
         )
@@ -292,13 +293,58 @@ class Device:
         self._state.banks[routing.bank] = out
         self._state.bank_written(routing.bank)
 
+    def frame_rgbx(self) -> U8:
+        """The displayed frame, (height, width, 4) uint8 RGBX with X = 0, C-contiguous and
+        read-only: the engine's own buffer (what the video output copies in one go)."""
+        return self._engine.frame_rgbx(self._state)
+
     def frame(self) -> U8:
-        """The displayed frame, (height, width, 3) uint8 RGB, read-only."""
-        return self._engine.frame(self._state)
+        """The displayed frame, (height, width, 3) uint8 RGB, read-only.
+
+        A strided view of ``frame_rgbx`` (not C-contiguous; ``frame_rgb`` is), the same
+        object while the frame is unchanged.
+        """
+        rgbx = self.frame_rgbx()
+        if self._view is None or self._view[0] is not rgbx:
+            self._view = (rgbx, rgbx[..., :3])
+        return self._view[1]
+
+    def frame_rgb(self) -> U8:
+        """The displayed frame as C-contiguous (height, width, 3) RGB (READ_FRAME's bytes),
+        made on demand once per frame."""
+        rgbx = self.frame_rgbx()
+        if self._rgb is None or self._rgb[0] is not rgbx:
+            self._rgb = (rgbx, rgb_from_rgbx(rgbx), None)
+        return self._rgb[1]
 
     def frame_crc(self) -> int:
-        """CRC-32 of the displayed frame's bytes (what STATUS reports), cached with the frame."""
-        frame = self.frame()
-        if self._crc is None or self._crc[0] is not frame:
-            self._crc = (frame, zlib.crc32(frame.data))
-        return self._crc[1]
+        """CRC-32 of the displayed frame's RGB bytes (what STATUS reports), cached with it."""
+        self.frame_rgb()
+        assert self._rgb is not None
+        rgbx, rgb, crc = self._rgb
+        if crc is None:
+            crc = zlib.crc32(rgb.data)
+            self._rgb = (rgbx, rgb, crc)
+        return crc
+
+
+def rgb_from_rgbx(rgbx: U8) -> U8:
+    """Contiguous (H, W, 3) RGB from (H, W, 4) RGBX, read-only, in one pass.
+
+    Word ``i`` is stored at byte ``3 i`` as an unaligned uint32: its fourth byte spills onto
+    the first byte of pixel ``i + 1``, which the next word then overwrites; the last pixel
+    is copied as three bytes.  (A strided ``rgbx[..., :3]`` copy takes about ten times as
+    long: NumPy copies it three bytes at a time.)
+    """
+    height, width = rgbx.shape[0], rgbx.shape[1]
+    n = height * width
+    pixels = np.ascontiguousarray(rgbx).reshape(n, 4)
+    buf = np.empty(3 * n, dtype=np.uint8)
+    if n:
+        words: npt.NDArray[np.uint32] = np.ndarray((n - 1,), dtype=np.uint32, buffer=buf,
+                                                   strides=(3,))
+        np.copyto(words, pixels[:-1].view(np.uint32).ravel())
+        buf[3 * n - 3:3 * n] = pixels[-1, :3]
+    rgb = buf.reshape(height, width, 3)
+    rgb.flags.writeable = False
+    return rgb

@@ -4,16 +4,20 @@ A processor whose output depends on at most two 8-bit banks (its *key banks*, fo
 through the PREVIOUS cascade) is a pure function of ``256 * bank_k0 + bank_k1``: one table
 of 65,536 packed RGBX words composes its input LUTs, ALU, saturation and the three output
 LUTs (and those of the processors it cascades from).  A frame is then one gather through a
-cached ``intp`` index into a uint32 buffer, and one copy to RGB.  Anything wider (three or
+cached ``intp`` index straight into the frame, which is kept as RGBX words (4 bytes a pixel,
+X = 0, like an XRGB8888 framebuffer): no pass over the frame turns it into RGB (the facade
+makes RGB bytes only when asked, for READ_FRAME and the CRC).  Anything wider (three or
 more banks, a bank pair next to another bank) is evaluated per path with the same tables
 where it can be.  Every result equals ``reference.ReferenceEngine`` byte for byte; the
 property tests check it.
 
 Facts this design rests on (DESIGN section 8): ``np.take(..., mode='clip')`` is faster than
-the default; an ``intp`` index avoids a conversion inside every call; one packed table
-gathers colour in one pass; ``take`` releases the GIL, so two threads pay on large frames
-(measured here: a little at 1024^2, about 1.9x from 2048^2; a dispatch costs ~50 us, so
-nothing below).  The engine is not thread-safe: its caller serialises calls.
+the default, and ``mode='wrap'`` faster still where every index is known to be in range (the
+frame gathers; ``'clip'`` stays where it saturates); an ``intp`` index avoids a conversion
+inside every call; one packed table gathers colour in one pass; ``take`` releases the GIL,
+so two threads pay on large frames (measured here: about 1.9x from 2048^2; at 1024^2 a
+little with an idle second core, a loss with a busy one, so not by default; a dispatch
+costs ~50 us).  The engine is not thread-safe: its caller serialises calls.
 """
 
 from __future__ import annotations
@@ -123,7 +127,10 @@ class FastEngine:
     """
 
     name = "fast"
-    THREAD_PIXELS = 1024 * 1024  #: default frame size from which two threads pay
+    #: default frame size from which two threads pay: above 1024^2, where the one-pass RGBX
+    #: gather gained at most ~0.5 ms from a second thread with an idle core and lost more
+    #: when another process had it (a two-core machine, shared)
+    THREAD_PIXELS = 1024 * 1024 + 1
 
     def __init__(self, threads: int = 2, thread_pixels: int = THREAD_PIXELS) -> None:
         self.threads = max(1, threads)
@@ -134,7 +141,6 @@ class FastEngine:
                            tuple[tuple[int, ...], npt.NDArray[np.generic]]] = {}
         self._frame_key: tuple[object, ...] | None = None
         self._frame: U8 | None = None
-        self._scratch: U32 | None = None
 
     def close(self) -> None:
         """Stop the worker threads; a later frame starts them again if needed."""
@@ -305,8 +311,16 @@ class FastEngine:
     # ----------------------------------------------------------------- evaluation
 
     def _gather(self, table: AnyArray, index: IDX, out: AnyArray) -> None:
+        """``out = table[index]``, split across the threads on large frames.
+
+        Every index given here lies in its table by construction (a key of the table's own
+        banks, or an offset sum covered by the post-sum table), so the mode changes no
+        result; ``'wrap'`` then checks least: about 1.2x faster than ``'clip'`` on an
+        ``intp`` index into uint32 words (NumPy 2.4 here), and ``'raise'`` is far slower.
+        """
+
         def work(lo: int, hi: int) -> None:
-            np.take(table, index[lo:hi], out=out[lo:hi], mode="clip")
+            np.take(table, index[lo:hi], out=out[lo:hi], mode="wrap")
 
         self._run(len(index), work)
 
@@ -355,7 +369,7 @@ class FastEngine:
         keys = tuple(sorted(deps))
         table = self._channel_table(state, p - 1, keys, sel.index)
         index = self._index(state, keys)
-        return lambda lo, hi: np.take(table, index[lo:hi], mode="clip")
+        return lambda lo, hi: np.take(table, index[lo:hi], mode="wrap")  # in range
 
     def _channel_table(self, state: DeviceState, p: int, keys: tuple[int, ...],
                        channel: int) -> U8:
@@ -403,39 +417,6 @@ class FastEngine:
             np.subtract(s, b, out=s)
         self._gather(post, s.astype(np.intp), out)
 
-    def _to_rgb(self, state: DeviceState, packed: U32 | None,
-                gather: tuple[U32, IDX] | None = None) -> U8:
-        """RGB bytes from RGBX words, written as overlapping unaligned words.
-
-        Word ``i`` lands at byte ``3 i``; its fourth byte spills onto the first byte of pixel
-        ``i + 1``, which the next word then overwrites.  The last pixel of each span is
-        copied as three bytes, so no span writes outside its own bytes and the spans run in
-        parallel.  With ``gather = (table, index)`` each span first gathers its words into
-        a scratch buffer (one pass over the frame per thread, words still in cache).
-        """
-        n = state.pixels
-        buf = np.empty(3 * n + 1, dtype=np.uint8)  # the view of n words needs 3 n + 1 bytes
-        words: U32 = np.ndarray((n,), dtype=np.uint32, buffer=buf, strides=(3,))
-        rgb = buf[: 3 * n].reshape(n, 3)
-        if packed is None:
-            if self._scratch is None or len(self._scratch) != n:
-                self._scratch = np.empty(n, dtype=np.uint32)
-            packed = self._scratch
-        source = packed
-        rgbx = _channels(source)
-
-        def work(lo: int, hi: int) -> None:
-            if gather is not None:
-                np.take(gather[0], gather[1][lo:hi], out=source[lo:hi], mode="clip")
-            np.copyto(words[lo:hi - 1], source[lo:hi - 1])
-            rgb[hi - 1] = rgbx[hi - 1, :3]
-
-        self._run(n, work)
-        prof = state.profile
-        frame = rgb.reshape(prof.height, prof.width, 3)
-        frame.flags.writeable = False
-        return frame
-
     def channel(self, state: DeviceState, processor: int, channel: int) -> U8:
         """Output channel ``channel`` of ``processor`` (what a write-back pass stores)."""
         deps = closure(state.live, processor)
@@ -448,8 +429,12 @@ class FastEngine:
         packed = self._packed(state, processor, {})
         return np.ascontiguousarray(_channels(packed)[:, channel])
 
-    def frame(self, state: DeviceState) -> U8:
-        """The displayed frame, recomputed only if its configuration or banks changed."""
+    def frame_rgbx(self, state: DeviceState) -> U8:
+        """The displayed frame as (height, width, 4) RGBX bytes (X = 0), read-only.
+
+        Recomputed only if its configuration or banks changed; a new frame is a new array,
+        so a frame handed out earlier never changes under its holder.
+        """
         display = state.live.display
         chain: tuple[int, ...] = ()
         if display.mode == DisplayMode.LIVE:
@@ -460,22 +445,26 @@ class FastEngine:
         key = (display, chain, tuple(state.bank_versions[b] for b in deps))
         if self._frame is not None and key == self._frame_key:
             return self._frame
-        prof = state.profile
+        n = state.pixels
         if display.mode == DisplayMode.LIVE and len(deps) <= 2:
+            words = np.empty(n, dtype=np.uint32)  # gathered straight into the frame
             table = self._key_table(state, display.processor, deps)
-            rgb = self._to_rgb(state, None, (table, self._index(state, deps)))
+            self._gather(table, self._index(state, deps), words)
         elif display.mode == DisplayMode.LIVE:
             p, memo = display.processor, dict[int, U32]()
             byte_key = self._byte_key(state, p, memo)
             if byte_key is not None:
-                rgb = self._to_rgb(state, None, (self._byte_pair_table(state, p), byte_key))
+                words = np.empty(n, dtype=np.uint32)
+                self._gather(self._byte_pair_table(state, p), byte_key, words)
             else:
-                rgb = self._to_rgb(state, self._packed(state, p, memo))
+                words = self._packed(state, p, memo)
         else:
-            planes = np.empty((state.pixels, 3), dtype=np.uint8)
+            words = np.zeros(n, dtype=np.uint32)
+            planes = _channels(words)
             for c, b in enumerate(display.banks):
                 planes[:, c] = state.banks[b]
-            rgb = planes.reshape(prof.height, prof.width, 3)
-            rgb.flags.writeable = False
-        self._frame_key, self._frame = key, rgb
-        return rgb
+        prof = state.profile
+        frame = _channels(words).reshape(prof.height, prof.width, 4)
+        frame.flags.writeable = False
+        self._frame_key, self._frame = key, frame
+        return frame

@@ -67,17 +67,19 @@ class ReferenceEngine:
         out: U8 = self.outputs(state, processor)[channel].copy()
         return out
 
-    def frame(self, state: DeviceState) -> U8:
-        """The displayed RGB frame, shape (height, width, 3) uint8."""
+    def frame_rgbx(self, state: DeviceState) -> U8:
+        """The displayed frame, shape (height, width, 4) uint8: R, G, B and X = 0."""
         prof = state.profile
         display = state.live.display
         if display.mode == DisplayMode.LIVE:
             planes = self.outputs(state, display.processor)
         else:
             planes = np.stack([state.banks[b] for b in display.banks])
-        rgb = np.ascontiguousarray(planes.T).reshape(prof.height, prof.width, 3)
-        rgb.flags.writeable = False
-        return rgb
+        rgbx = np.zeros((state.pixels, 4), dtype=np.uint8)
+        rgbx[:, :3] = planes.T
+        frame = rgbx.reshape(prof.height, prof.width, 4)
+        frame.flags.writeable = False
+        return frame
 
     def close(self) -> None:
         """Nothing to release (the reference holds no workers)."""

@@ -116,7 +116,7 @@ def _apply(dev: Device, op: tuple[Any, ...]) -> object:
         elif kind == "pass":
             dev.trigger_pass(*args)
         else:
-            return dev.frame().tobytes()
+            return dev.frame_rgbx().tobytes()  # R, G, B and X (X = 0 in both engines)
     except DeviceFault as fault:
         return fault.code
     return None
@@ -125,7 +125,8 @@ def _apply(dev: Device, op: tuple[Any, ...]) -> object:
 def _observe(dev: Device) -> tuple[object, ...]:
     pixels = dev.profile.width * dev.profile.height
     banks = tuple(dev.read_bank(b, 0, pixels) for b in range(4))
-    return (dev.frame().tobytes(), banks, dev.frame_number, dev.pending, dev.committing)
+    return (dev.frame_rgbx().tobytes(), dev.frame_rgb().tobytes(), dev.frame().tobytes(),
+            dev.frame_crc(), banks, dev.frame_number, dev.pending, dev.committing)
 
 
 def _check(profile: str, size: tuple[int, int], ops: list[tuple[Any, ...]],

@@ -3,11 +3,15 @@
 from __future__ import annotations
 
 import threading
+import zlib
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from devicesim.core import Device
+from devicesim.core.device import rgb_from_rgbx
 from protocol.commands import DisplayMode, Source
 
 from .helpers import go_live, in_lut, load, out_lut, small
@@ -92,12 +96,33 @@ def test_threads_give_the_same_bytes_and_stop_on_close() -> None:
     assert threading.active_count() == before
 
 
-def test_frame_is_contiguous_rgb() -> None:
-    dev = small("extended", 5, 3)
+@pytest.mark.parametrize("engine", ["fast", "staged"])
+@pytest.mark.parametrize("display", [DisplayMode.LIVE, DisplayMode.BANKS])
+def test_frame_is_rgbx_inside_and_rgb_outside(engine: str, display: DisplayMode) -> None:
+    dev = small("extended", 5, 3, engine)
     _program(dev)
+    dev.set_display(display, 1, (2, 0, 1))
+    go_live(dev)
+    rgbx = dev.frame_rgbx()
+    assert rgbx.shape == (3, 5, 4) and rgbx.flags.c_contiguous and not rgbx.flags.writeable
+    assert not rgbx[..., 3].any()  # X = 0
     frame = dev.frame()
-    assert frame.shape == (3, 5, 3) and frame.flags.c_contiguous
-    assert len(frame.tobytes()) == 45
+    assert frame.shape == (3, 5, 3) and not frame.flags.writeable
+    assert np.array_equal(frame, rgbx[..., :3])
+    rgb = dev.frame_rgb()
+    assert rgb.flags.c_contiguous and not rgb.flags.writeable
+    assert rgb.tobytes() == frame.tobytes() and len(rgb.tobytes()) == 45
+    assert dev.frame_crc() == zlib.crc32(frame.tobytes())
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(1, 9), st.integers(1, 9), st.integers(0, 2**32 - 1))
+def test_rgb_from_rgbx_drops_every_fourth_byte(height: int, width: int, seed: int) -> None:
+    """Whatever the X bytes hold (the trick writes them over the next pixel's R first)."""
+    rgbx = np.random.default_rng(seed).integers(0, 256, (height, width, 4), dtype=np.uint8)
+    rgb = rgb_from_rgbx(rgbx)
+    assert rgb.shape == (height, width, 3) and rgb.flags.c_contiguous
+    assert rgb.tobytes() == rgbx[..., :3].tobytes()
 
 
 @pytest.mark.parametrize(("width", "height"), [(1, 1), (2, 1), (3, 1)])

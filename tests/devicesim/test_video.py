@@ -39,10 +39,22 @@ def test_header_bytes_match_the_documented_layout(writer: VideoWriter) -> None:
     version, seq, number, width, height, channels, slot, capacity, publishes = struct.unpack(
         "<IQQIIIIQQ", raw[4:56]
     )
-    assert (version, seq, number, width, height, channels, slot) == (1, 2, 42, 3, 2, 3, 0)
-    assert (capacity, publishes) == (64 * 32 * 3, 1)
+    assert (version, seq, number, width, height, channels, slot) == (2, 2, 42, 3, 2, 4, 0)
+    assert (capacity, publishes) == (64 * 32 * 4, 1)
     assert raw[56:64] == bytes(8)
-    assert bytes(writer._shm.buf[64:64 + 18]) == frame.tobytes()
+    assert bytes(writer._shm.buf[64:64 + 24]) == bytes([7, 7, 7, 0] * 6)  # RGBX, X = 0
+
+
+def test_rgbx_frames_are_published_as_they_are(writer: VideoWriter) -> None:
+    rgbx = np.random.default_rng(2).integers(0, 256, (4, 5, 4), dtype=np.uint8)
+    rgbx[..., 3] = 0
+    writer.publish(9, rgbx)
+    assert writer._shm is not None and writer._shm.buf is not None
+    assert bytes(writer._shm.buf[64:64 + rgbx.size]) == rgbx.tobytes()
+    with VideoReader(writer.name) as reader:
+        number, rgb = reader.read()  # type: ignore[misc]
+    assert number == 9 and rgb.shape == (4, 5, 3)
+    assert rgb.tobytes() == rgbx[..., :3].tobytes()
 
 
 def test_read_returns_new_frames_once(writer: VideoWriter) -> None:
@@ -63,6 +75,8 @@ def test_read_returns_new_frames_once(writer: VideoWriter) -> None:
 def test_frames_larger_than_the_capacity_are_refused(writer: VideoWriter) -> None:
     with pytest.raises(ValueError, match="capacity"):
         writer.publish(1, np.zeros((33, 64, 3), np.uint8))
+    with pytest.raises(ValueError, match="uint8"):
+        writer.publish(1, np.zeros((2, 2, 2), np.uint8))
 
 
 def test_reader_refuses_missing_or_foreign_segments() -> None:
