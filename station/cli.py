@@ -8,10 +8,15 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from collections.abc import Sequence
 
-from .errors import StationError
+# Before anything imports NumPy: idle OpenBLAS threads would spin on the second core and
+# distort every timing the station takes (DESIGN section 8).
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+from .errors import StationError  # noqa: E402
 
 _COMMAND_MODULES = (
     "station.link_cli",  # ident

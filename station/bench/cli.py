@@ -1,4 +1,4 @@
-"""``station bench device``: frame speed of the emulator and the link's rates, as one report.
+"""``station bench``: device frames and link (``device``), scene builds, physics figures.
 
 The frame figures come from the simulator's own benchmark, run as a separate program
 (``python -m devicesim.bench_frame --json``) so the station keeps to the protocol and never
@@ -17,6 +17,8 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import StationError
+from . import physics as physics_bench
+from . import scene as scene_bench
 from .link import FULL, QUICK, run_link_bench
 
 __all__ = ["register", "run_frame_bench", "format_table"]
@@ -41,6 +43,8 @@ def register(subparsers: Any) -> None:
     device.add_argument("--skip-frame", action="store_true",
                         help="only the link part (no device frame benchmark)")
     device.set_defaults(func=_bench_device)
+    scene_bench.add_parser(sub)
+    physics_bench.add_parser(sub)
 
 
 def _environment() -> dict[str, str]:

@@ -1,7 +1,8 @@
 """``station bench physics``: the sun's cost and accuracy, the reference renderer, deshading.
 
 Every time is set against a baseline measured in the same run (the machines are shared and
-noisy):
+noisy); where both are short, their samples are taken in turn and a ratio is the median of
+the paired ratios, so it is not exactly the ratio of the medians:
 
 - ``sun``: one :func:`~station.physics.sun.sun_position` call (microseconds, ``timeit``
   over a fixed list of instants and places) against one call of NREL's SPA as pvlib
@@ -24,8 +25,12 @@ noisy):
 from __future__ import annotations
 
 import os
+import sys
 
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # idle BLAS threads spin on the other core
+# Idle OpenBLAS threads spin on the other core. This only takes effect if NumPy is not yet
+# imported (or the variable was already set), which the report says as ``blas_pinned``.
+_BLAS_PINNED = "numpy" not in sys.modules or os.environ.get("OPENBLAS_NUM_THREADS") == "1"
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
 import json  # noqa: E402
@@ -36,7 +41,7 @@ import timeit  # noqa: E402
 from collections.abc import Callable, Sequence  # noqa: E402
 from datetime import UTC, datetime  # noqa: E402
 from pathlib import Path  # noqa: E402
-from typing import Any  # noqa: E402
+from typing import TYPE_CHECKING, Any  # noqa: E402
 
 import numpy as np  # noqa: E402
 
@@ -45,10 +50,14 @@ from ..physics.lighting import Lighting  # noqa: E402
 from ..physics.reference import render_reference  # noqa: E402
 from ..physics.sun import sun_position, sun_vector  # noqa: E402
 from ..physics.tone import ToneCurve  # noqa: E402
-from ..scene.bundle import build_scene  # noqa: E402
-from ..scene.dem import load_dem  # noqa: E402
 from ..scene.orientation import horn_normals  # noqa: E402
-from ..scene.photo import albedo_from_photo, sample_photo  # noqa: E402
+
+if TYPE_CHECKING:
+    from ..scene.photo import SamplePhoto
+
+# pvlib, SciPy, scikit-image and the scene modules built on them are imported where used:
+# ``station`` builds its whole parser (this module's ``add_parser`` included) for every
+# command.
 
 __all__ = ["PHOTO_CASES", "add_parser", "bench_photo", "bench_reference", "bench_sun",
            "format_table", "run"]
@@ -82,6 +91,22 @@ def _frame_ms(fn: Callable[[], object], repeats: int) -> float:
         fn()
         samples.append((time.perf_counter() - t) * 1e3)
     return _median(samples)
+
+
+def _interleaved(fns: dict[str, Callable[[], object]], repeats: int) -> dict[str, list[float]]:
+    """Per-repeat times (ms) of each function, taken in turn, so all see the same load."""
+    for fn in fns.values():
+        fn()  # warm caches and imports outside the samples
+    samples: dict[str, list[float]] = {name: [] for name in fns}
+    for _ in range(repeats):
+        for name, fn in fns.items():
+            samples[name].append(timeit.Timer(fn).timeit(number=1) * 1e3)
+    return samples
+
+
+def _ratio(a: Sequence[float], b: Sequence[float]) -> float:
+    """Median of the paired ratios a_i / b_i."""
+    return _median([x / y for x, y in zip(a, b, strict=True)])
 
 
 # ------------------------------------------------------------------ sun
@@ -154,7 +179,8 @@ def spa_accuracy(pvlib: Any, latitudes: int, instants: int, seed: int = 1982) ->
 
 
 def bench_sun(quick: bool, *, calls: int | None = None, latitudes: int | None = None,
-              instants: int | None = None, seed: int = 1982) -> dict[str, Any]:
+              instants: int | None = None, repeats: int | None = None,
+              seed: int = 1982) -> dict[str, Any]:
     """Per-call cost of ``sun_position`` against SPA and a Python baseline; SPA accuracy."""
     rng = np.random.default_rng(seed)
     n = calls or (1000 if quick else 5000)
@@ -162,7 +188,7 @@ def bench_sun(quick: bool, *, calls: int | None = None, latitudes: int | None = 
     lats = rng.uniform(-70.0, 70.0, n).tolist()
     lons = rng.uniform(-180.0, 180.0, n).tolist()
     inputs = list(zip(whens, lats, lons, strict=True))
-    repeats = 5 if quick else 9
+    repeats = repeats or (7 if quick else 15)
 
     def ours() -> None:
         for w, la, lo in inputs:
@@ -172,18 +198,20 @@ def bench_sun(quick: bool, *, calls: int | None = None, latitudes: int | None = 
         for w, la, lo in inputs:
             _python_workload(w, la, lo)
 
-    base_us = _per_call_us(python_baseline, 1, repeats) / n
-    ours_us = _per_call_us(ours, 1, repeats) / n
+    times = _interleaved({"ours": ours, "baseline": python_baseline}, repeats)
+    ours_us = _median(times["ours"]) / n * 1e3
+    base_us = _median(times["baseline"]) / n * 1e3
     out: dict[str, Any] = {
         "calls": n,
         "sun_position_us": ours_us,
         "python_baseline_us": base_us,
         "python_baseline": "datetime.timestamp() + 30 math.sin/cos/atan2 calls",
-        "vs_python_baseline": ours_us / base_us,
+        "vs_python_baseline": _ratio(times["ours"], times["baseline"]),
         "pvlib": None,
         "spa_us_per_call": None,
         "spa_us_per_point_vectorised": None,
         "vs_spa": None,
+        "vs_spa_vectorised": None,
         "accuracy": None,
     }
     pvlib = _import_pvlib()
@@ -201,6 +229,7 @@ def bench_sun(quick: bool, *, calls: int | None = None, latitudes: int | None = 
         spa_us_per_call=spa_us,
         spa_us_per_point_vectorised=spa_vec,
         vs_spa=ours_us / spa_us,
+        vs_spa_vectorised=ours_us / spa_vec,
         accuracy=spa_accuracy(pvlib, latitudes or 15, instants or (100 if quick else 400), seed),
     )
     return out
@@ -231,6 +260,8 @@ def _float32_frame(normals: np.ndarray, mask: np.ndarray, depth: np.ndarray, sun
 def bench_reference(quick: bool, *, frames: int | None = None,
                     source: str = SOURCE) -> dict[str, Any]:
     """Per-frame time of the float64 reference renderer against a float32 NumPy frame."""
+    from ..scene.bundle import build_scene
+
     attrs = build_scene(source, coding="paper44").attributes
     h, w = attrs.shape
     lighting = Lighting.from_sun(*SUN)
@@ -241,7 +272,11 @@ def bench_reference(quick: bool, *, frames: int | None = None,
     s32 = lighting.sun.astype(np.float32)
     scratch = np.empty((h, w, 3))
     frame64 = np.zeros((h, w, 3))
-    copy_ms = _frame_ms(lambda: np.copyto(scratch, frame64), repeats)
+
+    def copy() -> None:
+        np.copyto(scratch, frame64)
+
+    copies: list[float] = []
     cases: dict[str, Any] = {}
     for name, atmosphere in (("clear", None), ("haze", Atmosphere.from_visibility(VISIBILITY_KM))):
         zk = hz = None
@@ -255,25 +290,28 @@ def bench_reference(quick: bool, *, frames: int | None = None,
         def f32(zk: np.ndarray | None = zk, hz: np.ndarray | None = hz) -> np.ndarray:
             return _float32_frame(n32, attrs.mask, d32, s32, lighting.direct, zk, hz, tone.gain)
 
-        ref_ms, f32_ms = _frame_ms(ref, repeats), _frame_ms(f32, repeats)
+        times = _interleaved({"ref": ref, "f32": f32, "copy": copy}, repeats)
+        copies += times["copy"]
         diff = np.abs(ref() - f32())
         cases[name] = {
-            "reference_ms": ref_ms,
-            "float32_ms": f32_ms,
-            "vs_float32": ref_ms / f32_ms,
-            "vs_copyto": ref_ms / copy_ms,
+            "reference_ms": _median(times["ref"]),
+            "float32_ms": _median(times["f32"]),
+            "vs_float32": _ratio(times["ref"], times["f32"]),
+            "vs_copyto": _ratio(times["ref"], times["copy"]),
             "float32_max_diff_dn": float(diff.max()),  # the baseline computes the same frame
             "visibility_km": None if atmosphere is None else VISIBILITY_KM,
         }
     return {"source": source, "shape": [h, w], "sun": list(SUN), "frames": repeats,
-            "copyto_ms": copy_ms, "cases": cases}
+            "copyto_ms": _median(copies), "cases": cases}
 
 
 # ------------------------------------------------------------------ photo
 
 
-def _photo_case(image: np.ndarray, normals: np.ndarray, mask: np.ndarray, truth: Any,
+def _photo_case(image: np.ndarray, normals: np.ndarray, mask: np.ndarray, truth: SamplePhoto,
                 sun: tuple[float, float] | None, copy_ms: float) -> dict[str, Any]:
+    from ..scene.photo import albedo_from_photo
+
     t = time.perf_counter()
     result = albedo_from_photo(image, normals, mask, sun=sun)
     run_ms = (time.perf_counter() - t) * 1e3
@@ -301,6 +339,9 @@ def _photo_case(image: np.ndarray, normals: np.ndarray, mask: np.ndarray, truth:
 
 def bench_photo(cases: Sequence[str] = PHOTO_CASES, sample: str = "jacksboro") -> dict[str, Any]:
     """Registration and deshading error and time on the sample photograph, per case."""
+    from ..scene.dem import load_dem
+    from ..scene.photo import sample_photo
+
     unknown = [c for c in cases if c not in PHOTO_CASES]
     if unknown:
         raise ValueError(f"unknown photo cases {unknown}; known: {', '.join(PHOTO_CASES)}")
@@ -332,8 +373,8 @@ def bench_photo(cases: Sequence[str] = PHOTO_CASES, sample: str = "jacksboro") -
 # ------------------------------------------------------------------ report
 
 
-def run(quick: bool, *, sun_calls: int | None = None, latitudes: int | None = None,
-        instants: int | None = None, frames: int | None = None,
+def run(quick: bool, *, sun_calls: int | None = None, sun_repeats: int | None = None,
+        latitudes: int | None = None, instants: int | None = None, frames: int | None = None,
         photo_cases: Sequence[str] = PHOTO_CASES) -> dict[str, Any]:
     """The whole physics benchmark as a JSON-ready dict.
 
@@ -343,6 +384,8 @@ def run(quick: bool, *, sun_calls: int | None = None, latitudes: int | None = No
         Fewer calls, grid points and frames.
     sun_calls : int, optional
         ``sun_position`` calls per timing sample.
+    sun_repeats : int, optional
+        Timing samples of the sun figures (median).
     latitudes, instants : int, optional
         The SPA accuracy grid: latitudes from -70 to 70, random instants per latitude.
     frames : int, optional
@@ -355,7 +398,9 @@ def run(quick: bool, *, sun_calls: int | None = None, latitudes: int | None = No
         "benchmark": "physics",
         "quick": bool(quick),
         "OPENBLAS_NUM_THREADS": os.environ.get("OPENBLAS_NUM_THREADS"),
-        "sun": bench_sun(quick, calls=sun_calls, latitudes=latitudes, instants=instants),
+        "blas_pinned": _BLAS_PINNED,
+        "sun": bench_sun(quick, calls=sun_calls, latitudes=latitudes, instants=instants,
+                         repeats=sun_repeats),
         "reference": bench_reference(quick, frames=frames),
     }
     report["photo"] = bench_photo(photo_cases) if photo_cases else None
@@ -378,7 +423,7 @@ def format_table(report: dict[str, Any]) -> str:
         f"  {'pvlib SPA, one instant':<34}{_v(s['spa_us_per_call']):>12} us   ratio "
         f"{_v(s['vs_spa'], '.4f')}   (pvlib {s['pvlib'] or 'not installed'})",
         f"  {'pvlib SPA, vectorised, per point':<34}{_v(s['spa_us_per_point_vectorised']):>12}"
-        " us",
+        f" us   ratio {_v(s['vs_spa_vectorised'])}",
     ]
     acc = s.get("accuracy")
     if acc and acc["points"]:
@@ -395,9 +440,12 @@ def format_table(report: dict[str, Any]) -> str:
     lines.append(f"  {'case':<8}{'float64 ref ms':>15}{'float32 ms':>12}{'/float32':>10}"
                  f"{'/copyto':>9}{'max diff DN':>13}")
     for name, c in r["cases"].items():
-        lines.append(f"  {name:<8}{_v(c['reference_ms'], '.3f'):>15}{_v(c['float32_ms'], '.3f'):>12}"
-                     f"{_v(c['vs_float32']):>10}{_v(c['vs_copyto'], '.1f'):>9}"
-                     f"{c['float32_max_diff_dn']:>13.2e}")
+        lines.append(f"  {name:<8}{_v(c['reference_ms'], '.3f'):>15}"
+                     f"{_v(c['float32_ms'], '.3f'):>12}{_v(c['vs_float32']):>10}"
+                     f"{_v(c['vs_copyto'], '.1f'):>9}{c['float32_max_diff_dn']:>13.2e}")
+    if not report.get("blas_pinned", True):
+        lines.append("note: NumPy was imported before OPENBLAS_NUM_THREADS=1 was set; BLAS may "
+                     "use several threads")
     p = report.get("photo")
     if p:
         t = p["truth"]

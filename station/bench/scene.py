@@ -13,10 +13,11 @@ view with constant albedo for every orientation coding, stage by stage as
 Each stage is the median over the repeats; ``total_ms`` is the median of the per-repeat
 sums, and ``build_scene_ms`` times ``build_scene`` itself once on the same DEM, so a drift
 between this replica of the pipeline and the real one shows. The machines are shared and
-noisy, so every time is also given as a ratio to baselines measured in the same run,
-interleaved with the builds over the same grid: ``np.copyto`` of the float64 elevation
-grid (the bandwidth bound of touching it once) and a float64 3x3 ``uniform_filter`` (a
-stencil pass of the kind Horn's method is).
+noisy, so every time is also given as a ratio to baselines measured in the same run over
+the same grid, sampled just before and after each build: ``np.copyto`` of the float64
+elevation grid (the bandwidth bound of touching it once) and a float64 3x3
+``uniform_filter`` (a stencil pass of the kind Horn's method is). A ratio is the median
+over the repeats of per-build ratios, so it is not exactly ``total_ms / copyto_ms``.
 
 The coding error table (``station.scene.quality.coding_error_table``) on the Jacksboro DEM
 is in the same report, beside each coding's build time there, so cost can be weighed
@@ -26,8 +27,12 @@ against error.
 from __future__ import annotations
 
 import os
+import sys
 
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # idle BLAS threads spin on the other core
+# Idle OpenBLAS threads spin on the other core. This only takes effect if NumPy is not yet
+# imported (or the variable was already set), which the report says as ``blas_pinned``.
+_BLAS_PINNED = "numpy" not in sys.modules or os.environ.get("OPENBLAS_NUM_THREADS") == "1"
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
 import json  # noqa: E402
@@ -39,15 +44,12 @@ from pathlib import Path  # noqa: E402
 from typing import Any  # noqa: E402
 
 import numpy as np  # noqa: E402
-from scipy import ndimage  # noqa: E402
 
-from ..scene.bundle import build_scene  # noqa: E402
 from ..scene.codings import ORIENTATION_CODINGS, DepthCoding, fit_orientation  # noqa: E402
-from ..scene.dem import Dem, load_dem  # noqa: E402
 from ..scene.orientation import horn_normals  # noqa: E402
-from ..scene.quality import coding_error_table  # noqa: E402
-from ..scene.synthetic import synthetic_dem  # noqa: E402
-from ..scene.views import plan_view  # noqa: E402
+
+# SciPy and the scene modules built on it are imported where used: ``station`` builds its
+# whole parser (this module's ``add_parser`` included) for every command.
 
 __all__ = ["CODINGS", "STAGES", "add_parser", "format_table", "run"]
 
@@ -73,6 +75,9 @@ def _default_repeats(size: int, quick: bool) -> int:
 
 def _staged_build(size: int, coding: str, seed: int) -> tuple[dict[str, float], list[str]]:
     """One plan-view, constant-albedo build with the time of each stage (ms) and its banks."""
+    from ..scene.synthetic import synthetic_dem
+    from ..scene.views import plan_view
+
     times: dict[str, float] = {}
     t = time.perf_counter()
     dem = synthetic_dem((size, size), seed=seed)
@@ -100,15 +105,32 @@ def _staged_build(size: int, coding: str, seed: int) -> tuple[dict[str, float], 
     return times, list(banks)
 
 
+def _settled_ms(fn: Callable[[], object]) -> float:
+    """One baseline figure (ms): the median of a few back-to-back calls after a first one.
+
+    The first call after a build meets cold caches and pages; it is dropped when there are
+    more. Cheap baselines get up to 9 calls (at least 3 and 20 ms), one over 200 ms only one.
+    """
+    times: list[float] = []
+    start = time.perf_counter()
+    while len(times) < 9:
+        t = time.perf_counter()
+        fn()
+        times.append(_ms(t))
+        if times[0] > 200.0 or (len(times) >= 3 and _ms(start) >= 20.0):
+            break
+    return _median(times[1:] if len(times) > 1 else times)
+
+
 def _baselines(elevation: np.ndarray, scratch: np.ndarray) -> dict[str, float]:
     """One sample of each same-run baseline over the grid (ms)."""
-    t = time.perf_counter()
-    np.copyto(scratch, elevation)
-    copy_ms = _ms(t)
-    t = time.perf_counter()
-    ndimage.uniform_filter(elevation, size=3, output=scratch, mode="nearest")
-    filter_ms = _ms(t)
-    return {"copyto_ms": copy_ms, "uniform_filter3_ms": filter_ms}
+    from scipy import ndimage
+
+    return {
+        "copyto_ms": _settled_ms(lambda: np.copyto(scratch, elevation)),
+        "uniform_filter3_ms": _settled_ms(
+            lambda: ndimage.uniform_filter(elevation, size=3, output=scratch, mode="nearest")),
+    }
 
 
 def _median(values: Sequence[float]) -> float:
@@ -119,41 +141,50 @@ def bench_builds(size: int, repeats: int, codings: Sequence[str] = CODINGS,
                  seed: int = 0) -> tuple[dict[str, Any], dict[str, Any]]:
     """Stage times of every coding's build of a ``size`` x ``size`` synthetic DEM.
 
-    Returns ``(baseline, builds)``; the baselines are sampled before each build, so both see
-    the same load on a shared machine.
+    Returns ``(baseline, builds)``. The baselines are sampled just before and just after
+    each build, and each ratio is the median over the repeats of the build's time to the
+    mean of its two baseline samples, so both sides of a ratio see the same load.
     """
+    from ..scene.bundle import build_scene
+    from ..scene.synthetic import synthetic_dem
+
     grid = synthetic_dem((size, size), seed=seed + 1).elevation
     scratch = np.empty_like(grid)
     _baselines(grid, scratch)  # first touch of the pages is not the baseline
     samples: dict[str, list[float]] = {"copyto_ms": [], "uniform_filter3_ms": []}
-    runs: dict[str, list[dict[str, float]]] = {c: [] for c in codings}
+    runs: dict[str, list[tuple[dict[str, float], dict[str, float]]]] = {c: [] for c in codings}
     banks: dict[str, list[str]] = {}
     for _ in range(repeats):
         for coding in codings:
-            for key, value in _baselines(grid, scratch).items():
-                samples[key].append(value)
+            before = _baselines(grid, scratch)
             times, banks[coding] = _staged_build(size, coding, seed)
-            runs[coding].append(times)
-    baseline = {key: _median(v) for key, v in samples.items()}
+            after = _baselines(grid, scratch)
+            for key in samples:
+                samples[key] += [before[key], after[key]]
+            runs[coding].append((times, {k: 0.5 * (before[k] + after[k]) for k in samples}))
+    baseline: dict[str, Any] = {key: _median(v) for key, v in samples.items()}
     baseline["samples"] = len(samples["copyto_ms"])
     baseline["bytes"] = int(grid.nbytes)
     del grid, scratch
     dem = synthetic_dem((size, size), seed=seed)
     builds: dict[str, Any] = {}
     for coding in codings:
-        stages = {s: _median([r[s] for r in runs[coding]]) for s in STAGES}
-        total = _median([sum(r.values()) for r in runs[coding]])
+        rs = runs[coding]
+        stages = {s: _median([t[s] for t, _ in rs]) for s in STAGES}
         t = time.perf_counter()
         build_scene(dem, coding=coding)
         whole = _ms(t) + stages["dem"]
+        total = _median([sum(t.values()) for t, _ in rs])
         builds[coding] = {
             "stages_ms": stages,
             "total_ms": total,
             "build_scene_ms": whole,
             "mpix_per_s": size * size / (total * 1e3),
-            "vs_copyto": total / baseline["copyto_ms"],
-            "vs_uniform_filter3": total / baseline["uniform_filter3_ms"],
-            "stages_vs_copyto": {s: v / baseline["copyto_ms"] for s, v in stages.items()},
+            "vs_copyto": _median([sum(t.values()) / b["copyto_ms"] for t, b in rs]),
+            "vs_uniform_filter3": _median([sum(t.values()) / b["uniform_filter3_ms"]
+                                           for t, b in rs]),
+            "stages_vs_copyto": {s: _median([t[s] / b["copyto_ms"] for t, b in rs])
+                                 for s in STAGES},
             "banks": banks[coding],
         }
     return baseline, builds
@@ -162,10 +193,14 @@ def bench_builds(size: int, repeats: int, codings: Sequence[str] = CODINGS,
 def bench_errors(source: str = ERROR_SOURCE, codings: Sequence[str] = CODINGS,
                  repeats: int = 3) -> dict[str, Any]:
     """The coding error table on ``source`` and each coding's build time on that DEM."""
+    from ..scene.bundle import build_scene
+    from ..scene.dem import load_dem
+    from ..scene.quality import coding_error_table
+
     t = time.perf_counter()
     rows = coding_error_table(source, codings)
     table_ms = _ms(t)
-    dem: Dem = load_dem(source)
+    dem = load_dem(source)
     build_ms: dict[str, float] = {}
     for coding in codings:
         samples = []
@@ -198,6 +233,7 @@ def _environment() -> dict[str, Any]:
         "machine": platform.machine(),
         "cpus": os.cpu_count(),
         "OPENBLAS_NUM_THREADS": os.environ.get("OPENBLAS_NUM_THREADS"),
+        "blas_pinned": _BLAS_PINNED,
     }
 
 
@@ -273,6 +309,9 @@ def format_table(report: dict[str, Any]) -> str:
             + f"{_f(b['vs_copyto']):>9}{_f(b['vs_uniform_filter3']):>9}"
             + f"{_f(b['mpix_per_s'], 2):>8}"
         )
+    if not report.get("environment", {}).get("blas_pinned", True):
+        lines.append("  note: NumPy was imported before OPENBLAS_NUM_THREADS=1 was set; "
+                     "BLAS may use several threads")
     errors = report.get("errors")
     if errors:
         h, w = errors["shape"]
