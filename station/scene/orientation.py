@@ -17,7 +17,9 @@ from typing import Literal
 
 import numpy as np
 
-__all__ = ["horn_gradients", "horn_normals", "hillshade", "sun_vector"]
+from station.physics.sun import sun_vector
+
+__all__ = ["horn_gradients", "horn_normals", "hillshade"]
 
 Edges = Literal["extrapolate", "replicate"]
 
@@ -111,12 +113,6 @@ def horn_normals(
     np.negative(n[..., 1], out=n[..., 1])
     n[..., 2] = inv
     return n
-
-
-def sun_vector(azimuth_deg: float, elevation_deg: float) -> np.ndarray:
-    """Unit vector towards the sun: (sin az cos el, cos az cos el, sin el), az from north."""
-    az, el = np.radians(azimuth_deg), np.radians(elevation_deg)
-    return np.array([np.sin(az) * np.cos(el), np.cos(az) * np.cos(el), np.sin(el)])
 
 
 def hillshade(

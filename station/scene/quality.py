@@ -12,8 +12,9 @@ from typing import Any
 
 import numpy as np
 
+from station.physics.sun import sun_vector
+
 from .codings import ORIENTATION_CODINGS, OrientationCoding, fit_orientation
-from .orientation import sun_vector
 
 __all__ = ["DEFAULT_SUNS", "coding_error", "coding_error_table", "format_table"]
 

@@ -9,7 +9,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from station.scene.orientation import hillshade, horn_gradients, horn_normals, sun_vector
+from station.physics.sun import sun_vector
+from station.scene.orientation import hillshade, horn_gradients, horn_normals
 
 
 def plane(a: float, b: float, h: int = 9, w: int = 11, cx: float = 30.0,
