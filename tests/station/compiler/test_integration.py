@@ -7,7 +7,6 @@ import json
 import numpy as np
 import pytest
 
-from protocol.profile import get_profile
 from station.aspect import Aspect
 from station.controller import Station
 
@@ -31,12 +30,12 @@ def device():
 
 
 def test_pty_station_matches_in_process_device(device, scene_for):
-    from .fakelink import FakeLink
+    from ..device_link import DeviceLink
 
     link, video = device
     scene = scene_for("palette", sky=True)
     st = Station(link, scene, video=video)
-    local = Station(FakeLink(get_profile("gmr270"), engine="staged"), scene)  # SPEC reference
+    local = Station(DeviceLink("gmr270", engine="staged"), scene)  # SPEC reference
     for aspect in (SUN, SUN.with_(sun_azimuth=200.0),
                    SUN.with_(visibility_km=4.0, monochrome=True, method="multipass"),
                    SUN.with_(visibility_km=2.0, monochrome=True, method="multipass"),

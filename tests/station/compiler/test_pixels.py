@@ -110,15 +110,14 @@ def _sky_scene():
 @pytest.mark.parametrize("case", [("constant", math.inf, False), ("constant", 6.0, True),
                                   ("photo", 6.0, True), ("photo", math.inf, False)])
 def test_tone_curve_is_the_reference_one(tone, case, scene_for):
-    from protocol.profile import get_profile
     from station.controller import Station
     from station.physics.tone import ToneCurve
 
-    from .fakelink import FakeLink
+    from ..device_link import DeviceLink
 
     albedo, vis, mono = case
     scene = scene_for("pair88", photo=albedo == "photo", sky=True)
-    st = Station(FakeLink(get_profile("extended").with_size(64, 64), engine="staged"), scene,
+    st = Station(DeviceLink("extended", engine="staged", size=(64, 64)), scene,
                  tone=ToneCurve(gain=tone[0], gamma=tone[1]))
     st.apply(Aspect(**SUN, visibility_km=vis, albedo=albedo, monochrome=mono))
     err = error_stats(st.frame(), st.reference())

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import pytest
 
-from protocol.profile import get_profile
 from station.aspect import Aspect
 from station.controller import Station
 
@@ -16,10 +15,10 @@ SUN = Aspect(sun_azimuth=315.0, sun_elevation=45.0)
 def _error(coding: str, profile: str = "gmr270"):
     from station.scene.bundle import load_scene
 
-    from .fakelink import FakeLink
+    from ..device_link import DeviceLink
 
     scene = load_scene("sample:jacksboro", coding=coding)
-    st = Station(FakeLink(get_profile(profile), engine="staged"), scene)
+    st = Station(DeviceLink(profile, engine="staged"), scene)
     st.apply(SUN)
     return st.error()
 

@@ -7,7 +7,7 @@ from hypothesis import strategies as st
 
 from station.sessions import Session, run_text
 
-from .device_link import DeviceLink
+from ..device_link import DeviceLink
 
 _P = st.integers(0, 1)
 _BANK = st.integers(0, 7)

@@ -17,7 +17,7 @@ from station.sessions.images import frame_crc, load_image
 from station.sessions.runner import load_script
 from station.sessions.tables import bank_ramp, lut_function
 
-from .device_link import DeviceLink
+from ..device_link import DeviceLink
 
 IDENTITY = """\
 reset 32x16

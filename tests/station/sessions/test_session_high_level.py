@@ -14,7 +14,7 @@ from station.physics.sun import sun_position
 from station.sessions import Session, run_text
 from station.sessions.images import frame_crc, load_image
 
-from .device_link import DeviceLink
+from ..device_link import DeviceLink
 
 
 @pytest.fixture
