@@ -4,6 +4,10 @@ An :class:`Aspect` is a small frozen value; the compiler turns (scene, profile, 
 a device program and the controller sends only what changed between two aspects. The sun is
 given either directly (azimuth/elevation) or by date, time and place, so the seasonal and
 diurnal changes of the paper's title are one ``with_(time=...)`` away.
+
+``shading=False`` is the paper's case 2, *visibility* alone: the haze of equation (4) over
+an intensity the sun does not shade, ``I'_k = R_k`` (an aerial photograph already carries
+its own illumination). The sun is then still given but ignored for the picture.
 """
 
 from __future__ import annotations
@@ -12,6 +16,8 @@ import dataclasses
 import math
 from dataclasses import dataclass
 from datetime import datetime
+
+import numpy as np
 
 from .physics.atmosphere import Atmosphere
 from .physics.lighting import Lighting
@@ -44,6 +50,10 @@ class Aspect:
     monochrome : bool
         One channel only (green albedo bank, green haze coefficients) shown as grey: one
         evaluation per pass instead of three, and fewer banks.
+    shading : bool
+        True: ``I'_k = R_k max(0, S.N)`` (equation 3). False: case 2, ``I'_k = R_k``: no sun
+        term, no orientation bank; the sun and time fields do not change the picture (the
+        horizon radiance is the daylight one, see :meth:`lighting`).
     """
 
     sun_azimuth: float | None = None
@@ -56,6 +66,7 @@ class Aspect:
     colour: tuple[float, float, float] = (1.0, 1.0, 1.0)
     method: str = "auto"
     monochrome: bool = False
+    shading: bool = True
 
     def __post_init__(self) -> None:
         direct = self.sun_azimuth is not None or self.sun_elevation is not None
@@ -82,6 +93,7 @@ class Aspect:
             raise ValueError(f"colour must be three values in 0..1, not {self.colour!r}")
         object.__setattr__(self, "colour", colour)
         object.__setattr__(self, "visibility_km", v)
+        object.__setattr__(self, "shading", bool(self.shading))
 
     # ------------------------------------------------------------------ derived physics
 
@@ -94,7 +106,14 @@ class Aspect:
         return pos.azimuth, pos.elevation
 
     def lighting(self) -> Lighting:
-        """Sun direction and direct/sky scales (no NaN below the horizon)."""
+        """Sun direction and direct/sky scales (no NaN below the horizon).
+
+        Without shading (case 2) the picture does not depend on the sun: full daylight
+        (sun at the zenith, ``direct = sky = 1``) whatever the sun fields say, so a sun or
+        time change leaves the program, and the wire, untouched.
+        """
+        if not self.shading:
+            return Lighting(sun=np.array([0.0, 0.0, 1.0]), direct=1.0, sky=1.0)
         az, el = self.sun()
         return Lighting.from_sun(az, max(-90.0, min(90.0, el)))
 

@@ -69,7 +69,8 @@ class UpdateReport:
 
 
 def classify_change(old: Aspect | None, new: Aspect) -> str:
-    """Which parts of the aspect changed: sun, time, haze, albedo, method ("+"-joined)."""
+    """Which parts of the aspect changed: sun, time, haze, albedo, shading, method
+    ("+"-joined)."""
     if old is None:
         return "scene"
     parts = []
@@ -81,6 +82,8 @@ def classify_change(old: Aspect | None, new: Aspect) -> str:
         parts.append("haze")
     if (old.albedo, old.colour, old.monochrome) != (new.albedo, new.colour, new.monochrome):
         parts.append("albedo")
+    if old.shading != new.shading:
+        parts.append("shading")
     if old.method != new.method:
         parts.append("method")
     return "+".join(parts) if parts else "none"
@@ -311,7 +314,8 @@ class Station:
 
 
 def reference_for(scene: Any, aspect: Aspect, tone: ToneCurve) -> np.ndarray:
-    """render_reference for what the aspect means (monochrome photo: the green albedo)."""
+    """render_reference for what the aspect means (monochrome photo: the green albedo;
+    ``shading`` False: case 2, the albedo unshaded)."""
     attrs = scene.attributes
     if aspect.albedo == "photo" and aspect.monochrome:
         g = np.asarray(attrs.albedo)[..., 1:2]
@@ -319,5 +323,5 @@ def reference_for(scene: Any, aspect: Aspect, tone: ToneCurve) -> np.ndarray:
                                 depth=attrs.depth, mask=attrs.mask)
     return render_reference(attrs, aspect.lighting(), aspect.atmosphere(), tone,
                             albedo=aspect.albedo,  # type: ignore[arg-type]
-                            constant_albedo=aspect.albedo_colour())
+                            constant_albedo=aspect.albedo_colour(), shading=aspect.shading)
 

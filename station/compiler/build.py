@@ -71,7 +71,7 @@ def _sky_dn(aspect: Aspect, tone: ToneCurve) -> np.ndarray:
     attrs = SimpleNamespace(normals=np.array([[[0.0, 0.0, 1.0]]]), albedo=np.zeros((1, 1, 3)),
                             depth=np.zeros((1, 1)), mask=np.zeros((1, 1), bool))
     rad = render_radiance(attrs, aspect.lighting(), aspect.atmosphere(),  # type: ignore[arg-type]
-                          "constant", aspect.albedo_colour())
+                          "constant", aspect.albedo_colour(), aspect.shading)
     return tone.apply(rad)[0, 0]
 
 
@@ -92,7 +92,7 @@ def compile_aspect(scene: Any, profile: Profile, aspect: Aspect,
     if photo and not all(f"albedo_{c}" in prep.banks for c in "rgb"):
         raise PlanError("the scene has no albedo banks (it was built with a constant albedo); "
                         "use --albedo constant or build the scene from a photograph")
-    if prep.kind == "pair" and not profile.bank_pairs:
+    if aspect.shading and prep.kind == "pair" and not profile.bank_pairs:
         raise PlanError(f"coding pair88 needs bank-pair addressing, which profile {profile.name} "
                         "lacks: use the extended profile, or coding palette/linear3")
     atm = aspect.atmosphere()
@@ -100,7 +100,9 @@ def compile_aspect(scene: Any, profile: Profile, aspect: Aspect,
     if hazy and "depth" not in prep.banks:
         raise PlanError("haze needs a depth bank, and the scene has none")
     nodes, sched = plan_or_explain(prep.kind, photo, hazy, aspect.monochrome, aspect.method,
-                                   profile.processors, profile.banks, profile.name)
+                                   profile.processors, profile.banks, profile.name,
+                                   aspect.shading,
+                                   "depth" if aspect.shading or photo or hazy else _mask_bank(prep))
     lighting = aspect.lighting()
     scene_names = tuple(sched.scene_banks)
     sky = lighting.sky
@@ -119,6 +121,17 @@ def compile_aspect(scene: Any, profile: Profile, aspect: Aspect,
     ctx.terrain_idx = np.flatnonzero(ctx.terrain)
     configs = {n.name: _build(n, ctx, sched) for n in nodes}
     return _assemble(scene, nodes, sched, configs, prep, aspect, photo, hazy)
+
+
+def _mask_bank(prep: PreparedScene) -> str:
+    """The one bank a constant albedo without shading or haze reads to find the sky."""
+    if "depth" in prep.banks:
+        return "depth"
+    single = {"single": "orient", "linear3": "nz"}.get(prep.kind)
+    if single is None:  # a bank pair reserves its sky address in neither bank alone
+        raise PlanError("a constant albedo without shading needs one bank that marks the sky "
+                        "(a depth bank, or an orientation coding other than pair88)")
+    return single
 
 
 # ------------------------------------------------------------------ per-evaluation LUTs
@@ -205,6 +218,8 @@ def _shading(what: str, ctx: _Ctx) -> np.ndarray:
 
 
 def _build(node: NodeSpec, ctx: _Ctx, sched: Schedule) -> ProcessorConfig:
+    if node.kind == "table":
+        return _build_table(node, ctx, sched)
     ca, wa = _path(node.a, ctx)
     cb, wb = _path(node.b if node.b[0] != "none" else ("none", node.banks_read()[0]), ctx)
     na = 65536 if wa == "pair" else 256
@@ -263,9 +278,12 @@ def _build(node: NodeSpec, ctx: _Ctx, sched: Schedule) -> ProcessorConfig:
         xmax = gain * layout.xmax
         colour = np.ones(3)
     elif node.kind == "haze":
-        x = ctx.tables[wa[5:]][0]
-        src_kind = next(n for n in ("shade", "final", "mult") if wa[5:].startswith(n))
-        i1 = ctx.colour[k] * x if src_kind != "mult" else x
+        if wa.startswith("node:"):
+            x = ctx.tables[wa[5:]][0]
+            src_kind = next(n for n in ("shade", "final", "mult") if wa[5:].startswith(n))
+            i1 = ctx.colour[k] * x if src_kind != "mult" else x
+        else:  # case 2: I' = R_k, the albedo coding's value of each code (no intermediate)
+            i1 = vals[wa]
         h = ctx.horizon[k]
         lut_a, lut_b, layout = L.haze_luts(i1 - h, ka, ra, vals["depth"], kb, rb,
                                            ctx.scattering[k])
@@ -300,6 +318,42 @@ def _build(node: NodeSpec, ctx: _Ctx, sched: Schedule) -> ProcessorConfig:
     full = node.kind in ("shade", "final") and bool(node.channels)
     return _config(node, sched, ctx, (lut_a, lut_b), AluOp.ADD, layout.shift, out,
                    (care_a, care_b), care_out, full)
+
+
+def _build_table(node: NodeSpec, ctx: _Ctx, sched: Schedule) -> ProcessorConfig:
+    """Case 2 as a function of one bank's code, exact per code (see ``plan``).
+
+    Path A sends each code to its own ALU result (its code; the sky code to ``alu_max``),
+    path B holds 0, and the output LUTs hold the displayed value of each code: the haze of a
+    constant albedo at the code's depth, an albedo code's value, or the constant albedo.
+    """
+    bank = node.a[1]
+    codes = ctx.tuples.codes[bank]
+    ka = _kinds(bank, ctx, 256)
+    care, _ = _reaches(bank, codes, 256, ctx)
+    lut_a, lut_b = L.table_luts(ka)
+    value = ctx.prep.values[bank]  # per code: metres, albedo, or (orientation) unused
+    colour = np.asarray(ctx.colour, dtype=np.float64)
+    if bank == "depth":  # I''_k = I_k00 + (R_k - I_k00) exp(-Z_k D), in float64 per code
+        h = np.asarray(ctx.horizon, dtype=np.float64)[:, None]
+        z = np.asarray(ctx.scattering, dtype=np.float64)[:, None]
+        with np.errstate(over="ignore", invalid="ignore"):
+            t = np.exp(-z * np.maximum(value, 0.0)[None, :])
+        rad = h + (colour[:, None] - h) * np.nan_to_num(t, nan=0.0)
+    elif bank.startswith("albedo_"):  # I' = R_k of the code (grey: in every channel)
+        rad = np.broadcast_to(value, (3, value.size)).copy()
+    else:  # a constant albedo: the bank only tells terrain from sky
+        rad = np.broadcast_to(colour[:, None], (3, len(ka))).copy()
+    if node.channel is not None:
+        rad[:] = rad[node.channel]
+    r = _alu(lut_a, lut_b, codes, codes, 0)
+    n_out = L.ALU_MAX - L.ALU_MIN + 1
+    out = np.zeros((3, n_out), dtype=np.uint8)
+    out[:, L.table_index(np.arange(rad.shape[1]))] = L.to_uint8(ctx.tone.apply(rad))
+    sky = ctx.sky_dn if node.channel is None else np.full(3, ctx.sky_dn[node.channel])
+    out[:, -1] = L.to_uint8(sky)
+    return _config(node, sched, ctx, (lut_a, lut_b), AluOp.ADD, 0, out, (care, care),
+                   _reach(r, n_out))
 
 
 def _alu(lut_a: np.ndarray, lut_b: np.ndarray, ca: np.ndarray, cb: np.ndarray,
@@ -410,6 +464,7 @@ def _assemble(scene: Any, nodes: list[NodeSpec], sched: Schedule,
         "albedo": "photo" if photo else "constant",
         "haze": hazy,
         "monochrome": aspect.monochrome,
+        "shading": aspect.shading,
         "frame": [prep.frame[1], prep.frame[0]],
         "notes": notes,
     }

@@ -3,7 +3,8 @@
 Connects to a device at ``--port`` or starts its own ``devicesim serve`` (with
 ``--profile``), compiles the aspect, sends it, reads the frame back, writes the scene region
 as a PNG and (with ``--report``) a JSON report of the error against the float64 reference,
-the plan, the wire cost and the timing.
+the plan, the wire cost and the timing.  ``--no-shading`` is the paper's case 2, visibility
+alone: the haze over the unshaded albedo (e.g. an aerial photograph with its own light).
 """
 
 from __future__ import annotations
@@ -49,6 +50,10 @@ def register(subparsers: Any) -> None:
     p.add_argument("--colour", type=float, nargs=3, default=(1.0, 1.0, 1.0),
                    metavar=("R", "G", "B"), help="constant albedo per channel")
     p.add_argument("--monochrome", action="store_true", help="one channel, shown grey")
+    p.add_argument("--no-shading", action="store_true",
+                   help="case 2, visibility alone: no sun term, the intensity is the albedo "
+                        "itself (I' = R), hazed by --visibility; loads no orientation bank; "
+                        "the sun options may then be omitted (they do not change the picture)")
     p.add_argument("--view", default="plan", choices=("plan", "perspective"))
     p.add_argument("--method", default="auto", choices=("auto", "multipass", "cascade"))
     p.add_argument("--port", help="device port (path or pyserial URL); default: start one")
@@ -61,7 +66,11 @@ def aspect_from_args(args: argparse.Namespace) -> Aspect:
     """The Aspect the command line asks for (ValueError when the sun is incomplete)."""
     common: dict[str, Any] = dict(visibility_km=args.visibility, albedo=args.albedo,
                                   colour=tuple(args.colour), method=args.method,
-                                  monochrome=bool(args.monochrome))
+                                  monochrome=bool(args.monochrome),
+                                  shading=not getattr(args, "no_shading", False))
+    if not common["shading"] and args.sun_az is None and args.sun_el is None \
+            and args.time is None:
+        return Aspect(sun_azimuth=0.0, sun_elevation=90.0, **common)  # ignored: no shading
     if args.sun_az is not None or args.sun_el is not None:
         if args.sun_az is None or args.sun_el is None:
             raise ValueError("give both --sun-az and --sun-el")

@@ -13,7 +13,8 @@ way for every kind so guards never collide with data:
 
 Kinds (``Linear``: sums for Lambert shading, equation (3) being linear in N before its clamp;
 ``Log``: products as ``exp(log a + log b)``; ``Haze``: equation (4) with the sign of
-``I' - I00`` coded into two disjoint ranges of the ALU, so one processor does it).
+``I' - I00`` coded into two disjoint ranges of the ALU, so one processor does it; ``Table``:
+one bank's code straight to the output LUTs, for a function of that code alone).
 All builders are vectorised NumPy over the 256 (or 65536) codes; none loops over pixels.
 """
 
@@ -27,7 +28,8 @@ import numpy as np
 __all__ = [
     "ALU_MIN", "ALU_MAX", "LUT_MIN", "LUT_MAX", "SHADE_SCALE", "SKY", "ZERO",
     "Layout", "LinearLayout", "LogLayout", "HazeLayout",
-    "linear_luts", "log_luts", "haze_luts", "IntermediateCode", "partial_quantizer",
+    "linear_luts", "log_luts", "haze_luts", "table_luts", "table_index", "IntermediateCode",
+    "partial_quantizer",
     "to_int16", "to_uint8",
 ]
 
@@ -250,6 +252,28 @@ def haze_luts(v: np.ndarray, ka: np.ndarray, ra: np.ndarray, depth: np.ndarray,
     b = np.where(kb == SKY, 0.0, b)
     layout = HazeLayout(k, pos_top, pmax * att0, neg_top, nmax * att0, pos_bottom)
     return to_int16(a), to_int16(b), layout
+
+
+# ------------------------------------------------------------------ tables (one bank)
+
+TABLE_BASE = 0  # ALU result of code 0: codes 0..255 give 0..255, far from both guards
+
+
+def table_luts(ka: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Input LUTs that send each code of one bank to its own ALU result.
+
+    ``r = TABLE_BASE + code`` (path B holds 0), and the code of kind ``SKY`` holds
+    ``lut_max``, which saturates to ``alu_max`` (the sky entry of the output LUTs); the
+    output LUTs then hold any function of the code, exactly (``table_index``).
+    """
+    a = np.arange(len(ka), dtype=np.float64) + TABLE_BASE
+    a = np.where(ka == SKY, LUT_MAX, a)
+    return to_int16(a), np.zeros(len(ka), dtype=np.int16)
+
+
+def table_index(code: np.ndarray) -> np.ndarray:
+    """Output LUT index (``r - alu_min``) of each code under ``table_luts``."""
+    return np.asarray(code, dtype=np.int64) + TABLE_BASE - ALU_MIN
 
 
 # ------------------------------------------------------------------ 8-bit intermediates

@@ -6,7 +6,12 @@ An aspect becomes a small graph of *evaluations* (one processor, two input paths
 - ``partial`` -> ``final`` (linear3): ``Sx nx + Sy ny`` on one processor, an 8-bit code of
   it read by the next, which adds ``Sz nz``;
 - ``mult``: albedo x shading as ``exp(log a + log b)`` (Figure 5);
-- ``haze``: equation (4) from an 8-bit ``I'`` and the depth bank (Figure 6).
+- ``haze``: equation (4) from an 8-bit ``I'`` and the depth bank (Figure 6), or, without
+  shading (the paper's case 2, visibility alone), from the albedo bank itself (``I' = R``);
+- ``table``: a function of one bank's code, evaluated exactly per code into the output LUTs
+  (case 2 only): the haze of a *constant* albedo is a function of the depth alone (one
+  evaluation for all three channels, no albedo bank), and without haze the picture is the
+  albedo through the tone curve (a constant albedo reads one bank only to find the sky).
 
 An edge between two evaluations is a *cascade* (the consumer on processor p reads processor
 p-1's output through PREVIOUS: no bank, no pass) or a *write-back* (the producer's pass
@@ -34,7 +39,7 @@ class NodeSpec:
     """One evaluation of the graph (see the module docstring)."""
 
     name: str
-    kind: str  # shade | partial | final | mult | haze
+    kind: str  # shade | partial | final | mult | haze | table
     a: tuple[str, ...]  # ("bank", name) | ("pair",) | ("node", name) | ("none",)
     b: tuple[str, ...]
     channels: tuple[int, ...] = ()  # displayed channels it computes (empty: intermediate)
@@ -60,11 +65,18 @@ class NodeSpec:
         return out
 
 
-def make_graph(kind: str, photo: bool, hazy: bool, mono: bool) -> list[NodeSpec]:
-    """The evaluations of an aspect, in dependency order."""
+def make_graph(kind: str, photo: bool, hazy: bool, mono: bool, shading: bool = True,
+               mask_bank: str = "depth") -> list[NodeSpec]:
+    """The evaluations of an aspect, in dependency order.
+
+    ``shading`` False is case 2 (no orientation bank); ``mask_bank`` is then the bank a
+    constant albedo without haze reads to tell terrain from sky.
+    """
     groups: list[tuple[tuple[int, ...], int | None]] = (
         [((0, 1, 2), None)] if mono else [((k,), k) for k in range(3)]
     )
+    if not shading:
+        return _visibility_graph(photo, hazy, groups, mask_bank)
     nodes: list[NodeSpec] = []
     orient: tuple[str, ...] = ("pair",) if kind == "pair" else ("bank", "orient")
     front: tuple[str, ...] | None = None  # shading source for mult/haze
@@ -88,6 +100,25 @@ def make_graph(kind: str, photo: bool, hazy: bool, mono: bool) -> list[NodeSpec]
             hsrc = ("node", f"mult_{_tag(k)}") if photo else front
             assert hsrc is not None
             nodes.append(NodeSpec(f"haze_{_tag(k)}", "haze", hsrc, ("bank", "depth"),
+                                  channels=chans, channel=k))
+    return nodes
+
+
+def _visibility_graph(photo: bool, hazy: bool, groups: list[tuple[tuple[int, ...], int | None]],
+                      mask_bank: str) -> list[NodeSpec]:
+    """Case 2: ``I' = R_k``, hazed (equation 4) or shown as it is."""
+    if not photo:  # a function of one bank's code, all three channels at once
+        bank = "depth" if hazy else mask_bank
+        name = "haze_table" if hazy else "albedo_table"
+        return [NodeSpec(name, "table", ("bank", bank), ("none",), channels=(0, 1, 2))]
+    albedo = {None: "albedo_g", 0: "albedo_r", 1: "albedo_g", 2: "albedo_b"}
+    nodes = []
+    for chans, k in groups:
+        if hazy:
+            nodes.append(NodeSpec(f"haze_{_tag(k)}", "haze", ("bank", albedo[k]),
+                                  ("bank", "depth"), channels=chans, channel=k))
+        else:
+            nodes.append(NodeSpec(f"albedo_{_tag(k)}", "table", ("bank", albedo[k]), ("none",),
                                   channels=chans, channel=k))
     return nodes
 
@@ -331,11 +362,13 @@ def _work_peak(order: list[str], by_name: dict[str, NodeSpec], last_use: dict[st
 
 
 def plan_or_explain(kind: str, photo: bool, hazy: bool, mono: bool, method: str,
-                    processors: int, banks: int, profile_name: str) -> tuple[list[NodeSpec],
-                                                                              Schedule]:
+                    processors: int, banks: int, profile_name: str, shading: bool = True,
+                    mask_bank: str = "depth") -> tuple[list[NodeSpec], Schedule]:
     """Graph and schedule for the request, or PlanError saying what would fit."""
     methods = ["cascade", "multipass"] if method == "auto" else [method]
-    nodes = make_graph(kind, photo, hazy, mono)
+    nodes = make_graph(kind, photo, hazy, mono, shading, mask_bank)
+    if not shading:
+        kind = "none"  # no orientation bank: the other codings are no alternative
     needed = None
     for m in methods:
         try:
@@ -348,7 +381,8 @@ def plan_or_explain(kind: str, photo: bool, hazy: bool, mono: bool, method: str,
     for alt_kind, label in (("single", "coding paper44 or palette (one orientation bank)"),
                             ("pair", "coding pair88 (two banks, extended profile only)"),
                             ("linear3", "coding linear3")):
-        if alt_kind != kind and _fits(alt_kind, photo, hazy, mono, methods, processors, banks):
+        if kind != "none" and alt_kind != kind and _fits(alt_kind, photo, hazy, mono, methods,
+                                                         processors, banks):
             fits.append(label)
     if not mono and _fits(kind, photo, hazy, True, methods, processors, banks):
         fits.append("monochrome")
@@ -358,14 +392,17 @@ def plan_or_explain(kind: str, photo: bool, hazy: bool, mono: bool, method: str,
     if _fits(kind, photo, hazy, mono, methods, processors, 16):
         fits.append("the extended profile (16 banks)")
     what = (f"{'colour' if not mono else 'monochrome'} {'photo' if photo else 'constant'} "
-            f"albedo{' + haze' if hazy else ''} with {kind} orientation ({', '.join(methods)})")
+            f"albedo{' + haze' if hazy else ''} "
+            + (f"with {kind} orientation" if shading else "without shading")
+            + f" ({', '.join(methods)})")
     raise PlanError(f"{what} needs {needed.needed} banks, profile {profile_name} has {banks}: "
                     f"{needed}; would fit: {', '.join(fits) if fits else 'nothing smaller'}")
 
 
 def _fits(kind: str, photo: bool, hazy: bool, mono: bool, methods: list[str], processors: int,
           banks: int) -> bool:
-    nodes = make_graph(kind, photo, hazy, mono)
+    shading = kind != "none"
+    nodes = make_graph(kind if shading else "single", photo, hazy, mono, shading)
     for m in methods:
         try:
             schedule(nodes, m, processors, banks)

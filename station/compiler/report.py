@@ -26,16 +26,22 @@ __all__ = ["CASES", "error_table", "update_costs", "markdown", "main"]
 
 SUN: dict[str, Any] = dict(sun_azimuth=315.0, sun_elevation=45.0)
 CODINGS = ("paper44", "palette", "linear3", "pair88")
-# (label, albedo, visibility_km, monochrome)
+# (label, albedo, visibility_km, monochrome, shading)
 CASES = (
-    ("illumination (Fig. 4)", "constant", math.inf, False),
-    ("shading + visibility, colour (Fig. 6)", "constant", 10.0, False),
-    ("shading + visibility, mono", "constant", 10.0, True),
-    ("albedo x shading, mono (Fig. 5)", "photo", math.inf, True),
-    ("albedo x shading, colour", "photo", math.inf, False),
-    ("albedo x shading + visibility, mono", "photo", 10.0, True),
-    ("albedo x shading + visibility, colour", "photo", 10.0, False),
+    ("illumination (Fig. 4)", "constant", math.inf, False, True),
+    ("shading + visibility, colour (Fig. 6)", "constant", 10.0, False, True),
+    ("shading + visibility, mono", "constant", 10.0, True, True),
+    ("albedo x shading, mono (Fig. 5)", "photo", math.inf, True, True),
+    ("albedo x shading, colour", "photo", math.inf, False, True),
+    ("albedo x shading + visibility, mono", "photo", 10.0, True, True),
+    ("albedo x shading + visibility, colour", "photo", 10.0, False, True),
+    ("visibility (case 2), mono, constant albedo", "constant", 10.0, True, False),
+    ("visibility (case 2), colour, constant albedo", "constant", 10.0, False, False),
+    ("visibility (case 2), mono, photo albedo", "photo", 10.0, True, False),
+    ("visibility (case 2), colour, photo albedo", "photo", 10.0, False, False),
 )
+# Case 2 (no shading) reads no orientation bank: one coding stands for all.
+CASE2_CODINGS = ("paper44",)
 
 Connect = Callable[[str], contextlib.AbstractContextManager[Any]]
 
@@ -51,7 +57,7 @@ def _scene(coding: str, albedo: str) -> Any:
 
 
 def error_table(connect: Connect, codings: tuple[str, ...] = CODINGS,
-                cases: tuple[tuple[str, str, float, bool], ...] = CASES,
+                cases: tuple[tuple[str, str, float, bool, bool], ...] = CASES,
                 methods: tuple[str, ...] = ("cascade", "multipass")) -> list[dict[str, Any]]:
     """One row per case x coding x method: error stats, plan summary, wire cost."""
     from ..controller import Station
@@ -59,7 +65,9 @@ def error_table(connect: Connect, codings: tuple[str, ...] = CODINGS,
     rows: list[dict[str, Any]] = []
     for coding in codings:
         with connect(_profile(coding)) as link:
-            for label, albedo, vis, mono in cases:
+            for label, albedo, vis, mono, shading in cases:
+                if not shading and coding not in CASE2_CODINGS:
+                    continue
                 try:
                     scene = _scene(coding, albedo)
                 except (StationError, AttributeError, ImportError) as exc:
@@ -68,7 +76,7 @@ def error_table(connect: Connect, codings: tuple[str, ...] = CODINGS,
                     continue
                 for method in methods if math.isfinite(vis) or albedo == "photo" else ("auto",):
                     aspect = Aspect(**SUN, visibility_km=vis, albedo=albedo, monochrome=mono,
-                                    method=method)
+                                    method=method, shading=shading)
                     station = Station(link, scene, video=getattr(link, "video", None))
                     try:
                         rep = station.apply(aspect)
@@ -80,7 +88,9 @@ def error_table(connect: Connect, codings: tuple[str, ...] = CODINGS,
                     rows.append(dict(case=label, coding=coding, method=rep.plan["method"],
                                      rmse=err.rmse, p99=err.p99, max=err.max,
                                      passes=len(rep.plan["passes"]),
-                                     banks=rep.plan["banks_used"], bytes=rep.wire.bytes))
+                                     banks=rep.plan["banks_used"], bytes=rep.wire.bytes,
+                                     note="" if shading else "no orientation bank: "
+                                     + ", ".join(sorted(rep.plan["banks"]))))
     return rows
 
 
@@ -107,6 +117,11 @@ def update_costs(connect: Connect, repeats: int = 7) -> list[dict[str, Any]]:
         ("linear3", "haze change, cascade colour", base.with_(visibility_km=10.0),
          base.with_(visibility_km=4.0)),
         ("paper44", "no change", base, base),
+    ]
+    v2 = base.with_(visibility_km=10.0, shading=False)  # case 2: the sun changes nothing
+    scenarios += [
+        ("paper44", "haze change, case 2 constant colour", v2, v2.with_(visibility_km=4.0)),
+        ("paper44", "sun move, case 2", v2, v2.with_(sun_azimuth=300.0)),
     ]
     rows: list[dict[str, Any]] = []
     for coding, label, first, second in scenarios:

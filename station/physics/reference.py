@@ -8,6 +8,10 @@ Per pixel and channel ``k`` (Hügli & Frei 1982):
 
 Without haze (``atmosphere`` None or clear) only equation (3) is evaluated.
 
+``shading=False`` is the paper's case 2 (visibility alone): equation (3) is replaced by
+``I'_k = R_k`` (no sun term: neither ``direct`` nor ``S . N``), e.g. haze over an aerial
+photograph that carries its own illumination; equation (4) and the sky are as above.
+
 Sky pixels (``mask`` False: no terrain, or nodata) are rendered as terrain of zero albedo at
 infinite depth, i.e. the limit of equation (4) as ``D -> inf``: ``H_k`` in every channel that
 scatters (``Z_k > 0``), and 0 (black) in a clear atmosphere. This is what the device gives
@@ -33,7 +37,8 @@ __all__ = ["render_radiance", "render_reference"]
 
 def render_radiance(attrs: SceneAttributes, lighting: Lighting, atmosphere: Atmosphere | None,
                     albedo: Literal["photo", "constant"] = "photo",
-                    constant_albedo: tuple[float, float, float] = (1.0, 1.0, 1.0)) -> np.ndarray:
+                    constant_albedo: tuple[float, float, float] = (1.0, 1.0, 1.0),
+                    shading: bool = True) -> np.ndarray:
     """Equations (3)-(5) in relative radiance, shape (H, W, 3) float64, before the tone curve.
 
     Parameters are those of :func:`render_reference`.
@@ -56,10 +61,13 @@ def render_radiance(attrs: SceneAttributes, lighting: Lighting, atmosphere: Atmo
         raise ValueError(f"albedo must be 'photo' or 'constant', not {albedo!r}")
     refl = np.clip(np.nan_to_num(refl, nan=0.0), 0.0, 1.0)
 
-    # (3): Lambert shading. Off-terrain normals may be anything (NaN included): ignored.
-    cos_i = np.where(mask, np.nan_to_num(normals @ lighting.sun, nan=0.0), 0.0)
-    shade = lighting.direct * np.clip(cos_i, 0.0, 1.0)
-    lit = refl * shade[..., None]
+    if shading:
+        # (3): Lambert shading. Off-terrain normals may be anything (NaN included): ignored.
+        cos_i = np.where(mask, np.nan_to_num(normals @ lighting.sun, nan=0.0), 0.0)
+        shade = lighting.direct * np.clip(cos_i, 0.0, 1.0)
+        lit = refl * shade[..., None]
+    else:  # case 2: the intensity is the albedo itself
+        lit = np.array(refl, dtype=np.float64)
     lit[~mask] = 0.0
 
     if atmosphere is None or atmosphere.is_clear:
@@ -78,7 +86,7 @@ def render_radiance(attrs: SceneAttributes, lighting: Lighting, atmosphere: Atmo
 def render_reference(attrs: SceneAttributes, lighting: Lighting, atmosphere: Atmosphere | None,
                      tone: ToneCurve, albedo: Literal["photo", "constant"] = "photo",
                      constant_albedo: tuple[float, float, float] = (1.0, 1.0, 1.0),
-                     ) -> np.ndarray:
+                     shading: bool = True) -> np.ndarray:
     """Render the aspect in float64 DN on unquantised attributes (the device's ground truth).
 
     Parameters
@@ -96,6 +104,9 @@ def render_reference(attrs: SceneAttributes, lighting: Lighting, atmosphere: Atm
         Use ``attrs.albedo``, or ``constant_albedo`` everywhere (a scene without albedo bank).
     constant_albedo : tuple of 3 floats
         R, G, B albedo of the constant mode.
+    shading : bool
+        True: equation (3). False: case 2, ``I'_k = R_k`` (``lighting`` then matters only
+        through ``sky``, the scale of the horizon radiance).
 
     Returns
     -------
@@ -111,5 +122,5 @@ def render_reference(attrs: SceneAttributes, lighting: Lighting, atmosphere: Atm
     >>> render_reference(flat, Lighting.from_sun(0.0, 90.0), None, ToneCurve())[0, 0].tolist()
     [127.5, 127.5, 127.5]
     """
-    radiance = render_radiance(attrs, lighting, atmosphere, albedo, constant_albedo)
+    radiance = render_radiance(attrs, lighting, atmosphere, albedo, constant_albedo, shading)
     return tone.apply(radiance)
