@@ -135,39 +135,60 @@ class OrientationCoding(BankCoding):
         """Per-bank codings for the bundle (bank name -> coding)."""
 
 
-# ------------------------------------------------------------------ paper44
+# ------------------------------------------------------------------ slope grids (paper44, pair88)
 
 
 @dataclass(frozen=True)
-class Paper44Coding(OrientationCoding):
-    """The paper's coding (Figure 4): N = (N1, N2, 1) normalised, N1 and N2 on 4 bits each.
+class SlopeGridCoding(OrientationCoding):
+    """N = (p, q, 1) normalised, ``p = -dz/dx`` and ``q = -dz/dy`` each uniform on ``levels``
+    codes over the scene's own slope range; a code's normal is its cell centre's.
 
-    ``N1 = p = -dz/dx`` and ``N2 = q = -dz/dy`` are uniform over the scene's own slope range;
-    one bank ``orient`` holds ``16 i1 + i2``.
+    The grid is addressed ``levels * i(p) + i(q)``; subclasses say which banks hold it.
     """
 
     p_range: tuple[float, float]
     q_range: tuple[float, float]
-    type: ClassVar[str] = "paper44"
-    name: ClassVar[str] = "paper44"
+    levels: ClassVar[int]
 
     @classmethod
-    def fit(cls, normals: np.ndarray, mask: np.ndarray) -> Paper44Coding:
+    def fit(cls, normals: np.ndarray, mask: np.ndarray) -> SlopeGridCoding:
         p, q = _slopes(_masked(normals, mask))
         return cls(_range(p), _range(q))
 
-    def encode(self, normals: np.ndarray) -> dict[str, np.ndarray]:
+    def _codes(self, normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         p, q = _slopes(normals)
-        i1 = _uniform_codes(p, *self.p_range, 16)
-        i2 = _uniform_codes(q, *self.q_range, 16)
-        return {"orient": (i1 * 16 + i2).astype(np.uint8)}
+        return (_uniform_codes(p, *self.p_range, self.levels),
+                _uniform_codes(q, *self.q_range, self.levels))
 
     def normals(self) -> np.ndarray:
-        """(256, 3) unit normal of each code's cell centre."""
-        pc = _uniform_centres(*self.p_range, 16)
-        qc = _uniform_centres(*self.q_range, 16)
-        p, q = np.repeat(pc, 16), np.tile(qc, 16)
-        return _unit(np.stack([p, q, np.ones(256)], axis=-1))
+        """(levels**2, 3) unit normal of each grid address ``levels * i(p) + i(q)``."""
+        n = self.levels
+        pc = _uniform_centres(*self.p_range, n)
+        qc = _uniform_centres(*self.q_range, n)
+        p, q = np.repeat(pc, n), np.tile(qc, n)
+        return _unit(np.stack([p, q, np.ones(n * n)], axis=-1))
+
+    def _json(self, layout: str) -> dict[str, Any]:
+        return {"type": self.type, "p_range": list(self.p_range), "q_range": list(self.q_range),
+                "layout": layout}
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> SlopeGridCoding:
+        return cls(tuple(map(float, data["p_range"])), tuple(map(float, data["q_range"])))
+
+
+@dataclass(frozen=True)
+class Paper44Coding(SlopeGridCoding):
+    """The paper's coding (Figure 4): N1 = p and N2 = q on 4 bits each, one bank ``orient``
+    holding ``16 i1 + i2``."""
+
+    type: ClassVar[str] = "paper44"
+    name: ClassVar[str] = "paper44"
+    levels: ClassVar[int] = 16
+
+    def encode(self, normals: np.ndarray) -> dict[str, np.ndarray]:
+        i1, i2 = self._codes(normals)
+        return {"orient": (i1 * 16 + i2).astype(np.uint8)}
 
     def decode(self, banks: dict[str, np.ndarray]) -> np.ndarray:
         return self.normals()[banks["orient"]]
@@ -176,12 +197,31 @@ class Paper44Coding(OrientationCoding):
         return {"orient": self}
 
     def to_json(self) -> dict[str, Any]:
-        return {"type": self.type, "p_range": list(self.p_range), "q_range": list(self.q_range),
-                "layout": "16*i(p)+i(q), cell centres, p=-dz/dx, q=-dz/dy"}
+        return self._json("16*i(p)+i(q), cell centres, p=-dz/dx, q=-dz/dy")
 
-    @classmethod
-    def from_json(cls, data: dict[str, Any]) -> Paper44Coding:
-        return cls(tuple(map(float, data["p_range"])), tuple(map(float, data["q_range"])))
+
+@dataclass(frozen=True)
+class Pair88Coding(SlopeGridCoding):
+    """The normal on a bank pair for the extended profile: ``n_hi`` holds the 8-bit code of
+    p, ``n_lo`` that of q; the pair addresses ``256 hi + lo``."""
+
+    type: ClassVar[str] = "pair88"
+    name: ClassVar[str] = "pair88"
+    levels: ClassVar[int] = 256
+
+    def encode(self, normals: np.ndarray) -> dict[str, np.ndarray]:
+        hi, lo = self._codes(normals)
+        return {"n_hi": hi, "n_lo": lo}
+
+    def decode(self, banks: dict[str, np.ndarray]) -> np.ndarray:
+        idx = banks["n_hi"].astype(np.intp) * 256 + banks["n_lo"]
+        return self.normals()[idx]
+
+    def bank_codings(self) -> dict[str, BankCoding]:
+        return {"n_hi": self, "n_lo": self}
+
+    def to_json(self) -> dict[str, Any]:
+        return self._json("256*hi+lo, hi=i(p), lo=i(q), cell centres")
 
 
 # ------------------------------------------------------------------ palette
@@ -334,55 +374,6 @@ class Linear3Coding(OrientationCoding):
     @classmethod
     def from_json(cls, data: dict[str, Any]) -> Linear3Coding:
         return cls(*(ComponentCoding.from_json(data[b]) for b in ("nx", "ny", "nz")))
-
-
-# ------------------------------------------------------------------ pair88
-
-
-@dataclass(frozen=True)
-class Pair88Coding(OrientationCoding):
-    """The normal on a bank pair for the extended profile: p and q on 8 bits each.
-
-    ``n_hi`` holds the code of ``p = -dz/dx`` and ``n_lo`` that of ``q = -dz/dy``, both
-    uniform over the scene's slope range; the pair addresses ``256 hi + lo``.
-    """
-
-    p_range: tuple[float, float]
-    q_range: tuple[float, float]
-    type: ClassVar[str] = "pair88"
-    name: ClassVar[str] = "pair88"
-
-    @classmethod
-    def fit(cls, normals: np.ndarray, mask: np.ndarray) -> Pair88Coding:
-        p, q = _slopes(_masked(normals, mask))
-        return cls(_range(p), _range(q))
-
-    def encode(self, normals: np.ndarray) -> dict[str, np.ndarray]:
-        p, q = _slopes(normals)
-        return {"n_hi": _uniform_codes(p, *self.p_range, 256),
-                "n_lo": _uniform_codes(q, *self.q_range, 256)}
-
-    def normals(self) -> np.ndarray:
-        """(65536, 3) unit normal of each address ``256 hi + lo``."""
-        pc = _uniform_centres(*self.p_range, 256)
-        qc = _uniform_centres(*self.q_range, 256)
-        p, q = np.repeat(pc, 256), np.tile(qc, 256)
-        return _unit(np.stack([p, q, np.ones(65536)], axis=-1))
-
-    def decode(self, banks: dict[str, np.ndarray]) -> np.ndarray:
-        idx = banks["n_hi"].astype(np.intp) * 256 + banks["n_lo"]
-        return self.normals()[idx]
-
-    def bank_codings(self) -> dict[str, BankCoding]:
-        return {"n_hi": self, "n_lo": self}
-
-    def to_json(self) -> dict[str, Any]:
-        return {"type": self.type, "p_range": list(self.p_range), "q_range": list(self.q_range),
-                "layout": "256*hi+lo, hi=i(p), lo=i(q), cell centres"}
-
-    @classmethod
-    def from_json(cls, data: dict[str, Any]) -> Pair88Coding:
-        return cls(tuple(map(float, data["p_range"])), tuple(map(float, data["q_range"])))
 
 
 ORIENTATION_CODINGS: dict[str, type[OrientationCoding]] = {
