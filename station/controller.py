@@ -7,6 +7,13 @@ one COMMIT per configuration step, then only the passes whose inputs changed: ea
 carries a signature (of its scene content, or of the pass configuration and input
 signatures that wrote it), so a haze change re-runs only the haze passes, a sun move on a
 constant-albedo scene sends one 256-entry input LUT, and an unchanged aspect sends nothing.
+
+A double-buffered colour program (two display sets, see ``DeviceProgram.on_display_set``)
+is atomic: when the picture changes, every pass writes into the set not on the screen (the
+mirror's display says which set is), and one last commit switches the display to it, so no
+frame mixes old and new channels. The set not shown holds the picture of two updates ago,
+so its banks' signatures decide which passes run (going back to the previous aspect only
+switches the display).
 """
 
 from __future__ import annotations
@@ -138,7 +145,7 @@ class Station:
         change = classify_change(self.aspect, aspect)
         seq0 = self._video_seq()
         try:
-            wire, target = self._update(program)
+            wire, target, program = self._update(program)
         except BaseException:
             self._mirror = None  # unknown device state: the next update starts from a reset
             raise
@@ -154,8 +161,9 @@ class Station:
         """Forget what the device holds (someone else drove it): the next update resets it."""
         self._mirror = None
 
-    def _update(self, program: DeviceProgram) -> tuple[WireCost, int]:
-        """Send the difference between ``program`` and the mirrored device state."""
+    def _update(self, program: DeviceProgram) -> tuple[WireCost, int, DeviceProgram]:
+        """Send the difference between ``program`` and the mirrored device state (returns
+        the program as sent: on the display set it wrote)."""
         stats = self.link.stats
         sent0, recv0 = stats.bytes_sent, stats.bytes_received
         if self._mirror is None:
@@ -174,9 +182,11 @@ class Station:
                 self.link.load_bank(idx, np.ascontiguousarray(data).reshape(-1))
                 m.bank_sig[idx] = sig
                 banks += 1
+        program = self._pick_display_set(program, m)
+        defer = program.display_sets is not None  # switch the display after the last pass
         last = len(program.steps) - 1
         for si, step in enumerate(program.steps):
-            run, sigs = self._passes_to_run(step, m)
+            run, sigs = self._passes_to_run(step, m.bank_sig)
             if not run and si != last:
                 continue
             involved = {q for p in run for q in ((p.processor - 1, p.processor) if p.cascade
@@ -187,7 +197,7 @@ class Station:
                 cfg = step.processors.get(p)
                 if cfg is not None and any(path.source == c.Source.PREVIOUS for path in cfg.paths):
                     involved |= {p - 1}
-            ops = diff_step(step, m, only=involved, display=si == last)
+            ops = diff_step(step, m, only=involved, display=si == last and not defer)
             luts += self._send(ops)
             if ops:
                 target = max(target, self.link.commit())
@@ -196,14 +206,53 @@ class Station:
                 target = max(target, self.link.trigger_pass(spec.processor))
                 m.bank_sig[spec.bank] = sigs[id(spec)]
                 passes += 1
+        if defer:
+            ops = diff_step(Step({}, [], program.display), m)
+            if ops:
+                self._send(ops)
+                target = max(target, self.link.commit())
+                commits += 1
         wire_sent = stats.bytes_sent - sent0
         wire = WireCost(wire_sent + stats.bytes_received - recv0, luts, banks, passes, commits,
                         wire_sent)
-        return wire, target
+        return wire, target, program
 
-    def _passes_to_run(self, step: Step, m: DeviceMirror) -> tuple[list[PassSpec], dict[int, str]]:
-        """Passes whose output would differ from what their bank holds (simulated in order)."""
+    def _pick_display_set(self, program: DeviceProgram, m: DeviceMirror) -> DeviceProgram:
+        """The display set an update writes: the shown one if its picture stays (nothing to
+        send), else the other one (the whole picture goes there, then the display switches).
+        """
+        sets = program.display_sets
+        if sets is None:
+            return program
+        shown = m.display.banks if m.display.mode == c.DisplayMode.BANKS else ()
+        if shown in sets:
+            front = sets.index(shown)
+            keep = program.on_display_set(front)
+            if not self._display_writes(keep, m):
+                return keep
+            return program.on_display_set(1 - front)
+        for which in (0, 1):  # another program's picture: write banks it does not show
+            if not set(sets[which]) & set(shown):
+                return program.on_display_set(which)
+        return program
+
+    def _display_writes(self, program: DeviceProgram, m: DeviceMirror) -> bool:
+        """Whether an update to ``program`` would run a pass into one of its display banks."""
         bank_sig = dict(m.bank_sig)
+        shown = set(program.display.banks)
+        for step in program.steps:
+            run, sigs = self._passes_to_run(step, bank_sig)
+            for spec in run:
+                if spec.bank in shown:
+                    return True
+                bank_sig[spec.bank] = sigs[id(spec)]
+        return False
+
+    def _passes_to_run(self, step: Step,
+                       have: dict[int, str]) -> tuple[list[PassSpec], dict[int, str]]:
+        """Passes whose output would differ from what their bank holds (simulated in order;
+        ``have``: what each bank holds, by signature)."""
+        bank_sig = dict(have)
         run: list[PassSpec] = []
         sigs: dict[int, str] = {}
         for p in step.passes:

@@ -443,9 +443,13 @@ def _assemble(scene: Any, nodes: list[NodeSpec], sched: Schedule,
     if sched.aliased:
         notes.append("over budget: " + ", ".join(sched.aliased) + " written into the display "
                      "bank its haze pass then overwrites (a haze change re-runs it)")
-    if len(steps) > 1:
-        notes.append(f"{len(steps)} configuration steps (one commit each): the display banks "
-                     "are rewritten step by step, so an update is atomic per step, not as a whole")
+    if sched.display_sets is not None:
+        notes.append("atomic: double-buffered display banks {} and {}: an update writes every "
+                     "channel into the set not shown, then one commit switches the display "
+                     "(a picture change re-runs all three display passes, even for channels "
+                     "that did not change, plus one commit)".format(*sched.display_sets))
+    elif sched.atomic_note:
+        notes.append(sched.atomic_note)
     merged = {b: n for b, n in prep.merged.items() if b in sched.scene_banks}
     if merged:
         notes.append("codes merged to reserve a sky code: " + ", ".join(
@@ -461,6 +465,8 @@ def _assemble(scene: Any, nodes: list[NodeSpec], sched: Schedule,
         "display": f"LIVE {display.processor}" if display.mode == DisplayMode.LIVE
         else "BANKS {} {} {}".format(*display.banks),
         "banks_used": sched.banks_used,
+        "atomic": sched.atomic,
+        "display_sets": [list(x) for x in sched.display_sets] if sched.display_sets else None,
         "albedo": "photo" if photo else "constant",
         "haze": hazy,
         "monochrome": aspect.monochrome,
@@ -471,4 +477,5 @@ def _assemble(scene: Any, nodes: list[NodeSpec], sched: Schedule,
     if math.isinf(aspect.visibility_km):
         plan["visibility_km"] = "inf"
     return DeviceProgram(frame=prep.frame, region=(prep.height, prep.width), banks=banks,
-                         bank_digest=digest, steps=steps, display=display, plan=plan)
+                         bank_digest=digest, steps=steps, display=display, plan=plan,
+                         display_sets=sched.display_sets)

@@ -151,6 +151,11 @@ class Schedule:
     banks_used: int = 0
     writes: dict[str, int] = field(default_factory=dict)  # node -> bank its pass writes
     aliased: list[str] = field(default_factory=list)  # work values kept in a display bank
+    #: two display sets (front/back, swapped by the controller) when the budget allows
+    display_sets: tuple[tuple[int, int, int], tuple[int, int, int]] | None = None
+    atomic: bool = True  #: every update shows the old picture, then the new one, nothing between
+    atomic_note: str = ""  #: why not (and what would make it atomic)
+    double_needs: int = 0  #: banks two display sets would need
 
 
 class _OverBudget(Exception):
@@ -186,8 +191,18 @@ def schedule(nodes: list[NodeSpec], method: str, processors: int, banks: int) ->
                 scene_banks.append(b)
     order = [u[-1] for u in units if u[-1] != live_node]
     n_display = 0 if live_node is not None else (1 if mono_final else 3)
-    index, display, writes, aliased = _allocate(order, by_name, consumers, cascade, live_node,
-                                                scene_banks, n_display, mono_final, banks)
+    double_needs = 0
+    try:  # several passes write displayed banks: give them a second set to write into
+        if n_display != 3:
+            raise _OverBudget(0, "one display bank at most")
+        index, display, writes, aliased = _allocate(order, by_name, consumers, cascade,
+                                                    live_node, scene_banks, 6, mono_final,
+                                                    banks, allow_alias=False)
+    except _OverBudget as exc:
+        double_needs = exc.needed
+        index, display, writes, aliased = _allocate(order, by_name, consumers, cascade,
+                                                    live_node, scene_banks, n_display,
+                                                    mono_final, banks)
     sources = {n.name: _sources(n, index, writes, cascade) for n in nodes}
     for u, (si, where) in zip(units, unit_step, strict=True):
         name = u[-1]
@@ -205,8 +220,16 @@ def schedule(nodes: list[NodeSpec], method: str, processors: int, banks: int) ->
     if live is None:
         disp = (display[0],) * 3 if mono_final else (display[0], display[1], display[2])
     used = sorted(set(index.values()) | set(display))
+    sets = None
+    if len(display) == 6:
+        sets = ((display[0], display[1], display[2]), (display[3], display[4], display[5]))
+    # LIVE: atomic if its one commit makes the whole picture (no pass writes a bank it reads)
+    atomic = sets is not None or (live is None and mono_final) or (
+        live is not None and not any(st.passes for st in steps))
+    note = ""
     return Schedule(method, steps, live, disp, index, sources, cascade, scene_banks,
-                    [w for w in index if w.startswith("work:")], len(used), writes, aliased)
+                    [w for w in index if w.startswith("work:")], len(used), writes, aliased,
+                    sets, atomic, note, double_needs)
 
 
 def _cascade_edges(nodes: list[NodeSpec], method: str, processors: int) -> set[tuple[str, str]]:
@@ -256,16 +279,21 @@ def _pack(units: list[tuple[str, ...]],
 
 def _allocate(order: list[str], by_name: dict[str, NodeSpec], consumers: dict[str, list[str]],
               cascade: set[tuple[str, str]], live_node: str | None, scene_banks: list[str],
-              n_display: int, mono_final: bool,
-              banks: int) -> tuple[dict[str, int], list[int], dict[str, int], list[str]]:
-    """Scene banks, then display banks, then work banks (shared only when over budget)."""
+              n_display: int, mono_final: bool, banks: int,
+              allow_alias: bool = True) -> tuple[dict[str, int], list[int], dict[str, int],
+                                                 list[str]]:
+    """Scene banks, then display banks, then work banks (shared only when over budget).
+
+    ``n_display`` 6 is two display sets (double buffering): no work value may then live in a
+    display bank (``allow_alias`` False), since the front set is on the screen.
+    """
     work_nodes = [n for n in order if not by_name[n].channels]
     last_use = _last_use(order, by_name, cascade, live_node)
     base = len(scene_banks) + n_display
     reuse = base + len(work_nodes) > banks  # then free a work bank after its last reader
     # ... and let a work value read only by one display pass live in that display bank.
     alias = {w: consumers[w][0] for w in work_nodes
-             if reuse and len(consumers[w]) == 1 and consumers[w][0] in order
+             if reuse and allow_alias and len(consumers[w]) == 1 and consumers[w][0] in order
              and by_name[consumers[w][0]].channels and not mono_final}
     peak = _work_peak([o for o in order if o not in alias], by_name, last_use, reuse)
     if base + peak > banks:
@@ -372,10 +400,15 @@ def plan_or_explain(kind: str, photo: bool, hazy: bool, mono: bool, method: str,
     needed = None
     for m in methods:
         try:
-            return nodes, schedule(nodes, m, processors, banks)
+            sched = schedule(nodes, m, processors, banks)
         except _OverBudget as exc:
             if needed is None or exc.needed < needed.needed:
                 needed = exc
+            continue
+        if not sched.atomic and not sched.atomic_note:
+            sched.atomic_note = _not_atomic_note(sched, kind, photo, hazy, methods, processors,
+                                                 banks, shading)
+        return nodes, sched
     assert needed is not None
     fits: list[str] = []
     for alt_kind, label in (("single", "coding paper44 or palette (one orientation bank)"),
@@ -399,14 +432,53 @@ def plan_or_explain(kind: str, photo: bool, hazy: bool, mono: bool, method: str,
                     f"{needed}; would fit: {', '.join(fits) if fits else 'nothing smaller'}")
 
 
+def _not_atomic_note(sched: Schedule, kind: str, photo: bool, hazy: bool, methods: list[str],
+                     processors: int, banks: int, shading: bool) -> str:
+    """Why a plan is not atomic (shows a mixed frame while an update runs), and what would
+    make it atomic."""
+    base = kind if shading else "none"
+    if sched.live is not None:
+        p = sched.live[0]
+        shown = {p, p - 1} if any(b == sched.live[1] for _, b in sched.cascade_edges) else {p}
+        touched = any(shown & set(st.procs) for st in sched.steps[:-1])
+        alts = [f"method {m}" for m in ("cascade", "multipass") if m not in methods and _fits(
+            base, photo, hazy, True, [m], processors, banks, atomic=True)]
+        if len(sched.steps) > 1:
+            alts.append("a profile with more processors (one step)")
+        return ("not atomic: the shown (live) evaluation reads a work bank that a pass "
+                "rewrites after the commit of its new LUTs"
+                + (", and an earlier step reconfigures its processor" if touched else "")
+                + f"; atomic with: {', '.join(alts) if alts else 'nothing smaller'}")
+    alts: list[str] = ["monochrome (one display bank, written by one pass)"]
+    for other in ("cascade", "multipass"):
+        if other not in methods and _fits(base, photo, hazy, False, [other], processors, banks,
+                                          atomic=True):
+            alts.append(f"method {other}")
+    for alt_kind, label in (("single", "coding paper44 or palette"), ("linear3", "coding linear3"),
+                            ("pair", "coding pair88")):
+        if shading and alt_kind != kind and (alt_kind != "pair" or banks >= 16) and _fits(
+                alt_kind, photo, hazy, False, methods, processors, banks, atomic=True):
+            alts.append(label)
+    if base != "none" and _fits("none", photo, hazy, False, methods, processors, banks,
+                                atomic=True):
+        alts.append("no shading (case 2)")
+    if banks < 16 and _fits(base, photo, hazy, False, methods, processors, 16, atomic=True):
+        alts.append("the extended profile (16 banks)")
+    return (f"not atomic: the passes rewrite the three shown display banks one by one over "
+            f"{len(sched.steps)} step(s), so a frame may show some channels new and others old; "
+            f"two display sets (double buffering) would need {sched.double_needs} banks and "
+            f"the profile has {banks}; atomic with: {', '.join(alts)}")
+
+
 def _fits(kind: str, photo: bool, hazy: bool, mono: bool, methods: list[str], processors: int,
-          banks: int) -> bool:
+          banks: int, atomic: bool = False) -> bool:
     shading = kind != "none"
     nodes = make_graph(kind if shading else "single", photo, hazy, mono, shading)
     for m in methods:
         try:
-            schedule(nodes, m, processors, banks)
-            return True
+            s = schedule(nodes, m, processors, banks)
         except (_OverBudget, PlanError):
             continue
+        if s.atomic or not atomic:
+            return True
     return False

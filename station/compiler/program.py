@@ -6,12 +6,17 @@ routing), committed at once, followed by the passes it triggers; the last step a
 display.  Most programs have one step; a per-channel evaluation (colour albedo or colour
 haze) needs one configuration per channel and so one step each.
 
+A colour program whose three display banks are written by several passes may carry two
+*display sets* (double buffering): the controller writes the set not on the screen and
+switches the display to it once every channel is there (``on_display_set``).
+
 ``care`` masks say which LUT entries any pixel can reach: the others are left as the device
 has them (the diff never sends them), which is what makes a sun move cheap.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 from dataclasses import dataclass, field
 from typing import Any
@@ -106,7 +111,36 @@ class DeviceProgram:
     display: DisplayConfig
     plan: dict[str, Any]
     predicted: dict[str, Any] = field(default_factory=dict)
+    #: (set 0, set 1) display banks R, G, B; the program as compiled writes and shows set 0
+    display_sets: tuple[tuple[int, int, int], tuple[int, int, int]] | None = None
 
     @property
     def passes(self) -> list[PassSpec]:
         return [p for s in self.steps for p in s.passes]
+
+    def on_display_set(self, which: int) -> DeviceProgram:
+        """The same program writing and showing display set ``which`` (0: itself)."""
+        if self.display_sets is None or which == 0:
+            return self
+        to = dict(zip(self.display_sets[0], self.display_sets[which], strict=True))
+
+        def cfg(c: ProcessorConfig) -> ProcessorConfig:
+            if c.route != Route.WRITEBACK or c.bank not in to:
+                return c
+            return dataclasses.replace(c, bank=to[c.bank])
+
+        def disp(d: DisplayConfig | None) -> DisplayConfig | None:
+            if d is None or d.mode != DisplayMode.BANKS:
+                return d
+            return DisplayConfig(d.mode, d.processor,
+                                 (to.get(d.banks[0], d.banks[0]), to.get(d.banks[1], d.banks[1]),
+                                  to.get(d.banks[2], d.banks[2])))
+
+        steps = [Step({p: cfg(c) for p, c in s.processors.items()},
+                      [dataclasses.replace(q, bank=to.get(q.bank, q.bank),
+                                           reads=tuple(to.get(b, b) for b in q.reads))
+                       for q in s.passes], disp(s.display)) for s in self.steps]
+        display = disp(self.display)
+        assert display is not None
+        plan = dict(self.plan, display="BANKS {} {} {}".format(*display.banks))
+        return dataclasses.replace(self, steps=steps, display=display, plan=plan)
