@@ -84,12 +84,6 @@ F32 = npt.NDArray[np.float32]
 Case = tuple[Callable[[], object], Callable[[], object] | None]
 
 
-def _median_ms(fn: Callable[[], object], repeats: int,
-               before: Callable[[], object] | None = None) -> float:
-    """Median wall time of ``fn`` in ms; ``before`` runs untimed ahead of each repeat."""
-    return statistics.median(_interleaved({"x": (fn, before)}, repeats)["x"])
-
-
 def _interleaved(cases: dict[str, Case], repeats: int) -> dict[str, list[float]]:
     """Times in ms of every case, the cases taking turns within each round.
 
@@ -118,14 +112,20 @@ def _device(size: int, engine: str, rng: np.random.Generator, **options: int) ->
         dev.load_bank(bank, 0, rng.integers(0, 256, size * size, dtype=np.uint8).tobytes())
     dev.set_selector(0, 0, Source.BANK, 0)
     dev.set_selector(0, 1, Source.BANK, 1)
-    for path in (0, 1):
-        values = rng.integers(-3000, 3000, 256).astype("<i2")
-        dev.load_lut(LutKind.INPUT, 0, path, 0, values.tobytes())
-    for c in range(3):
-        dev.load_lut(LutKind.OUTPUT, 0, c, 0, rng.integers(0, 256, 8192, dtype=np.uint8).tobytes())
+    _random_luts(dev, 0, rng)
     dev.commit()
     dev.vblank()
     return dev
+
+
+def _random_luts(dev: Device, processor: int, rng: np.random.Generator) -> None:
+    """Random input LUTs (well inside the ALU's range) and output LUTs for ``processor``."""
+    for path in (0, 1):
+        values = rng.integers(-3000, 3000, 256).astype("<i2")
+        dev.load_lut(LutKind.INPUT, processor, path, 0, values.tobytes())
+    for c in range(3):
+        dev.load_lut(LutKind.OUTPUT, processor, c, 0,
+                     rng.integers(0, 256, 8192, dtype=np.uint8).tobytes())
 
 
 def _touch_bank(dev: Device, counter: list[int]) -> None:
@@ -201,11 +201,7 @@ def _cascade_device(size: int, rng: np.random.Generator) -> Device:
     dev.load_bank(2, 0, rng.integers(0, 256, size * size, dtype=np.uint8).tobytes())
     dev.set_selector(1, 0, Source.PREVIOUS, 1)
     dev.set_selector(1, 1, Source.BANK, 2)
-    for path in (0, 1):
-        values = rng.integers(-3000, 3000, 256).astype("<i2")
-        dev.load_lut(LutKind.INPUT, 1, path, 0, values.tobytes())
-    for c in range(3):
-        dev.load_lut(LutKind.OUTPUT, 1, c, 0, rng.integers(0, 256, 8192, dtype=np.uint8).tobytes())
+    _random_luts(dev, 1, rng)
     dev.set_display(DisplayMode.LIVE, 1)
     dev.commit()
     dev.vblank()

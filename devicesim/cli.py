@@ -8,6 +8,7 @@ from collections.abc import Sequence
 
 from protocol.profile import PROFILES, Profile, get_profile
 
+from .core import ENGINES
 from .endpoint import TIMINGS, Timing
 
 __all__ = ["build_parser", "main"]
@@ -45,7 +46,7 @@ def build_parser() -> argparse.ArgumentParser:
                             "fast: they happen at once (default: faithful)")
     serve.add_argument("--size", type=_size, metavar="WxH",
                        help="frame size at start-up, within the profile's maximum")
-    serve.add_argument("--engine", default="fast", choices=("fast", "staged"),
+    serve.add_argument("--engine", default="fast", choices=ENGINES,
                        help="emulation engine: fast path or stage-by-stage reference")
     return parser
 

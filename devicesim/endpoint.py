@@ -105,11 +105,6 @@ class Endpoint:
         """What STATUS reports: rejected frames plus refused commands."""
         return self.rejected + self.refused
 
-    @property
-    def waiting(self) -> bool:
-        """Commands are held until a vertical blank (faithful timing only)."""
-        return bool(self._held) or self._running is not None
-
     def receive(self, data: bytes) -> bytes:
         """Take bytes from the line; return the replies now due, as wire bytes."""
         conn = self.connection
@@ -137,10 +132,6 @@ class Endpoint:
         self._blank()
         self._drain()
         return self._flush()
-
-    def frame(self) -> NDArray[np.uint8]:
-        """The displayed frame, (height, width, 3) uint8 RGB (a read-only view)."""
-        return self.device.frame()
 
     def frame_rgbx(self) -> NDArray[np.uint8]:
         """The displayed frame as (height, width, 4) RGBX, X = 0 (what the video carries)."""
@@ -205,8 +196,6 @@ class Endpoint:
     # ----------------------------------------------------------------- execution
 
     def _reply(self, seq: int, reply: c.Reply) -> None:
-        if isinstance(reply, c.ErrorReply):
-            self.refused += 1
         try:
             wire = self.connection.send(seq, reply)
         except EncodeError as exc:  # a reply that cannot be encoded is a device bug
@@ -224,6 +213,8 @@ class Endpoint:
             self.internal_errors.append(f"seq {seq}: {command!r:.200}: {exc!r}")
             self.generation += 1  # the state may have changed half-way
             reply = c.ErrorReply(c.ErrorCode.INTERNAL, f"{type(exc).__name__}: {exc}")
+        if isinstance(reply, c.ErrorReply):  # frames the protocol rejected are counted there
+            self.refused += 1
         self._reply(seq, reply)
 
     def _run(self, command: c.Command, pass_frame: int | None) -> c.Reply:

@@ -1,9 +1,10 @@
 """The device server: one pty, one endpoint, one video clock, in a single-threaded loop.
 
 The loop waits on the pty until bytes arrive or the next vertical blank is due.  Bytes go
-through the endpoint in the blocks they arrive in (up to 1 MiB a read) and the replies of a
-block leave in one write, so the per-frame cost of the protocol stays in the decoder and
-the device.  The video clock ticks at the profile's frame rate on a monotonic schedule:
+through the endpoint in the blocks they arrive in (``PtyLink.read`` gathers up to about
+``READ_BATCH`` bytes) and the replies of a block leave in one write, so the per-frame cost
+of the protocol stays in the decoder and the device.  The video clock ticks at the
+profile's frame rate on a monotonic schedule:
 
 - faithful timing: each tick is the device's vertical blank (``Endpoint.vblank``), which
   applies a requested commit and advances passes; the frame is published after it;

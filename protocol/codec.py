@@ -31,7 +31,7 @@ from .profile import Profile
 __all__ = [
     "REPLY_BIT", "COMMAND_TYPES", "REPLY_TYPES", "DATA_HEADER", "PROFILE_INT_FIELDS",
     "reply_opcode", "encode", "decode", "encode_payload", "decode_payload",
-    "encode_profile", "decode_profile", "max_data", "is_reply_to",
+    "encode_profile", "max_data", "is_reply_to",
 ]
 
 REPLY_BIT = 0x80
@@ -153,6 +153,7 @@ _DATA_LAYOUTS: dict[type[Any], tuple[struct.Struct, tuple[tuple[str, _Conv], ...
 }
 _DISPLAY = struct.Struct("<BBBBB")
 _STATUS = struct.Struct("<IIBI")
+_U8 = struct.Struct("<B")
 _U16 = struct.Struct("<H")
 _FLAG_PENDING = 0x01
 _FLAG_COMMITTING = 0x02
@@ -242,8 +243,7 @@ def encode_payload(
             encode_profile(message.profile),  # type: ignore[arg-type]
         )
     if isinstance(message, c.ErrorReply):
-        return opcode, (_pack(struct.Struct("<B"), (message.code,)),
-                        _str_bytes(message.message, "message"))
+        return opcode, (_pack(_U8, (message.code,)), _str_bytes(message.message, "message"))
     raise EncodeError(f"no layout for {kind.__name__}")  # pragma: no cover - table complete
 
 
@@ -301,14 +301,6 @@ class _Reader:
     def end(self) -> None:
         if self.pos != len(self.payload):
             raise self.fail(f"{len(self.payload) - self.pos} unexpected trailing bytes")
-
-
-def decode_profile(payload: bytes, seq: int | None = None, opcode: int = 0) -> Profile:
-    """The profile encoded by ``encode_profile`` (the whole of ``payload``)."""
-    reader = _Reader(payload, seq, opcode)
-    profile = _read_profile(reader)
-    reader.end()
-    return profile
 
 
 def _read_profile(reader: _Reader) -> Profile:

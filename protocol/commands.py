@@ -11,6 +11,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from enum import IntEnum
 
+from .errors import EncodeError
+
 __all__ = [
     "Opcode", "ErrorCode", "Source", "AluOp", "Route", "DisplayMode", "LutKind",
     "Command", "Reply",
@@ -97,9 +99,6 @@ class Reply:
 
 def _check(cond: bool, what: str) -> None:
     if not cond:
-        # Imported here to keep this module importable on its own for the codec.
-        from .errors import EncodeError
-
         raise EncodeError(what)
 
 
@@ -118,7 +117,7 @@ class Identify(Command):
 
 @dataclass(frozen=True)
 class Reset(Command):
-    """Clear banks, LUTs and configuration; ``width``/``height`` 0 keep the profile's size."""
+    """Clear banks, LUTs and configuration; a ``width``/``height`` of 0 keeps the current one."""
 
     width: int = 0
     height: int = 0

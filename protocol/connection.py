@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from typing import Final, Literal
 
 from . import commands as c
-from .codec import decode_payload, encode
+from .codec import REPLY_BIT, decode_payload, encode
 from .commands import Command, ErrorCode, Reply
 from .errors import DecodeError, EncodeError, PayloadError, UnknownOpcodeError
 from .framing import DEFAULT_MAX_PAYLOAD, FrameDecoder
@@ -153,7 +153,7 @@ class Connection:
             frame = self._decoder.next_frame()
             if frame is None:
                 return NEED_DATA
-            is_reply = bool(frame.opcode & 0x80)
+            is_reply = bool(frame.opcode & REPLY_BIT)
             if is_reply != (self.role == "host"):
                 what = "a reply" if is_reply else "a command"
                 raise UnknownOpcodeError(

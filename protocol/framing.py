@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 from cobs import cobs
 
-from .crc import crc32
+from .crc import crc32, crc32_parts
 from .errors import CrcError, FramingError, PayloadError
 
 __all__ = [
@@ -56,12 +56,8 @@ def encode_frame(seq: int, opcode: int, parts: Iterable[bytes] = ()) -> bytes:
     Taking the payload in parts lets a bank chunk go from its buffer into the frame with
     one copy instead of first being glued to its small header.
     """
-    header = _HEADER.pack(seq, opcode)
-    raw_parts = [header, *parts]
-    crc = 0
-    for part in raw_parts:
-        crc = crc32(part, crc)
-    raw_parts.append(_CRC.pack(crc))
+    raw_parts = [_HEADER.pack(seq, opcode), *parts]
+    raw_parts.append(_CRC.pack(crc32_parts(raw_parts)))
     return b"".join((DELIMITER, cobs.encode(b"".join(raw_parts)), DELIMITER))
 
 

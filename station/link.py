@@ -44,7 +44,7 @@ import serial
 
 from protocol import codec
 from protocol import commands as c
-from protocol.connection import NEED_DATA, Connection, Received, Rejected
+from protocol.connection import DEFAULT_HISTORY, NEED_DATA, Connection, Received, Rejected
 from protocol.profile import Profile
 
 from .errors import DeviceRejectedError, LinkError, LinkTimeoutError
@@ -144,8 +144,10 @@ class Link:
         retries: int = DEFAULT_RETRIES,
         window: int = DEFAULT_WINDOW,
     ) -> None:
-        if timeout <= 0 or retries < 0 or not 1 <= window <= 64:
-            raise ValueError("need timeout > 0, retries >= 0 and 1 <= window <= 64")
+        if timeout <= 0 or retries < 0 or not 1 <= window <= DEFAULT_HISTORY:
+            raise ValueError(
+                f"need timeout > 0, retries >= 0 and 1 <= window <= {DEFAULT_HISTORY}"
+            )
         self._port = port
         self.url = url
         self.timeout = timeout
@@ -298,7 +300,6 @@ class Link:
             return b""
         except (OSError, serial.SerialException) as exc:
             raise LinkError(f"serial read from {self.url!r} failed: {exc}") from None
-        self.stats.bytes_received += len(data)
         return data
 
     def _exchange(self, commands: Sequence[c.Command], window: int = 1) -> list[c.Reply]:
@@ -344,7 +345,7 @@ class Link:
         while not done:
             data = self._read()
             if data:
-                self._conn.receive_data(data)
+                self._receive(data)
                 done = self._drain(pending)
                 if done:
                     break
@@ -444,7 +445,7 @@ class Link:
             if width and height:
                 self.profile = self._profile().with_size(width, height)
             else:
-                self.identify()  # the device says what "the profile's size" is
+                self.identify()  # a 0 kept the device's current width or height: ask
 
     def status(self) -> c.StatusReply:
         return self._expect(self.send(c.Status()), c.StatusReply)  # type: ignore[no-any-return]

@@ -125,16 +125,14 @@ class Device:
     # ----------------------------------------------------------------- reset and banks
 
     def reset(self, width: int = 0, height: int = 0) -> None:
-        """Zero everything; a nonzero ``width``/``height`` sets a new frame size."""
+        """Zero everything; a nonzero ``width``/``height`` sets a new frame size (0 keeps the
+        current one)."""
         prof = self._state.profile
-        width = width or prof.width
-        height = height or prof.height
-        if not (1 <= width <= prof.max_width and 1 <= height <= prof.max_height):
-            raise _fault(
-                ErrorCode.OUT_OF_RANGE,
-                f"frame {width}x{height} outside 1..{prof.max_width} x 1..{prof.max_height}",
-            )
-        self._state.clear(prof.with_size(width, height))
+        try:
+            profile = prof.with_size(width or prof.width, height or prof.height)
+        except ValueError as exc:  # outside max_width x max_height
+            raise _fault(ErrorCode.OUT_OF_RANGE, str(exc)) from None
+        self._state.clear(profile)
 
     def _check_span(self, bank: int, offset: int, length: int) -> None:
         _check_range(bank, self._state.profile.banks, "bank")

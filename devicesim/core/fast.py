@@ -74,12 +74,15 @@ def _chain_versions(state: DeviceState, processor: int) -> tuple[int, ...]:
     return tuple(versions)
 
 
-def _pair_key(high: AnyInt, low: AnyInt, out: IDX, lo: int, hi: int) -> None:
+Reader = Callable[[int, int], AnyInt]  #: pixels ``lo:hi`` of one 8-bit address
+
+
+def _pair_key(high: Reader, low: Reader, out: IDX, lo: int, hi: int) -> None:
     """``out[lo:hi] = 256 * high + low``, through a small uint16 temporary per chunk."""
     for start in range(lo, hi, _CHUNK):
         end = min(hi, start + _CHUNK)
-        wide = np.left_shift(high[start:end], 8, dtype=np.uint16)
-        np.bitwise_or(wide, low[start:end], out=wide)
+        wide = np.left_shift(high(start, end), 8, dtype=np.uint16)
+        np.bitwise_or(wide, low(start, end), out=wide)
         np.copyto(out[start:end], wide)
 
 
@@ -213,13 +216,13 @@ class FastEngine:
                 spans = None
         else:
             index = np.empty(n, dtype=np.intp)
-        data = state.banks
+        rows = [state.banks[b] for b in banks]
 
         def work(lo: int, hi: int) -> None:
-            if len(banks) == 1:
-                np.copyto(index[lo:hi], data[banks[0], lo:hi])
+            if len(rows) == 1:
+                np.copyto(index[lo:hi], rows[0][lo:hi])
             else:
-                _pair_key(data[banks[0]], data[banks[1]], index, lo, hi)
+                _pair_key(lambda a, b: rows[0][a:b], lambda a, b: rows[1][a:b], index, lo, hi)
 
         if spans is None:
             self._run(n, work)
@@ -388,15 +391,7 @@ class FastEngine:
             return None
         n = state.pixels
         key = np.empty(n, dtype=np.intp)
-
-        def work(lo: int, hi: int) -> None:
-            for start in range(lo, hi, _CHUNK):
-                end = min(hi, start + _CHUNK)
-                wide = np.left_shift(read_a(start, end), 8, dtype=np.uint16)
-                np.bitwise_or(wide, read_b(start, end), out=wide)
-                np.copyto(key[start:end], wide)
-
-        self._run(n, work)
+        self._run(n, lambda lo, hi: _pair_key(read_a, read_b, key, lo, hi))
         return key
 
     def _packed_general(self, state: DeviceState, p: int, memo: dict[int, U32],
@@ -445,21 +440,10 @@ class FastEngine:
         key = (display, chain, tuple(state.bank_versions[b] for b in deps))
         if self._frame is not None and key == self._frame_key:
             return self._frame
-        n = state.pixels
-        if display.mode == DisplayMode.LIVE and len(deps) <= 2:
-            words = np.empty(n, dtype=np.uint32)  # gathered straight into the frame
-            table = self._key_table(state, display.processor, deps)
-            self._gather(table, self._index(state, deps), words)
-        elif display.mode == DisplayMode.LIVE:
-            p, memo = display.processor, dict[int, U32]()
-            byte_key = self._byte_key(state, p, memo)
-            if byte_key is not None:
-                words = np.empty(n, dtype=np.uint32)
-                self._gather(self._byte_pair_table(state, p), byte_key, words)
-            else:
-                words = self._packed(state, p, memo)
+        if display.mode == DisplayMode.LIVE:
+            words = self._packed(state, display.processor, {})  # gathered into the frame
         else:
-            words = np.zeros(n, dtype=np.uint32)
+            words = np.zeros(state.pixels, dtype=np.uint32)
             planes = _channels(words)
             for c, b in enumerate(display.banks):
                 planes[:, c] = state.banks[b]

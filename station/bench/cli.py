@@ -19,6 +19,7 @@ from typing import Any
 from ..errors import StationError
 from . import physics as physics_bench
 from . import scene as scene_bench
+from . import write_report
 from .link import FULL, QUICK, run_link_bench
 
 __all__ = ["register", "run_frame_bench", "format_table"]
@@ -131,8 +132,6 @@ def _bench_device(args: argparse.Namespace) -> int:
         report["frame"] = run_frame_bench(args.quick)
     report["link"] = run_link_bench(QUICK if args.quick else FULL, profile=args.profile)
     report["quick"] = bool(args.quick)
-    if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(report, indent=2) + "\n")
+    write_report(report, args.json)
     print(format_table(report))
     return 0

@@ -33,7 +33,6 @@ _BLAS_PINNED = "numpy" not in sys.modules or os.environ.get("OPENBLAS_NUM_THREAD
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
-import json  # noqa: E402
 import math  # noqa: E402
 import statistics  # noqa: E402
 import time  # noqa: E402
@@ -51,6 +50,7 @@ from ..physics.reference import render_reference  # noqa: E402
 from ..physics.sun import sun_position, sun_vector  # noqa: E402
 from ..physics.tone import ToneCurve  # noqa: E402
 from ..scene.orientation import horn_normals  # noqa: E402
+from . import write_report  # noqa: E402
 
 if TYPE_CHECKING:
     from ..scene.photo import SamplePhoto
@@ -467,9 +467,7 @@ def format_table(report: dict[str, Any]) -> str:
 
 def _main(args: argparse.Namespace) -> int:
     report = run(args.quick, photo_cases=() if args.skip_photo else PHOTO_CASES)
-    if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(report, indent=2) + "\n")
+    write_report(report, args.json)
     print(format_table(report))
     return 0
 

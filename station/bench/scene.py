@@ -35,7 +35,6 @@ _BLAS_PINNED = "numpy" not in sys.modules or os.environ.get("OPENBLAS_NUM_THREAD
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
-import json  # noqa: E402
 import platform  # noqa: E402
 import statistics  # noqa: E402
 import time  # noqa: E402
@@ -47,6 +46,7 @@ import numpy as np  # noqa: E402
 
 from ..scene.codings import ORIENTATION_CODINGS, DepthCoding, fit_orientation  # noqa: E402
 from ..scene.orientation import horn_normals  # noqa: E402
+from . import write_report  # noqa: E402
 
 # SciPy and the scene modules built on it are imported where used: ``station`` builds its
 # whole parser (this module's ``add_parser`` included) for every command.
@@ -335,16 +335,10 @@ def format_table(report: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def _write_json(report: dict[str, Any], path: Path | None) -> None:
-    if path is not None:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(report, indent=2) + "\n")
-
-
 def _main(args: argparse.Namespace) -> int:
     report = run(args.quick, args.size, repeats=args.repeats,
                  error_source=None if args.skip_errors else ERROR_SOURCE)
-    _write_json(report, args.json)
+    write_report(report, args.json)
     print(format_table(report))
     return 0
 

@@ -141,6 +141,8 @@ def test_unknown_opcode_with_good_crc_is_answered(host: Host) -> None:
 
     replies = host.feed(encode_frame(77, 0x6E))
     assert replies == [(77, c.ErrorReply(c.ErrorCode.UNKNOWN_OPCODE, replies[0][1].message))]
+    status = host.call(c.Status())  # one bad frame is one error, not rejected + refused
+    assert isinstance(status, c.StatusReply) and status.errors == 1
 
 
 def test_reply_longer_than_a_frame_is_refused(host: Host) -> None:

@@ -177,7 +177,7 @@ def test_reset_to_a_smaller_frame_reaches_link_and_video(
             assert time.monotonic() < deadline
             time.sleep(0.005)
         assert (got[1] == 9).all()
-    link.reset()
+    link.reset(512, 512)  # back to gmr270's size for the module's shared server (0 keeps 64x32)
 
 
 @pytest.mark.parametrize("timing", ["fast", "faithful"])
