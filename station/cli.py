@@ -21,7 +21,7 @@ from .errors import StationError  # noqa: E402
 _COMMAND_MODULES = (
     "station.link_cli",  # ident
     "station.physics.cli",  # sun
-    "station.scene.cli",  # shade, scene build/info
+    "station.scene.cli",  # shade, scene build/info/quality
     "station.compiler.cli",  # render
     "station.sessions.cli",  # run
     "station.figures",  # figures

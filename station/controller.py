@@ -357,10 +357,6 @@ class Station:
             frame = self.frame()
         return error_stats(frame, self.reference())
 
-    @property
-    def link_profile(self) -> Any:
-        return self.link.profile
-
 
 def reference_for(scene: Any, aspect: Aspect, tone: ToneCurve) -> np.ndarray:
     """render_reference for what the aspect means (monochrome photo: the green albedo;

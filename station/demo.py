@@ -21,10 +21,11 @@ from datetime import date, datetime, timedelta, timezone
 from pathlib import Path
 from typing import Any
 
+from .compiler.metrics import error_stats
 from .physics.sun import sun_position
 from .sessions.api import Session
 from .sessions.images import save_image
-from .sessions.report import ErrorPool, stats_json, update_json
+from .sessions.report import ErrorPool, update_json
 
 __all__ = ["register", "run_demo", "day_times", "DemoPlan"]
 
@@ -127,8 +128,9 @@ def run_demo(out: Path, plan: DemoPlan = DemoPlan(), *, port: str | None = None,
             session.haze(visibility)
             report = session.apply()
             frame = session.station.frame()
-            stats = session.station.error(frame)
-            pool.add(frame, session.station.reference())  # all pixels, as Station.error
+            reference = session.station.reference()  # once per frame, shared
+            stats = error_stats(frame, reference)  # all pixels, as Station.error
+            pool.add(frame, reference)
             label = when.strftime("%H%M") if kind == "time" else _km(visibility).replace(" ", "")
             name = f"{number:02d}_{kind}_{label}.png"
             save_image(frames_dir / name, frame)
@@ -139,7 +141,7 @@ def run_demo(out: Path, plan: DemoPlan = DemoPlan(), *, port: str | None = None,
                            "sweep": "day" if number < len(times) else "haze",
                            "local_time": when.isoformat(), "sun": [round(az, 3), round(el, 3)],
                            "visibility_km": None if math.isinf(visibility) else visibility,
-                           "error": stats_json(stats)})
+                           "error": stats.to_json()})
         profile = session.profile.name
         link_stats = session.stats
     summary = {

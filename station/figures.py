@@ -26,8 +26,9 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from .compiler.metrics import error_stats
 from .sessions.api import Session
-from .sessions.report import ErrorPool, stats_json, update_json
+from .sessions.report import ErrorPool, update_json
 
 __all__ = ["register", "FigureSpec", "FIGURES", "render_figures"]
 
@@ -116,9 +117,9 @@ def render_figure(session: Session, spec: FigureSpec, out: Path,
         report = session.apply()
         station = session.station
         frame = np.asarray(station.frame())
-        stats = station.error(frame)
-        pool.add(frame, station.reference(), None)
-        err = stats_json(stats)
+        reference = station.reference()  # once per frame: the error and the pool share it
+        pool.add(frame, reference)
+        err = error_stats(frame, reference).to_json()
         titles.append(f"{panel.label(spec.haze)} - RMS {err['rmse']:.2f} DN, "
                       f"max {err['max']:.3g}")
         frames.append(frame)

@@ -21,6 +21,8 @@ from protocol.profile import Profile
 
 from ..aspect import Aspect
 from ..errors import PlanError
+from ..physics.atmosphere import Atmosphere
+from ..physics.lighting import Lighting
 from ..physics.reference import render_radiance
 from ..physics.tone import ToneCurve
 from . import luts as L
@@ -49,7 +51,6 @@ def frame_for(scene: Any, profile: Profile) -> tuple[int, int]:
 @dataclass
 class _Ctx:
     prep: PreparedScene
-    aspect: Aspect
     tone: ToneCurve
     sun: np.ndarray
     direct: float
@@ -66,11 +67,12 @@ class _Ctx:
     terrain_idx: np.ndarray  # their indices
 
 
-def _sky_dn(aspect: Aspect, tone: ToneCurve) -> np.ndarray:
+def _sky_dn(aspect: Aspect, lighting: Lighting, atm: Atmosphere | None,
+            tone: ToneCurve) -> np.ndarray:
     """What the reference shows on a sky pixel (black when clear, horizon in haze)."""
     attrs = SimpleNamespace(normals=np.array([[[0.0, 0.0, 1.0]]]), albedo=np.zeros((1, 1, 3)),
                             depth=np.zeros((1, 1)), mask=np.zeros((1, 1), bool))
-    rad = render_radiance(attrs, aspect.lighting(), aspect.atmosphere(),  # type: ignore[arg-type]
+    rad = render_radiance(attrs, lighting, atm,  # type: ignore[arg-type]
                           "constant", aspect.albedo_colour(), aspect.shading)
     return tone.apply(rad)[0, 0]
 
@@ -107,12 +109,12 @@ def compile_aspect(scene: Any, profile: Profile, aspect: Aspect,
     scene_names = tuple(sched.scene_banks)
     sky = lighting.sky
     ctx = _Ctx(
-        prep=prep, aspect=aspect, tone=tone, sun=np.asarray(lighting.sun),
+        prep=prep, tone=tone, sun=np.asarray(lighting.sun),
         direct=lighting.direct, colour=aspect.albedo_colour(),
         horizon=(atm.horizon[0] * sky, atm.horizon[1] * sky, atm.horizon[2] * sky) if atm
         else (0.0, 0.0, 0.0),
         scattering=atm.scattering if atm else (0.0, 0.0, 0.0),
-        sky_dn=_sky_dn(aspect, tone),
+        sky_dn=_sky_dn(aspect, lighting, atm, tone),
         n_in=max(profile.input_lut_entries, profile.pair_lut_entries),
         tuples=prep.tuples(scene_names), codes={}, tables={}, reach={},
         terrain=np.zeros(0, bool), terrain_idx=np.zeros(0, np.intp),

@@ -14,14 +14,13 @@ import contextlib
 import json
 import math
 import time
-from datetime import UTC, datetime
+from datetime import UTC
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from ..aspect import Aspect
 from ..errors import StationError
+from ..physics.cli import parse_time
 
 __all__ = ["register", "aspect_from_args", "render"]
 
@@ -77,7 +76,7 @@ def aspect_from_args(args: argparse.Namespace) -> Aspect:
         return Aspect(sun_azimuth=args.sun_az, sun_elevation=args.sun_el, **common)
     if args.time is None or args.lat is None or args.lon is None:
         raise ValueError("give --sun-az and --sun-el, or --time, --lat and --lon")
-    when = datetime.fromisoformat(args.time)
+    when = parse_time(args.time)
     if when.tzinfo is None:
         when = when.replace(tzinfo=UTC)
     return Aspect(time=when, lat=args.lat, lon=args.lon, **common)
@@ -109,16 +108,10 @@ def render(scene: Any, aspect: Aspect, link: Any, video: Any = None) -> dict[str
     return {"frame": frame, "report": out}
 
 
-def _write_png(path: str, rgb: np.ndarray) -> None:
-    from skimage import io
-
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    io.imsave(path, np.ascontiguousarray(rgb, dtype=np.uint8), check_contrast=False)
-
-
 def _main(args: argparse.Namespace) -> int:
     from ..link import Link
     from ..scene.bundle import load_scene
+    from ..sessions.images import save_image
 
     aspect = aspect_from_args(args)
     scene = load_scene(args.scene, coding=args.coding, view=args.view, albedo=args.albedo)
@@ -137,7 +130,7 @@ def _main(args: argparse.Namespace) -> int:
                 video = stack.enter_context(VideoReader(dev.video))
         link = stack.enter_context(Link.open(port))
         result = render(scene, aspect, link, video)
-    _write_png(args.out, result["frame"])
+    save_image(args.out, result["frame"])
     rep = result["report"]
     if args.report:
         Path(args.report).parent.mkdir(parents=True, exist_ok=True)

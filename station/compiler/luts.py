@@ -43,8 +43,8 @@ SHADE_OFFSET = ALU_MIN + 1  # S.N = 0 at -4095; S.N < 0 saturates to alu_min, al
 LINEAR_LIMIT = 16000  # |entries| of a linear LUT: a sky entry (32767) still saturates
 LOG_SHIFT = 2  # log/haze kinds: input LUTs carry 2 more bits than the ALU result
 NORMAL, SKY, ZERO = 0, 1, 2  # per-code kinds of an input table
-MAX_RANGE_NATS = 9.0
-UNIFORM_SHARE = 0.5  # below e^-9 of the brightest value a product is neglected (< 0.03 DN)
+MAX_RANGE_NATS = 9.0  # below e^-9 of the brightest value a product is neglected (< 0.03 DN)
+UNIFORM_SHARE = 0.5  # partial_quantizer: share of the bins spread uniformly over the span
 
 
 def to_int16(x: np.ndarray) -> np.ndarray:

@@ -32,6 +32,8 @@ from ..errors import PlanError
 __all__ = ["NodeSpec", "StepPlan", "Schedule", "make_graph", "schedule", "plan_or_explain"]
 
 CHANNEL_NAMES = "rgb"
+#: The albedo bank of each channel (None: grey, the green channel's).
+ALBEDO_BANK = {None: "albedo_g", 0: "albedo_r", 1: "albedo_g", 2: "albedo_b"}
 
 
 @dataclass(frozen=True)
@@ -90,11 +92,10 @@ def make_graph(kind: str, photo: bool, hazy: bool, mono: bool, shading: bool = T
         nodes.append(NodeSpec("shade", "shade", orient, ("none",),
                               channels=(0, 1, 2) if not hazy else ()))
         front = ("node", "shade")
-    albedo = {None: "albedo_g", 0: "albedo_r", 1: "albedo_g", 2: "albedo_b"}
     for chans, k in groups:  # one channel's chain after the other: work banks free early
         if photo:
             src = front if front is not None else orient
-            nodes.append(NodeSpec(f"mult_{_tag(k)}", "mult", src, ("bank", albedo[k]),
+            nodes.append(NodeSpec(f"mult_{_tag(k)}", "mult", src, ("bank", ALBEDO_BANK[k]),
                                   channels=() if hazy else chans, channel=k))
         if hazy:
             hsrc = ("node", f"mult_{_tag(k)}") if photo else front
@@ -111,14 +112,13 @@ def _visibility_graph(photo: bool, hazy: bool, groups: list[tuple[tuple[int, ...
         bank = "depth" if hazy else mask_bank
         name = "haze_table" if hazy else "albedo_table"
         return [NodeSpec(name, "table", ("bank", bank), ("none",), channels=(0, 1, 2))]
-    albedo = {None: "albedo_g", 0: "albedo_r", 1: "albedo_g", 2: "albedo_b"}
     nodes = []
     for chans, k in groups:
         if hazy:
-            nodes.append(NodeSpec(f"haze_{_tag(k)}", "haze", ("bank", albedo[k]),
+            nodes.append(NodeSpec(f"haze_{_tag(k)}", "haze", ("bank", ALBEDO_BANK[k]),
                                   ("bank", "depth"), channels=chans, channel=k))
         else:
-            nodes.append(NodeSpec(f"albedo_{_tag(k)}", "table", ("bank", albedo[k]), ("none",),
+            nodes.append(NodeSpec(f"albedo_{_tag(k)}", "table", ("bank", ALBEDO_BANK[k]), ("none",),
                                   channels=chans, channel=k))
     return nodes
 

@@ -27,9 +27,6 @@ from ..errors import PlanError, SceneError
 
 __all__ = ["PreparedScene", "prepare_scene", "orientation_kind", "Tuples"]
 
-ORIENT_BANKS = {"single": ("orient",), "pair": ("n_hi", "n_lo"), "linear3": ("nx", "ny", "nz")}
-
-
 def orientation_kind(scene: Any) -> str:
     """``single`` (paper44/palette), ``pair`` (pair88) or ``linear3``, from the banks."""
     banks = scene.banks
@@ -101,12 +98,12 @@ class PreparedScene:
     reach_cache: dict[Any, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
 
 
-def _free_code(codes: np.ndarray, mask: np.ndarray, distance: np.ndarray | None,
+def _free_code(codes: np.ndarray, mask: np.ndarray, distance: np.ndarray,
                preferred: int | None) -> tuple[int, np.ndarray, int]:
     """A code no terrain pixel uses, re-coding the least harmful one if needed.
 
     Returns (code, terrain codes after re-coding, number of re-coded pixels).
-    ``distance[i, j]``: the cost of decoding code i as code j (None: adjacent codes).
+    ``distance[i, j]``: the cost of decoding code i as code j.
     """
     counts = np.bincount(codes[mask].reshape(-1), minlength=256)
     if preferred is not None and counts[preferred] == 0:
@@ -114,9 +111,6 @@ def _free_code(codes: np.ndarray, mask: np.ndarray, distance: np.ndarray | None,
     unused = np.flatnonzero(counts == 0)
     if unused.size:
         return int(unused[-1]), codes, 0
-    if distance is None:
-        idx = np.arange(256)
-        distance = np.abs(idx[:, None] - idx[None, :]).astype(np.float64)
     d = distance.copy()
     np.fill_diagonal(d, np.inf)
     nearest = np.argmin(d, axis=1)
@@ -225,22 +219,18 @@ def _prepare(scene: Any, frame: tuple[int, int]) -> PreparedScene:
         if name in ("n_hi", "n_lo"):
             continue
         if name == "orient":
-            normals = np.asarray(coding.normals(), dtype=np.float64)
-            values[name] = normals
-            dist = np.arccos(np.clip(normals @ normals.T, -1.0, 1.0))
-        else:
-            vals = np.asarray(coding.values(), dtype=np.float64)
-            values[name] = vals
-            dist = np.abs(vals[:, None] - vals[None, :])
-            if name == "depth":  # relative depth error matters for the transmittance
-                lv = np.log(np.maximum(vals, 1e-3))
-                dist = np.abs(lv[:, None] - lv[None, :])
-        preferred = getattr(coding, "sky_code", None)
-        if name == "orient":
+            values[name] = np.asarray(coding.normals(), dtype=np.float64)
             code, codes2, n = _free_orientation_code(codes, mask, values[name],
                                                      np.asarray(attrs.normals))
         else:
-            code, codes2, n = _free_code(codes, mask, dist, preferred)
+            vals = np.asarray(coding.values(), dtype=np.float64)
+            values[name] = vals
+            if name == "depth":  # relative depth error matters for the transmittance
+                lv = np.log(np.maximum(vals, 1e-3))
+                dist = np.abs(lv[:, None] - lv[None, :])
+            else:
+                dist = np.abs(vals[:, None] - vals[None, :])
+            code, codes2, n = _free_code(codes, mask, dist, getattr(coding, "sky_code", None))
         if n:
             merged[name] = n
         place(name, codes2, code)

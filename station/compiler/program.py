@@ -110,7 +110,6 @@ class DeviceProgram:
     steps: list[Step]
     display: DisplayConfig
     plan: dict[str, Any]
-    predicted: dict[str, Any] = field(default_factory=dict)
     #: (set 0, set 1) display banks R, G, B; the program as compiled writes and shows set 0
     display_sets: tuple[tuple[int, int, int], tuple[int, int, int]] | None = None
 

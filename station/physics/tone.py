@@ -39,7 +39,7 @@ class ToneCurve:
             object.__setattr__(self, name, value)
 
     def apply(self, radiance: np.ndarray) -> np.ndarray:
-        """Radiance (any shape) to float64 DN in [0, 255]; NaN is not accepted silently."""
+        """Radiance (any shape) to float64 DN in [0, 255]; NaN stays NaN (not clipped away)."""
         r = np.asarray(radiance, dtype=np.float64)
         x = np.clip(self.gain * r, 0.0, 1.0)
         if self.gamma != 1.0:

@@ -166,7 +166,8 @@ def _check_manifest(m: Any, where: str) -> None:
 
 def _photo_albedo(dem: Dem, normals: np.ndarray, photo: Any, photo_sun: Any,
                   source: str) -> tuple[np.ndarray, dict[str, Any]]:
-    """Albedo (H, W, 3) on the DEM grid from an aerial photograph (physics helper's code)."""
+    """Albedo (H, W, 3) on the DEM grid from an aerial photograph (``photo``), and what the
+    manifest records of it."""
     from . import photo as photo_mod
 
     info: dict[str, Any] = {}
@@ -185,16 +186,10 @@ def _photo_albedo(dem: Dem, normals: np.ndarray, photo: Any, photo_sun: Any,
         sun = photo_sun
         info["photo"] = str(photo)
     result = photo_mod.albedo_from_photo(image, normals, ~dem.nodata, sun=sun)
-    sun_used = getattr(result, "sun", None)
-    info["photo_sun"] = None if sun_used is None else [float(v) for v in sun_used]
-    if hasattr(result, "sun_estimated"):
-        info["photo_sun_estimated"] = bool(result.sun_estimated)
-    filled = getattr(result, "filled", None)
-    if filled is not None:
-        info["filled_fraction"] = float(np.mean(filled))
-    reg = getattr(result, "registration", None)
-    if reg is not None:
-        info["registration"] = _plain(reg)
+    info["photo_sun"] = [float(v) for v in result.sun]
+    info["photo_sun_estimated"] = bool(result.sun_estimated)
+    info["filled_fraction"] = float(np.mean(result.filled))
+    info["registration"] = _plain(result.registration)
     albedo = np.clip(np.asarray(result.albedo, dtype=np.float64), 0.0, 1.0)
     return albedo, info
 

@@ -317,7 +317,6 @@ def _read_geotiff(path: Path, max_cells: int) -> dict[str, Any]:
 def _read_ascii_grid(path: Path, max_cells: int) -> dict[str, Any]:
     header: dict[str, str] = {}
     with path.open("r", encoding="ascii", errors="replace") as f:
-        offset = 0
         while True:
             pos = f.tell()
             line = f.readline()
@@ -326,7 +325,6 @@ def _read_ascii_grid(path: Path, max_cells: int) -> dict[str, Any]:
             parts = line.split()
             if len(parts) == 2 and parts[0][:1].isalpha():
                 header[parts[0].lower()] = parts[1]
-                offset += 1
                 continue
             f.seek(pos)
             break

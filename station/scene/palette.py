@@ -29,21 +29,30 @@ def _range(v: np.ndarray) -> tuple[float, float]:
     return (lo - pad, hi + pad) if hi - lo < pad else (lo, hi)
 
 
+def _grid(normals: np.ndarray, bins: int) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                  np.ndarray, tuple[float, float, float, float]]:
+    """The bins x bins (nx, ny) grid over the normals' range: each normal's flat bin, the
+    count per bin, the occupied bins, their compact index per bin, and (xl, yl, sx, sy)."""
+    x, y = normals[:, 0], normals[:, 1]
+    (xl, xh), (yl, yh) = _range(x), _range(y)
+    sx, sy = bins / (xh - xl), bins / (yh - yl)
+    ix = np.clip(((x - xl) * sx).astype(np.intp), 0, bins - 1)
+    iy = np.clip(((y - yl) * sy).astype(np.intp), 0, bins - 1)
+    flat = ix * bins + iy
+    counts = np.bincount(flat, minlength=bins * bins)
+    occupied = np.flatnonzero(counts)
+    compact = np.full(bins * bins, -1, dtype=np.intp)
+    compact[occupied] = np.arange(occupied.size)
+    return flat, counts, occupied, compact, (xl, yl, sx, sy)
+
+
 def normal_histogram(normals: np.ndarray, bins: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Bin unit normals (M, 3) on a bins x bins (nx, ny) grid over their range.
 
     Returns ``reps`` (B, 3) the unit mean normal of each occupied bin, ``weights`` (B,) its
     pixel count and ``index`` (M,) the occupied-bin index of every normal.
     """
-    x, y = normals[:, 0], normals[:, 1]
-    (xl, xh), (yl, yh) = _range(x), _range(y)
-    ix = np.clip(((x - xl) * (bins / (xh - xl))).astype(np.intp), 0, bins - 1)
-    iy = np.clip(((y - yl) * (bins / (yh - yl))).astype(np.intp), 0, bins - 1)
-    flat = ix * bins + iy
-    counts = np.bincount(flat, minlength=bins * bins)
-    occupied = np.flatnonzero(counts)
-    compact = np.full(bins * bins, -1, dtype=np.intp)
-    compact[occupied] = np.arange(occupied.size)
+    flat, counts, occupied, compact, _ = _grid(normals, bins)
     sums = np.stack([np.bincount(flat, weights=normals[:, c], minlength=bins * bins)[occupied]
                      for c in range(3)], axis=1)
     reps = sums / np.linalg.norm(sums, axis=1, keepdims=True)
@@ -64,15 +73,7 @@ def _bin_centres(normals: np.ndarray, bins: int) -> tuple[np.ndarray, np.ndarray
     hemisphere a spherical cap projects to a convex region of the (nx, ny) plane, so the
     angle to the centre is largest at a corner of the rectangular bin.
     """
-    x, y = normals[:, 0], normals[:, 1]
-    (xl, xh), (yl, yh) = _range(x), _range(y)
-    sx, sy = bins / (xh - xl), bins / (yh - yl)
-    ix = np.clip(((x - xl) * sx).astype(np.intp), 0, bins - 1)
-    iy = np.clip(((y - yl) * sy).astype(np.intp), 0, bins - 1)
-    flat = ix * bins + iy
-    occupied = np.flatnonzero(np.bincount(flat, minlength=bins * bins))
-    compact = np.full(bins * bins, -1, dtype=np.intp)
-    compact[occupied] = np.arange(occupied.size)
+    flat, _, occupied, compact, (xl, yl, sx, sy) = _grid(normals, bins)
     bx, by = occupied // bins, occupied % bins
     reps = _unit_from_xy(xl + (bx + 0.5) / sx, yl + (by + 0.5) / sy)
     radius = np.zeros(occupied.size)

@@ -263,8 +263,6 @@ def estimate_sun(photo_on_dem: np.ndarray, normals: np.ndarray, reliable: np.nda
     -------
     (azimuth, elevation) in degrees.
     """
-    from station.physics.sun import sun_vector
-
     gray = to_gray(photo_on_dem)
     sel = np.asarray(reliable, bool) & (gray > 0)
     if sel.sum() < 100:
@@ -277,8 +275,7 @@ def estimate_sun(photo_on_dem: np.ndarray, normals: np.ndarray, reliable: np.nda
     n = np.asarray(normals, dtype=np.float64)[sel]
 
     def cost(az: float, el: float) -> float:
-        shade = ambient + (1.0 - ambient) * np.clip(n @ sun_vector(az, el), 0.0, 1.0)
-        return float(np.var(log_photo - np.log(shade)))
+        return float(np.var(log_photo - np.log(shaded_relief(n, (az, el), ambient))))
 
     grid = [(cost(az, el), az, el) for az in np.arange(0.0, 360.0, 15.0)
             for el in np.arange(5.0, 90.0, 10.0)]

@@ -114,11 +114,6 @@ def shaded_relief(normals: np.ndarray, sun: tuple[float, float], ambient: float)
     return ambient + (1.0 - ambient) * np.clip(np.asarray(normals) @ s, 0.0, 1.0)
 
 
-def _log_image(values: np.ndarray, sigma: float) -> np.ndarray:
-    img = np.log(np.maximum(values, 1e-6))
-    return ndimage.gaussian_filter(img, sigma) if sigma > 0 else img
-
-
 def _standardise(img: np.ndarray, weight: np.ndarray) -> np.ndarray:
     w = weight / max(weight.sum(), 1e-12)
     mean = float((img * w).sum())

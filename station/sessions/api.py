@@ -52,7 +52,7 @@ from ..errors import DeviceRejectedError, ScriptError
 from ..physics.tone import ToneCurve
 from .images import load_image, load_table, save_image
 from .parser import FRAME_CHANGING
-from .tables import bank_ramp, lut_function
+from .tables import bank_ramp, lut_function, lut_range
 from .writer import format_step
 
 __all__ = ["Session", "SessionStats", "DEFAULT_SUN"]
@@ -72,15 +72,6 @@ class SessionStats:
     frames_read: int  #: frames read back over the link
     device_frame: int  #: the device's frame counter at the last status
     updates: int  #: aspect updates applied through the station
-
-
-def _stat(stats: Any, *names: str) -> int:
-    """A counter from the link's statistics, whatever their container (object or mapping)."""
-    for name in names:
-        value = stats.get(name) if isinstance(stats, dict) else getattr(stats, name, None)
-        if value is not None:
-            return int(value)
-    return 0
 
 
 _F = TypeVar("_F", bound=Callable[..., Any])
@@ -220,11 +211,11 @@ class Session:
 
     @property
     def stats(self) -> SessionStats:
-        link_stats = getattr(self.link, "stats", {})
+        link_stats = getattr(self.link, "stats", None)  # a stand-in link may have none
         return SessionStats(
             commands=self._commands,
-            bytes_sent=_stat(link_stats, "bytes_sent", "tx_bytes", "sent"),
-            bytes_received=_stat(link_stats, "bytes_received", "rx_bytes", "received"),
+            bytes_sent=int(getattr(link_stats, "bytes_sent", 0)),
+            bytes_received=int(getattr(link_stats, "bytes_received", 0)),
             frames_read=self._frames_read,
             device_frame=self._device_frame,
             updates=len(self.updates),
@@ -277,7 +268,7 @@ class Session:
         """Stage a LUT slice from explicit ``values``, a table ``file`` or a generator ``fn``."""
         if sum(x is not None for x in (values, file, fn)) != 1:
             raise ScriptError("lut: give exactly one of values, file, fn")
-        lo, hi = self._lut_range(kind)
+        lo, hi = lut_range(kind, self.profile)
         if fn is not None:
             size = entries if entries is not None else self._lut_entries(kind)
             table = lut_function(fn, kind, size, self.profile, const=const, scale=scale,
@@ -293,11 +284,6 @@ class Session:
         dtype = np.int16 if kind == LutKind.INPUT else np.uint8
         self._low_level()
         self.link.load_lut(kind, processor, index, table.astype(dtype), offset=offset)
-
-    def _lut_range(self, kind: LutKind) -> tuple[int, int]:
-        if kind == LutKind.INPUT:
-            return int(self.profile.lut_min), int(self.profile.lut_max)
-        return 0, (1 << int(self.profile.output_bits)) - 1
 
     def _lut_entries(self, kind: LutKind) -> int:
         if kind == LutKind.INPUT:

@@ -1,7 +1,8 @@
-"""What the demo and the figures report: update costs and error statistics as JSON, pooled.
+"""What the demo and the figures report: update costs as JSON, error statistics pooled.
 
-Per-frame errors come from the station (``Station.error``, the same numbers a script's
-``expect error-...`` checks); ``ErrorPool`` adds the aggregate over many frames, whose
+Per-frame errors are ``error_stats`` against the station's reference (the same numbers
+``Station.error`` gives and a script's ``expect error-...`` checks; ``ErrorStats.to_json``
+is their JSON); ``ErrorPool`` adds the aggregate over many frames, whose
 99th percentile cannot be had from per-frame percentiles, so it keeps a fine histogram of
 the absolute differences instead of every one of them.
 """
@@ -14,15 +15,10 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["ErrorPool", "update_json", "stats_json"]
+__all__ = ["ErrorPool", "update_json"]
 
 _BINS_PER_DN = 256  # histogram resolution of the pooled percentile: 1/256 DN
 _TOP_DN = 256.0
-
-
-def stats_json(stats: Any) -> dict[str, float]:
-    """An ``ErrorStats`` (rmse, p99, max in DN) as a JSON object."""
-    return {name: round(float(getattr(stats, name)), 4) for name in ("rmse", "p99", "max")}
 
 
 def update_json(report: Any) -> dict[str, Any]:
@@ -45,13 +41,9 @@ class ErrorPool:
     histogram: np.ndarray = field(
         default_factory=lambda: np.zeros(int(_TOP_DN * _BINS_PER_DN) + 1, dtype=np.int64))
 
-    def add(self, frame: np.ndarray, reference: np.ndarray,
-            mask: np.ndarray | None = None) -> None:
-        """Pool ``|frame - reference|`` (over ``mask`` pixels when given)."""
-        diff = np.abs(frame.astype(np.float64) - reference)
-        if mask is not None:
-            diff = diff[mask]
-        diff = diff.reshape(-1)
+    def add(self, frame: np.ndarray, reference: np.ndarray) -> None:
+        """Pool ``|frame - reference|`` over all pixels (as ``Station.error``)."""
+        diff = np.abs(frame.astype(np.float64) - reference).reshape(-1)
         if diff.size == 0:
             return
         self.squares += float(np.dot(diff, diff))

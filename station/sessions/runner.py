@@ -43,7 +43,7 @@ class RunResult:
                 f"{s.updates} aspect updates, {self.elapsed_s:.2f} s")
 
 
-def _describe(session: Session, step: Step, value: Any) -> str | None:
+def _describe(step: Step, value: Any) -> str | None:
     """The line a step prints, if it prints one."""
     if step.method == "status":
         return (f"status: frame {value.frame} crc={value.frame_crc:08x} pending={value.pending} "
@@ -96,7 +96,7 @@ def run_steps(steps: list[Step], session: Session, *, record: bool = False,
         value = _call(session, step, refusal)
         refusal = None
         done += 1
-        text = _describe(session, step, value)
+        text = _describe(step, value)
         if text is not None and out is not None:
             out(text)
         next_step = following.get(step.line)

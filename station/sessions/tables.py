@@ -13,7 +13,7 @@ from protocol.commands import LutKind
 
 from ..errors import ScriptError
 
-__all__ = ["bank_ramp", "lut_function"]
+__all__ = ["bank_ramp", "lut_function", "lut_range"]
 
 
 def bank_ramp(width: int, height: int, axis: str = "x") -> np.ndarray:
@@ -29,6 +29,13 @@ def bank_ramp(width: int, height: int, axis: str = "x") -> np.ndarray:
     else:
         raise ScriptError(f"ramp axis must be x, y or xy, not {axis!r}")
     return ramp.astype(np.uint8)
+
+
+def lut_range(kind: LutKind, profile: Any) -> tuple[int, int]:
+    """(lowest, highest) entry of a LUT: signed input entries, ``output_bits`` output levels."""
+    if kind == LutKind.INPUT:
+        return int(profile.lut_min), int(profile.lut_max)
+    return 0, (1 << int(profile.output_bits)) - 1
 
 
 def lut_function(fn: str, kind: LutKind, entries: int, profile: Any, *, const: int = 0,
@@ -53,6 +60,5 @@ def lut_function(fn: str, kind: LutKind, entries: int, profile: Any, *, const: i
         g = np.full(entries, float(const))
     else:
         raise ScriptError(f"unknown LUT generator {fn!r}")
-    lo, hi = ((int(profile.lut_min), int(profile.lut_max)) if kind == LutKind.INPUT
-              else (0, out_max))
+    lo, hi = lut_range(kind, profile)
     return np.clip(np.round(scale * g + bias), lo, hi).astype(np.int64)
