@@ -12,6 +12,7 @@ import pytest
 from station.errors import SceneError
 from station.scene.bundle import FORMAT, VERSION, SceneBundle, build_scene, load_scene
 from station.scene.dem import Dem
+from station.scene.photo import sample_photo
 from station.scene.synthetic import fractal_terrain, synthetic_dem
 
 
@@ -147,9 +148,6 @@ def test_bad_arguments() -> None:
 
 
 def test_photo_albedo_banks_from_the_sample_photo() -> None:
-    photo = pytest.importorskip("station.scene.photo")
-    if not hasattr(photo, "albedo_from_photo"):
-        pytest.skip("deshading not available in this build")
     bundle = build_scene("sample:jacksboro", "paper44", photo="sample")
     assert {"albedo_r", "albedo_g", "albedo_b"} <= set(bundle.banks)
     assert bundle.meta["albedo"]["mode"] == "photo"
@@ -158,6 +156,6 @@ def test_photo_albedo_banks_from_the_sample_photo() -> None:
         values = bundle.codings[f"albedo_{ch}"].values()
         decoded = values[bundle.banks[f"albedo_{ch}"]]
         np.testing.assert_allclose(decoded, bundle.attributes.albedo[..., k], atol=0.5 / 255)
-    truth = photo.sample_photo("jacksboro").truth_albedo
+    truth = sample_photo("jacksboro").truth_albedo
     err = np.abs(bundle.attributes.albedo - truth)
     assert np.median(err) < 0.1  # the deshaded albedo resembles the truth
