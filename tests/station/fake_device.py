@@ -58,10 +58,9 @@ class FakeDevice:
         self._reset(0, 0)
 
     def _reset(self, width: int, height: int) -> None:
-        if width and height:
-            self.profile = self.profile.with_size(width, height)
-        else:
-            self.profile = self.profile.with_size(TINY.width, TINY.height)
+        """As SPEC section 1 says: a 0 keeps the current width or height."""
+        self.profile = self.profile.with_size(width or self.profile.width,
+                                              height or self.profile.height)
         self.banks = [bytearray(self.profile.width * self.profile.height)
                       for _ in range(self.profile.banks)]
 

@@ -61,9 +61,11 @@ def test_reset_changes_the_frame_size(link: Link, device: FakeDevice) -> None:
     link.reset(32, 16)
     assert link.profile is not None and (link.profile.width, link.profile.height) == (32, 16)
     link.load_bank(0, bytes(range(256)) * 2)
-    link.reset()
+    link.reset()  # 0 x 0 keeps the current size
+    assert (link.profile.width, link.profile.height) == (32, 16)
+    link.reset(64, 32)
     assert (link.profile.width, link.profile.height) == (64, 32)
-    assert device.executed[c.Reset] == 2
+    assert device.executed[c.Reset] == 3
 
 
 def test_chunked_bank_load_is_verified_and_pipelined(link: Link, device: FakeDevice) -> None:
