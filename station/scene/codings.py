@@ -43,7 +43,7 @@ __all__ = [
 _FIT_SAMPLES = 1 << 21  # the palette is fitted on at most this many normals
 
 
-def _range(values: np.ndarray) -> tuple[float, float]:
+def padded_range(values: np.ndarray) -> tuple[float, float]:
     """(min, max) of ``values`` with a strictly positive width (a flat scene gets a tiny one)."""
     if values.size == 0:
         return (-1.0, 1.0)
@@ -153,7 +153,7 @@ class SlopeGridCoding(OrientationCoding):
     @classmethod
     def fit(cls, normals: np.ndarray, mask: np.ndarray) -> SlopeGridCoding:
         p, q = _slopes(_masked(normals, mask))
-        return cls(_range(p), _range(q))
+        return cls(padded_range(p), padded_range(q))
 
     def _codes(self, normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         p, q = _slopes(normals)
@@ -353,7 +353,7 @@ class Linear3Coding(OrientationCoding):
     @classmethod
     def fit(cls, normals: np.ndarray, mask: np.ndarray) -> Linear3Coding:
         n = _masked(normals, mask)
-        parts = [ComponentCoding(c, *_range(n[:, i])) for i, c in enumerate("xyz")]
+        parts = [ComponentCoding(c, *padded_range(n[:, i])) for i, c in enumerate("xyz")]
         return cls(*parts)
 
     def encode(self, normals: np.ndarray) -> dict[str, np.ndarray]:
@@ -445,7 +445,7 @@ class DepthCoding(BankCoding):
     @classmethod
     def fit(cls, depth: np.ndarray, mask: np.ndarray) -> DepthCoding:
         d = _masked(depth, mask)
-        lo, hi = _range(np.log(np.maximum(d, 1e-3))) if d.size else (0.0, 1.0)
+        lo, hi = padded_range(np.log(np.maximum(d, 1e-3))) if d.size else (0.0, 1.0)
         return cls(math.exp(lo), math.exp(hi), sky_code=None if mask.all() else 255)
 
     @property

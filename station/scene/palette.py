@@ -18,15 +18,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from .codings import padded_range
+
 __all__ = ["normal_histogram", "fit_codebook", "assign"]
 
 _CHUNK = 1 << 19
-
-
-def _range(v: np.ndarray) -> tuple[float, float]:
-    lo, hi = float(v.min()), float(v.max())
-    pad = 1e-9 * max(1.0, abs(lo), abs(hi))
-    return (lo - pad, hi + pad) if hi - lo < pad else (lo, hi)
 
 
 def _grid(normals: np.ndarray, bins: int) -> tuple[np.ndarray, np.ndarray, np.ndarray,
@@ -34,7 +30,7 @@ def _grid(normals: np.ndarray, bins: int) -> tuple[np.ndarray, np.ndarray, np.nd
     """The bins x bins (nx, ny) grid over the normals' range: each normal's flat bin, the
     count per bin, the occupied bins, their compact index per bin, and (xl, yl, sx, sy)."""
     x, y = normals[:, 0], normals[:, 1]
-    (xl, xh), (yl, yh) = _range(x), _range(y)
+    (xl, xh), (yl, yh) = padded_range(x), padded_range(y)
     sx, sy = bins / (xh - xl), bins / (yh - yl)
     ix = np.clip(((x - xl) * sx).astype(np.intp), 0, bins - 1)
     iy = np.clip(((y - yl) * sy).astype(np.intp), 0, bins - 1)

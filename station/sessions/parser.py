@@ -18,6 +18,7 @@ from typing import Any
 
 from protocol.commands import AluOp, DisplayMode, ErrorCode, LutKind, Route, Source
 
+from ..aspect import METHODS
 from ..errors import ScriptError
 
 __all__ = ["Step", "parse_script", "parse_line", "COMMANDS", "FRAME_CHANGING"]
@@ -359,9 +360,7 @@ def _haze(a: _Args) -> _Parsed:
 
 
 def _method(a: _Args) -> _Parsed:
-    return "method", {"name": _choice(a.pop("method"), "method",
-                                      {"auto": "auto", "multipass": "multipass",
-                                       "cascade": "cascade"})}
+    return "method", {"name": _choice(a.pop("method"), "method", {m: m for m in METHODS})}
 
 
 def _albedo(a: _Args) -> _Parsed:
