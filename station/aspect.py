@@ -19,9 +19,9 @@ from datetime import datetime
 
 import numpy as np
 
-from .physics.atmosphere import Atmosphere
-from .physics.lighting import Lighting
-from .physics.sun import sun_position
+from station.physics.atmosphere import Atmosphere
+from station.physics.lighting import Lighting
+from station.physics.sun import sun_position
 
 __all__ = ["Aspect", "ALBEDO_MODES", "METHODS"]
 

@@ -29,15 +29,14 @@ import numpy as np
 from protocol import codec
 from protocol import commands as c
 from protocol.commands import Route
-
-from .aspect import Aspect
-from .compiler.build import compile_aspect, frame_for
-from .compiler.diff import DeviceMirror, Op, diff_step
-from .compiler.metrics import ErrorStats, error_stats
-from .compiler.program import DeviceProgram, PassSpec, Step
-from .errors import LinkError
-from .physics.reference import render_reference
-from .physics.tone import ToneCurve
+from station.aspect import Aspect
+from station.compiler.build import compile_aspect, frame_for
+from station.compiler.diff import DeviceMirror, Op, diff_step
+from station.compiler.metrics import ErrorStats, error_stats
+from station.compiler.program import DeviceProgram, PassSpec, Step
+from station.errors import LinkError
+from station.physics.reference import render_reference
+from station.physics.tone import ToneCurve
 
 __all__ = ["Station", "UpdateReport", "WireCost", "classify_change"]
 
@@ -105,12 +104,12 @@ class Station:
 
     Parameters
     ----------
-    link : station.link.Link
+    link : station.transport.link.Link
         An open link (anything with the Link methods and ``profile``/``stats``).
     scene : SceneBundle
     tone : ToneCurve
         Radiance to DN; the output LUTs and the reference use the same curve.
-    video : station.video.VideoReader, optional
+    video : station.transport.video.VideoReader, optional
         Used to wait until the new picture is in the video output; without it the frame is
         read back over the link.
     """

@@ -5,14 +5,14 @@ banks and processors (``plan``), fills their LUTs (``luts``, ``build``) over the
 reachable codes (``prepare``) and returns a ``DeviceProgram`` (``program``); the controller
 (``station.controller.Station``) sends only its difference from the device's state
 (``diff``).  ``metrics.error_stats`` measures a frame against the float64 reference,
-``report`` prints the accuracy and update-cost tables (``python -m station.compiler.report``)
+``report`` prints the accuracy and update-cost tables (``python -m station.apps.report``)
 and ``cli`` is ``station render``.
 """
 
-from ..errors import PlanError
-from .build import compile_aspect, frame_for
-from .metrics import ErrorStats, error_stats
-from .program import DeviceProgram
+from station.compiler.build import compile_aspect, frame_for
+from station.compiler.metrics import ErrorStats, error_stats
+from station.compiler.program import DeviceProgram
+from station.errors import PlanError
 
 __all__ = ["compile_aspect", "frame_for", "DeviceProgram", "PlanError", "ErrorStats",
            "error_stats"]

@@ -18,17 +18,23 @@ import numpy as np
 
 from protocol.commands import AluOp, DisplayMode, Route, Source
 from protocol.profile import Profile
-
-from ..aspect import Aspect
-from ..errors import PlanError
-from ..physics.atmosphere import Atmosphere
-from ..physics.lighting import Lighting
-from ..physics.reference import render_radiance
-from ..physics.tone import ToneCurve
-from . import luts as L
-from .plan import NodeSpec, Schedule, plan_or_explain
-from .prepare import PreparedScene, prepare_scene
-from .program import DeviceProgram, DisplayConfig, PassSpec, PathConfig, ProcessorConfig, Step
+from station.aspect import Aspect
+from station.compiler import luts as L
+from station.compiler.plan import NodeSpec, Schedule, plan_or_explain
+from station.compiler.prepare import PreparedScene, prepare_scene
+from station.compiler.program import (
+    DeviceProgram,
+    DisplayConfig,
+    PassSpec,
+    PathConfig,
+    ProcessorConfig,
+    Step,
+)
+from station.errors import PlanError
+from station.physics.atmosphere import Atmosphere
+from station.physics.lighting import Lighting
+from station.physics.reference import render_radiance
+from station.physics.tone import ToneCurve
 
 __all__ = ["compile_aspect", "frame_for"]
 

@@ -16,8 +16,7 @@ import numpy as np
 
 from protocol.commands import AluOp, DisplayMode, LutKind, Route, Source
 from protocol.profile import Profile
-
-from .program import DisplayConfig, PathConfig, ProcessorConfig, Step
+from station.compiler.program import DisplayConfig, PathConfig, ProcessorConfig, Step
 
 __all__ = ["DeviceMirror", "LutSlice", "Op", "diff_step", "changed_runs", "GAP"]
 

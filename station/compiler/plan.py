@@ -27,7 +27,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from ..errors import PlanError
+from station.errors import PlanError
 
 __all__ = ["NodeSpec", "StepPlan", "Schedule", "make_graph", "schedule", "plan_or_explain"]
 

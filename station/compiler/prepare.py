@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import PlanError, SceneError
+from station.errors import PlanError, SceneError
 
 __all__ = ["PreparedScene", "prepare_scene", "orientation_kind", "Tuples"]
 
@@ -259,7 +259,7 @@ def _prepare(scene: Any, frame: tuple[int, int]) -> PreparedScene:
 
 
 def _paper44_type() -> type:
-    from ..scene.codings import Paper44Coding
+    from station.scene.codings import Paper44Coding
 
     return Paper44Coding
 

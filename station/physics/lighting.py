@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .sun import sun_vector
+from station.physics.sun import sun_vector
 
 __all__ = ["DIRECT_FADE", "NIGHT_SKY", "SKY_FADE", "Lighting", "smoothstep"]
 

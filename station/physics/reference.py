@@ -21,21 +21,33 @@ reproduce it exactly; a clear sky is black as in the paper's pictures.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Literal
+from typing import Literal, Protocol
 
 import numpy as np
+from numpy.typing import ArrayLike
 
-from .atmosphere import Atmosphere
-from .lighting import Lighting
-from .tone import ToneCurve
+from station.physics.atmosphere import Atmosphere
+from station.physics.lighting import Lighting
+from station.physics.tone import ToneCurve
 
-if TYPE_CHECKING:
-    from station.scene.attributes import SceneAttributes
-
-__all__ = ["render_radiance", "render_reference"]
+__all__ = ["render_radiance", "render_reference", "SceneArrays"]
 
 
-def render_radiance(attrs: SceneAttributes, lighting: Lighting, atmosphere: Atmosphere | None,
+class SceneArrays(Protocol):
+    """What the renderer reads of a scene (``station.scene.attributes.SceneAttributes`` has
+    it; physics sits below the scene layer, so it names only the arrays)."""
+
+    @property
+    def normals(self) -> ArrayLike: ...
+    @property
+    def albedo(self) -> ArrayLike: ...
+    @property
+    def depth(self) -> ArrayLike: ...
+    @property
+    def mask(self) -> ArrayLike: ...
+
+
+def render_radiance(attrs: SceneArrays, lighting: Lighting, atmosphere: Atmosphere | None,
                     albedo: Literal["photo", "constant"] = "photo",
                     constant_albedo: tuple[float, float, float] = (1.0, 1.0, 1.0),
                     shading: bool = True) -> np.ndarray:
@@ -83,7 +95,7 @@ def render_radiance(attrs: SceneAttributes, lighting: Lighting, atmosphere: Atmo
     return horizon + (lit - horizon) * trans
 
 
-def render_reference(attrs: SceneAttributes, lighting: Lighting, atmosphere: Atmosphere | None,
+def render_reference(attrs: SceneArrays, lighting: Lighting, atmosphere: Atmosphere | None,
                      tone: ToneCurve, albedo: Literal["photo", "constant"] = "photo",
                      constant_albedo: tuple[float, float, float] = (1.0, 1.0, 1.0),
                      shading: bool = True) -> np.ndarray:

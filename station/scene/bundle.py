@@ -23,18 +23,18 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import SceneError
-from .attributes import SceneAttributes
-from .codings import (
+from station.errors import SceneError
+from station.scene.attributes import SceneAttributes
+from station.scene.codings import (
     AlbedoCoding,
     BankCoding,
     DepthCoding,
     coding_from_json,
     fit_orientation,
 )
-from .dem import Dem, load_dem
-from .orientation import horn_normals
-from .views import Camera, default_camera, perspective_view, plan_view
+from station.scene.dem import Dem, load_dem
+from station.scene.orientation import horn_normals
+from station.scene.views import Camera, default_camera, perspective_view, plan_view
 
 __all__ = ["FORMAT", "VERSION", "SceneBundle", "build_scene", "load_scene"]
 
@@ -168,7 +168,7 @@ def _photo_albedo(dem: Dem, normals: np.ndarray, photo: Any, photo_sun: Any,
                   source: str) -> tuple[np.ndarray, dict[str, Any]]:
     """Albedo (H, W, 3) on the DEM grid from an aerial photograph (``photo``), and what the
     manifest records of it."""
-    from . import photo as photo_mod
+    from station.scene import photo as photo_mod
 
     info: dict[str, Any] = {}
     if photo is None or (isinstance(photo, str) and photo == "sample"):

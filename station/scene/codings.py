@@ -23,7 +23,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from ..errors import SceneError
+from station.errors import SceneError
 
 __all__ = [
     "BankCoding",
@@ -261,7 +261,7 @@ class PaletteCoding(OrientationCoding):
         coding's maximum on the same scene's normal bins, so the palette is no worse than
         the paper's coding at its worst; the 10% margin covers the bins' own spread).
         """
-        from .palette import fit_codebook, normal_histogram
+        from station.scene.palette import fit_codebook, normal_histogram
 
         n = _masked(normals, mask)
         if len(n) == 0:
@@ -280,7 +280,7 @@ class PaletteCoding(OrientationCoding):
         return cls(np.ascontiguousarray(codebook))
 
     def encode(self, normals: np.ndarray) -> dict[str, np.ndarray]:
-        from .palette import assign
+        from station.scene.palette import assign
 
         flat = normals.reshape(-1, 3)
         codes = assign(flat, self.codebook).astype(np.uint8)

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import SceneError
+from station.errors import SceneError
 
 __all__ = [
     "Dem",
@@ -123,7 +123,7 @@ def load_dem(
     if text.startswith("sample:"):
         raw = _read_sample(text[len("sample:") :], max_cells)
     elif text.startswith("synthetic:"):
-        from .synthetic import synthetic_dem
+        from station.scene.synthetic import synthetic_dem
 
         return synthetic_dem(text, max_cells=max_cells)
     else:

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .codings import padded_range
+from station.scene.codings import padded_range
 
 __all__ = ["normal_histogram", "fit_codebook", "assign"]
 

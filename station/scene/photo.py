@@ -30,8 +30,13 @@ from skimage import data as skdata
 from skimage.transform import resize, warp
 
 from station.errors import SceneError
-
-from .registration import PhotoTransform, Registration, register_photo, shaded_relief, to_gray
+from station.scene.registration import (
+    PhotoTransform,
+    Registration,
+    register_photo,
+    shaded_relief,
+    to_gray,
+)
 
 __all__ = ["PHOTO_AMBIENT", "PHOTO_GAIN", "PhotoAlbedo", "SamplePhoto", "albedo_from_photo",
            "estimate_sun", "sample_photo", "synthetic_photo", "texture_albedo"]
@@ -159,8 +164,8 @@ def sample_photo(name: str = "jacksboro") -> SamplePhoto:
 
 @lru_cache(maxsize=4)
 def _sample_photo(name: str) -> SamplePhoto:
-    from .dem import load_dem
-    from .orientation import horn_normals
+    from station.scene.dem import load_dem
+    from station.scene.orientation import horn_normals
 
     spec = _SAMPLES[name]
     dem = load_dem(spec.dem)

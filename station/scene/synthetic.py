@@ -11,8 +11,8 @@ import re
 
 import numpy as np
 
-from ..errors import SceneError
-from .dem import MAX_CELLS, Dem
+from station.errors import SceneError
+from station.scene.dem import MAX_CELLS, Dem
 
 __all__ = ["fractal_terrain", "synthetic_dem"]
 

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 from scipy import ndimage
 
-from .attributes import SceneAttributes
+from station.scene.attributes import SceneAttributes
 
 __all__ = ["Camera", "default_camera", "default_observer", "plan_view", "perspective_view",
            "world_points"]

@@ -5,9 +5,9 @@ script into typed steps; ``runner`` dispatches them, stops at the first failed e
 with its line number and can record frame CRCs so a replay is checked bit for bit.
 """
 
-from .api import Session, SessionStats
-from .parser import Step, parse_script
-from .runner import RunResult, load_script, run_text
+from station.sessions.api import Session, SessionStats
+from station.sessions.parser import Step, parse_script
+from station.sessions.runner import RunResult, load_script, run_text
 
 __all__ = ["Session", "SessionStats", "Step", "parse_script", "RunResult", "load_script",
            "run_text"]

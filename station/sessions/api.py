@@ -47,13 +47,12 @@ from protocol.commands import (
     Source,
     StatusReply,
 )
-
-from ..errors import DeviceRejectedError, ScriptError
-from ..physics.tone import ToneCurve
-from .images import load_image, load_table, save_image
-from .parser import FRAME_CHANGING
-from .tables import bank_ramp, lut_function, lut_range
-from .writer import format_step
+from station.errors import DeviceRejectedError, ScriptError
+from station.files.images import load_image, load_table, save_image
+from station.physics.tone import ToneCurve
+from station.sessions.parser import FRAME_CHANGING
+from station.sessions.tables import bank_ramp, lut_function, lut_range
+from station.sessions.writer import format_step
 
 __all__ = ["Session", "SessionStats", "DEFAULT_SUN"]
 
@@ -118,7 +117,7 @@ class Session:
     Parameters
     ----------
     link
-        A connected ``station.link.Link`` (or anything with its methods).
+        A connected ``station.transport.link.Link`` (or anything with its methods).
     video
         The device's ``VideoReader``, handed to the station so ``apply`` returns when the
         new frame is on the monitor.
@@ -172,14 +171,14 @@ class Session:
         launcher and, in ``scene``, the compiler are imported where needed, so parsing a
         script or a session on a stand-in link costs none of them.)
         """
-        from ..link import Link
+        from station.transport.link import Link
 
         closers: list[Callable[[], Any]] = []
         video = None
         try:
             if port is None:
-                from ..device_process import DeviceProcess
-                from ..video import VideoReader
+                from station.transport.device_process import DeviceProcess
+                from station.transport.video import VideoReader
 
                 device = DeviceProcess.start(profile=profile, timing=timing)
                 closers.append(device.stop)
@@ -417,8 +416,8 @@ class Session:
             self._fields.pop("colour", None)
 
     def _load_scene(self, photo: bool) -> None:
-        from ..controller import Station
-        from ..scene.bundle import load_scene
+        from station.controller import Station
+        from station.scene.bundle import load_scene
 
         spec, coding, view = self._scene_args
         kwargs = {k: v for k, v in (("coding", coding), ("view", view)) if v is not None}
@@ -480,7 +479,7 @@ class Session:
     @property
     def aspect(self) -> Any:
         """The pending aspect (what ``apply`` would send)."""
-        from ..aspect import Aspect
+        from station.aspect import Aspect
 
         fields = dict(self._fields)
         if fields.get("time") is None:
@@ -497,7 +496,7 @@ class Session:
         if self._scene is None:
             raise ScriptError("apply needs a scene first (scene sample:jacksboro)")
         if self._station_stale:
-            from ..controller import Station
+            from station.controller import Station
 
             self.station = Station(self.link, self._scene, tone=self.tone, video=self.video)
             self._station_stale = False

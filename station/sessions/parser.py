@@ -17,9 +17,8 @@ from datetime import datetime
 from typing import Any
 
 from protocol.commands import AluOp, DisplayMode, ErrorCode, LutKind, Route, Source
-
-from ..aspect import METHODS
-from ..errors import ScriptError
+from station.aspect import METHODS
+from station.errors import ScriptError
 
 __all__ = ["Step", "parse_script", "parse_line", "COMMANDS", "FRAME_CHANGING"]
 

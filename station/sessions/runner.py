@@ -18,9 +18,9 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from ..errors import ScriptError, StationError
-from .api import Session, SessionStats
-from .parser import FRAME_CHANGING, Step, parse_script
+from station.errors import ScriptError, StationError
+from station.sessions.api import Session, SessionStats
+from station.sessions.parser import FRAME_CHANGING, Step, parse_script
 
 __all__ = ["RunResult", "run_steps", "run_text", "load_script", "example_names"]
 

@@ -10,8 +10,7 @@ from typing import Any
 import numpy as np
 
 from protocol.commands import LutKind
-
-from ..errors import ScriptError
+from station.errors import ScriptError
 
 __all__ = ["bank_ramp", "lut_function", "lut_range"]
 

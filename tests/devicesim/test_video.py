@@ -15,8 +15,8 @@ import pytest
 
 from devicesim import video as dv
 from devicesim.video import VideoWriter, segment_name
-from station import video as sv
-from station.video import VideoError, VideoReader
+from station.transport import video as sv
+from station.transport.video import VideoError, VideoReader
 
 
 @pytest.fixture
@@ -173,7 +173,7 @@ def test_reader_process_leaves_the_segment_alone(writer: VideoWriter) -> None:
     (the resource tracker must not believe the reader owns it)."""
     writer.publish(3, np.ones((2, 2, 3), np.uint8))
     code = (
-        "import sys; from station.video import VideoReader\n"
+        "import sys; from station.transport.video import VideoReader\n"
         f"r = VideoReader({writer.name!r}); n, f = r.read(); r.close()\n"
         "assert n == 3 and f.sum() == 12\n"
     )

@@ -10,8 +10,8 @@ import serial
 
 from protocol import commands as c
 from protocol.connection import NEED_DATA, Connection, Received
-from station.device_process import DeviceProcess
-from station.link import Link
+from station.transport.device_process import DeviceProcess
+from station.transport.link import Link
 
 
 @pytest.fixture(scope="module", params=["fast", "faithful"])

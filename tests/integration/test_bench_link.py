@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from station.bench.cli import format_table
-from station.bench.link import LinkBenchConfig, raw_pty_MBps, run_link_bench
+from station.apps.bench.cli import format_table
+from station.apps.bench.link import LinkBenchConfig, raw_pty_MBps, run_link_bench
 
 pytestmark = pytest.mark.integration
 

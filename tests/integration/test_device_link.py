@@ -1,4 +1,4 @@
-"""End to end: station.link over a real pty to a real ``devicesim serve``, in both timings,
+"""End to end: the station link over a real pty to a real ``devicesim serve``, in both timings,
 checked byte for byte against the emulation core run in-process."""
 
 from __future__ import annotations
@@ -14,10 +14,10 @@ import pytest
 from devicesim.core import Device
 from protocol import commands as c
 from protocol.profile import Profile
-from station.device_process import DeviceProcess, DeviceStartError
 from station.errors import DeviceRejectedError
-from station.link import Link
-from station.video import VideoError, VideoReader
+from station.transport.device_process import DeviceProcess, DeviceStartError
+from station.transport.link import Link
+from station.transport.video import VideoError, VideoReader
 
 from .conftest import RawHost
 from .programs import apply_reference, increment_pass, output_lut, random_program

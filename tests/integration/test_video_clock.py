@@ -6,8 +6,8 @@ import time
 
 import pytest
 
-from station.device_process import DeviceProcess
-from station.link import Link
+from station.transport.device_process import DeviceProcess
+from station.transport.link import Link
 
 pytestmark = pytest.mark.integration
 

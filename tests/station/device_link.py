@@ -1,4 +1,4 @@
-"""An in-process device behind the real ``station.link.Link``: no pty, no server process.
+"""An in-process device behind the real ``station.transport.link.Link``: no pty, no server process.
 
 ``EndpointPort`` is the pyserial-like port ``Link`` accepts (``write``, ``read``,
 ``in_waiting``, ``timeout``, ``close``); what is written goes through a
@@ -19,7 +19,7 @@ from protocol import codec
 from protocol import commands as c
 from protocol.framing import FrameDecoder
 from protocol.profile import Profile, get_profile
-from station.link import Link
+from station.transport.link import Link
 
 
 class EndpointPort:

@@ -17,9 +17,9 @@ SUN = Aspect(sun_azimuth=315.0, sun_elevation=45.0)
 
 @pytest.fixture
 def device():
-    from station.device_process import DeviceProcess
-    from station.link import Link
-    from station.video import VideoReader
+    from station.transport.device_process import DeviceProcess
+    from station.transport.link import Link
+    from station.transport.video import VideoReader
 
     with DeviceProcess.start(profile="gmr270") as dev, Link.open(dev.port) as link:
         video = VideoReader(dev.video)
@@ -65,7 +65,7 @@ def test_pty_update_costs(device, scene_for):
 
 
 def test_render_command(tmp_path, scene_for):
-    from station.cli import main
+    from station.apps.cli import main
     from station.scene.bundle import SceneBundle
 
     path = tmp_path / "scene.npz"

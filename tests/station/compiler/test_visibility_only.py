@@ -227,7 +227,7 @@ def test_program_has_no_orientation_bank_even_when_budget_is_tight(scene_for):
 
 
 def test_render_no_shading_option():
-    from station.compiler.cli import aspect_from_args, register
+    from station.apps.render import aspect_from_args, register
 
     parser = argparse.ArgumentParser()
     sub = parser.add_subparsers()

@@ -13,8 +13,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import station.cli
-from station.cli import main
+import station.apps.cli
+from station.apps.cli import main
 from station.physics.sun import refraction, sun_position, sun_vector
 
 TOLERANCE = 0.02  # degrees of arc between the two sun directions
@@ -120,7 +120,7 @@ def test_sun_below_horizon_and_at_the_poles_is_finite() -> None:
 @pytest.fixture
 def only_sun_command(monkeypatch: pytest.MonkeyPatch) -> None:
     """The real ``station`` entry point with only this package's subcommand registered."""
-    monkeypatch.setattr(station.cli, "_COMMAND_MODULES", ("station.physics.cli",))
+    monkeypatch.setattr(station.apps.cli, "_COMMAND_MODULES", ("station.apps.sun",))
 
 
 @pytest.mark.usefixtures("only_sun_command")

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from station.cli import main
+from station.apps.cli import main
 from station.scene.dem import load_dem
 from station.scene.orientation import hillshade
 

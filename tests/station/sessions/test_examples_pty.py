@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from station.cli import main
+from station.apps.cli import main
 from station.sessions import Session, load_script, run_text
 from station.sessions.runner import example_names
 

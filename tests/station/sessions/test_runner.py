@@ -12,8 +12,8 @@ import pytest
 from protocol.commands import ErrorCode, LutKind, Source
 from protocol.profile import get_profile
 from station.errors import ScriptError
+from station.files.images import frame_crc, load_image
 from station.sessions import Session, run_text
-from station.sessions.images import frame_crc, load_image
 from station.sessions.runner import load_script
 from station.sessions.tables import bank_ramp, lut_function
 

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from station.errors import ScriptError
+from station.files.images import frame_crc, load_image
 from station.physics.sun import sun_position
 from station.sessions import Session, run_text
-from station.sessions.images import frame_crc, load_image
 
 from ..device_link import DeviceLink
 

@@ -11,9 +11,9 @@ import argparse
 import sys
 from pathlib import Path
 
-from .api import Session
-from .parser import parse_script
-from .runner import example_names, load_script, run_text
+from station.sessions.api import Session
+from station.sessions.parser import parse_script
+from station.sessions.runner import example_names, load_script, run_text
 
 __all__ = ["register"]
 

@@ -26,9 +26,9 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from .compiler.metrics import error_stats
-from .sessions.api import Session
-from .sessions.report import ErrorPool, update_json
+from station.apps.recording import ErrorPool, update_json
+from station.compiler.metrics import error_stats
+from station.sessions.api import Session
 
 __all__ = ["register", "FigureSpec", "FIGURES", "render_figures"]
 

@@ -6,7 +6,7 @@ import argparse
 import json
 from datetime import datetime
 
-from .sun import sun_position
+from station.physics.sun import sun_position
 
 __all__ = ["parse_time", "register"]
 

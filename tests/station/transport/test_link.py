@@ -14,9 +14,9 @@ import pytest
 from protocol import codec
 from protocol import commands as c
 from station.errors import DeviceRejectedError, LinkError, LinkTimeoutError
-from station.link import Link
+from station.transport.link import Link
 
-from .fake_device import TINY, FakeDevice, FakePort, SocketServer
+from ..fake_device import TINY, FakeDevice, FakePort, SocketServer
 
 
 @pytest.fixture
@@ -299,7 +299,7 @@ def test_link_arguments_are_checked(device: FakeDevice) -> None:
 
 
 def test_rtt_quantiles() -> None:
-    from station.link import LinkStats
+    from station.transport.link import LinkStats
 
     stats = LinkStats()
     assert stats.rtt_median is None and stats.rtt_p99 is None

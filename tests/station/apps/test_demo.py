@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from station.cli import main
-from station.demo import DemoPlan, day_times, format_table
+from station.apps.cli import main
+from station.apps.demo import DemoPlan, day_times, format_table
 from station.physics.sun import sun_position
 
 

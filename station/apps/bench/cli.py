@@ -2,7 +2,7 @@
 
 The frame figures come from the simulator's own benchmark, run as a separate program
 (``python -m devicesim.bench_frame --json``) so the station keeps to the protocol and never
-imports the device; the link figures come from ``station.bench.link``.
+imports the device; the link figures come from ``station.apps.bench.link``.
 """
 
 from __future__ import annotations
@@ -16,11 +16,11 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from ..errors import StationError
-from . import physics as physics_bench
-from . import scene as scene_bench
-from . import write_report
-from .link import FULL, QUICK, run_link_bench
+from station.apps.bench import physics as physics_bench
+from station.apps.bench import scene as scene_bench
+from station.apps.bench import write_report
+from station.apps.bench.link import FULL, QUICK, run_link_bench
+from station.errors import StationError
 
 __all__ = ["register", "run_frame_bench", "format_table"]
 

@@ -29,11 +29,10 @@ from typing import Any
 import numpy as np
 
 from protocol import commands as c
-
-from ..device_process import DeviceProcess
-from ..errors import StationError
-from ..link import Link
-from ..video import VideoReader
+from station.errors import StationError
+from station.transport.device_process import DeviceProcess
+from station.transport.link import Link
+from station.transport.video import VideoReader
 
 __all__ = [
     "LinkBenchConfig", "QUICK", "FULL", "RawPty", "raw_pty_MBps", "run_link_bench", "TARGETS",

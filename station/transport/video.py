@@ -20,7 +20,7 @@ import time
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import LinkError
+from station.errors import LinkError
 
 __all__ = ["VideoReader", "VideoError"]
 

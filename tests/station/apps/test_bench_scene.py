@@ -15,8 +15,8 @@ from typing import Any
 
 import pytest
 
-from station.bench import physics as bench_physics
-from station.bench import scene as bench_scene
+from station.apps.bench import physics as bench_physics
+from station.apps.bench import scene as bench_scene
 
 BANKS = {
     "paper44": ["orient", "depth"],

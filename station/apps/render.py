@@ -18,9 +18,9 @@ from datetime import UTC
 from pathlib import Path
 from typing import Any
 
-from ..aspect import Aspect
-from ..errors import StationError
-from ..physics.cli import parse_time
+from station.apps.sun import parse_time
+from station.aspect import Aspect
+from station.errors import StationError
 
 __all__ = ["register", "aspect_from_args", "render"]
 
@@ -84,7 +84,7 @@ def aspect_from_args(args: argparse.Namespace) -> Aspect:
 
 def render(scene: Any, aspect: Aspect, link: Any, video: Any = None) -> dict[str, Any]:
     """Apply ``aspect`` through a Station; returns the frame and the report dict."""
-    from ..controller import Station
+    from station.controller import Station
 
     station = Station(link, scene, video=video)
     report = station.apply(aspect)
@@ -109,9 +109,9 @@ def render(scene: Any, aspect: Aspect, link: Any, video: Any = None) -> dict[str
 
 
 def _main(args: argparse.Namespace) -> int:
-    from ..link import Link
-    from ..scene.bundle import load_scene
-    from ..sessions.images import save_image
+    from station.files.images import save_image
+    from station.scene.bundle import load_scene
+    from station.transport.link import Link
 
     aspect = aspect_from_args(args)
     scene = load_scene(args.scene, coding=args.coding, view=args.view, albedo=args.albedo)
@@ -121,8 +121,8 @@ def _main(args: argparse.Namespace) -> int:
         if args.port:
             port = args.port
         else:
-            from ..device_process import DeviceProcess
-            from ..video import VideoReader
+            from station.transport.device_process import DeviceProcess
+            from station.transport.video import VideoReader
 
             dev = stack.enter_context(DeviceProcess.start(profile=profile))
             port = dev.port

@@ -16,17 +16,17 @@ from collections.abc import Sequence
 # distort every timing the station takes (DESIGN section 8).
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from .errors import StationError  # noqa: E402
+from station.errors import StationError  # noqa: E402
 
 _COMMAND_MODULES = (
-    "station.link_cli",  # ident
-    "station.physics.cli",  # sun
-    "station.scene.cli",  # shade, scene build/info/quality
-    "station.compiler.cli",  # render
-    "station.sessions.cli",  # run
-    "station.figures",  # figures
-    "station.demo",  # demo
-    "station.bench.cli",  # bench device
+    "station.apps.ident",  # ident
+    "station.apps.sun",  # sun
+    "station.apps.scene",  # shade, scene build/info/quality
+    "station.apps.render",  # render
+    "station.apps.run",  # run
+    "station.apps.figures",  # figures
+    "station.apps.demo",  # demo
+    "station.apps.bench.cli",  # bench device
 )
 
 

@@ -19,7 +19,7 @@ import time
 from collections.abc import Sequence
 from typing import IO, Any
 
-from .errors import LinkError
+from station.errors import LinkError
 
 __all__ = ["DeviceProcess", "DeviceStartError"]
 

@@ -7,9 +7,9 @@ import json
 
 import pytest
 
-from station.cli import main
+from station.apps.cli import main
 
-from .fake_device import TINY, FakeDevice, SocketServer
+from ..fake_device import TINY, FakeDevice, SocketServer
 
 
 def test_ident_prints_identity_and_profile(capsys: pytest.CaptureFixture[str]) -> None:

@@ -7,7 +7,7 @@ import dataclasses
 import json
 from typing import Any
 
-from .link import DEFAULT_RETRIES, DEFAULT_TIMEOUT, Link
+from station.transport.link import DEFAULT_RETRIES, DEFAULT_TIMEOUT, Link
 
 
 def identity_json(link: Link) -> dict[str, Any]:

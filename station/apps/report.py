@@ -1,6 +1,6 @@
 """Accuracy and update-cost tables of the compiler on the Jacksboro scene (re-runnable).
 
-``python -m station.compiler.report [--quick] [--json FILE]`` starts ``devicesim serve``
+``python -m station.apps.report [--quick] [--json FILE]`` starts ``devicesim serve``
 (one per profile), renders every case x coding x method through the real link and prints
 two Markdown tables: the error against the float64 reference (DN: rmse, p99, max) and what
 typical updates cost on the wire (bytes, LUT slices, banks, passes, milliseconds).
@@ -19,8 +19,8 @@ import sys
 from collections.abc import Callable, Iterator
 from typing import Any
 
-from ..aspect import Aspect
-from ..errors import PlanError, StationError
+from station.aspect import Aspect
+from station.errors import PlanError, StationError
 
 __all__ = ["CASES", "error_table", "update_costs", "markdown", "main"]
 
@@ -51,7 +51,7 @@ def _profile(coding: str) -> str:
 
 
 def _scene(coding: str, albedo: str) -> Any:
-    from ..scene.bundle import load_scene
+    from station.scene.bundle import load_scene
 
     return load_scene("sample:jacksboro", coding=coding, albedo=albedo)
 
@@ -60,7 +60,7 @@ def error_table(connect: Connect, codings: tuple[str, ...] = CODINGS,
                 cases: tuple[tuple[str, str, float, bool, bool], ...] = CASES,
                 methods: tuple[str, ...] = ("cascade", "multipass")) -> list[dict[str, Any]]:
     """One row per case x coding x method: error stats, plan summary, wire cost."""
-    from ..controller import Station
+    from station.controller import Station
 
     rows: list[dict[str, Any]] = []
     for coding in codings:
@@ -96,7 +96,7 @@ def error_table(connect: Connect, codings: tuple[str, ...] = CODINGS,
 
 def update_costs(connect: Connect, repeats: int = 7) -> list[dict[str, Any]]:
     """Wire cost (of the first) and median latency (of ``repeats``) of typical updates."""
-    from ..controller import Station
+    from station.controller import Station
 
     base = Aspect(**SUN)
     scenarios: list[tuple[str, str, Aspect, Aspect]] = []
@@ -154,9 +154,9 @@ def markdown(rows: list[dict[str, Any]], columns: list[str]) -> str:
 @contextlib.contextmanager
 def _device(profile: str) -> Iterator[Any]:
     """A fresh ``devicesim serve`` and a link to it (video too, for update latency)."""
-    from ..device_process import DeviceProcess
-    from ..link import Link
-    from ..video import VideoReader
+    from station.transport.device_process import DeviceProcess
+    from station.transport.link import Link
+    from station.transport.video import VideoReader
 
     with DeviceProcess.start(profile=profile) as dev, Link.open(dev.port) as link:
         video = None
@@ -180,7 +180,7 @@ class _WithVideo:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m station.compiler.report",
+    parser = argparse.ArgumentParser(prog="python -m station.apps.report",
                                      description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="illumination cases only")
     parser.add_argument("--json", help="also write the rows as JSON")

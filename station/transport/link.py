@@ -46,8 +46,7 @@ from protocol import codec
 from protocol import commands as c
 from protocol.connection import DEFAULT_HISTORY, NEED_DATA, Connection, Received, Rejected
 from protocol.profile import Profile
-
-from .errors import DeviceRejectedError, LinkError, LinkTimeoutError
+from station.errors import DeviceRejectedError, LinkError, LinkTimeoutError
 
 __all__ = ["Link", "LinkStats", "DEFAULT_TIMEOUT", "DEFAULT_RETRIES", "DEFAULT_WINDOW"]
 

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from station.cli import main
-from station.figures import FIGURES, render_figures
+from station.apps.cli import main
+from station.apps.figures import FIGURES, render_figures
 
 pytestmark = pytest.mark.integration
 

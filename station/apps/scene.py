@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import SceneError
+from station.errors import SceneError
 
 __all__ = ["register"]
 
@@ -87,8 +87,8 @@ def register(subparsers: Any) -> None:
 
 
 def _cmd_shade(args: argparse.Namespace) -> int:
-    from .dem import load_dem
-    from .orientation import hillshade
+    from station.scene.dem import load_dem
+    from station.scene.orientation import hillshade
 
     dem = load_dem(args.dem, cell_size=args.cell_size)
     shaded = hillshade(dem.elevation, dem.cell_x, dem.cell_y, args.az, args.alt, args.z,
@@ -108,7 +108,7 @@ def _cmd_shade(args: argparse.Namespace) -> int:
 
 
 def _cmd_build(args: argparse.Namespace) -> int:
-    from .bundle import build_scene
+    from station.scene.bundle import build_scene
 
     albedo = args.albedo or ("photo" if args.photo else "constant")
     photo = args.photo
@@ -131,7 +131,7 @@ def _summary_line(m: dict[str, Any]) -> str:
 
 
 def _cmd_info(args: argparse.Namespace) -> int:
-    from .bundle import load_scene
+    from station.scene.bundle import load_scene
 
     bundle = load_scene(args.scene)
     m = bundle.manifest()
@@ -172,7 +172,7 @@ def _cmd_info(args: argparse.Namespace) -> int:
 
 
 def _cmd_quality(args: argparse.Namespace) -> int:
-    from .quality import DEFAULT_SUNS, coding_error_table, format_table
+    from station.scene.quality import DEFAULT_SUNS, coding_error_table, format_table
 
     rows = coding_error_table(args.dem)
     if args.json:

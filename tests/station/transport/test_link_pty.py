@@ -10,9 +10,9 @@ import pytest
 
 from protocol import commands as c
 from station.errors import LinkTimeoutError
-from station.link import Link
+from station.transport.link import Link
 
-from .fake_device import TINY, FakeDevice, PtyServer
+from ..fake_device import TINY, FakeDevice, PtyServer
 
 pytestmark = pytest.mark.integration
 

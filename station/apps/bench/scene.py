@@ -44,9 +44,9 @@ from typing import Any  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from ..scene.codings import ORIENTATION_CODINGS, DepthCoding, fit_orientation  # noqa: E402
-from ..scene.orientation import horn_normals  # noqa: E402
-from . import write_report  # noqa: E402
+from station.apps.bench import write_report  # noqa: E402
+from station.scene.codings import ORIENTATION_CODINGS, DepthCoding, fit_orientation  # noqa: E402
+from station.scene.orientation import horn_normals  # noqa: E402
 
 # SciPy and the scene modules built on it are imported where used: ``station`` builds its
 # whole parser (this module's ``add_parser`` included) for every command.
@@ -75,8 +75,8 @@ def _default_repeats(size: int, quick: bool) -> int:
 
 def _staged_build(size: int, coding: str, seed: int) -> tuple[dict[str, float], list[str]]:
     """One plan-view, constant-albedo build with the time of each stage (ms) and its banks."""
-    from ..scene.synthetic import synthetic_dem
-    from ..scene.views import plan_view
+    from station.scene.synthetic import synthetic_dem
+    from station.scene.views import plan_view
 
     times: dict[str, float] = {}
     t = time.perf_counter()
@@ -145,8 +145,8 @@ def bench_builds(size: int, repeats: int, codings: Sequence[str] = CODINGS,
     each build, and each ratio is the median over the repeats of the build's time to the
     mean of its two baseline samples, so both sides of a ratio see the same load.
     """
-    from ..scene.bundle import build_scene
-    from ..scene.synthetic import synthetic_dem
+    from station.scene.bundle import build_scene
+    from station.scene.synthetic import synthetic_dem
 
     grid = synthetic_dem((size, size), seed=seed + 1).elevation
     scratch = np.empty_like(grid)
@@ -193,9 +193,9 @@ def bench_builds(size: int, repeats: int, codings: Sequence[str] = CODINGS,
 def bench_errors(source: str = ERROR_SOURCE, codings: Sequence[str] = CODINGS,
                  repeats: int = 3) -> dict[str, Any]:
     """The coding error table on ``source`` and each coding's build time on that DEM."""
-    from ..scene.bundle import build_scene
-    from ..scene.dem import load_dem
-    from ..scene.quality import coding_error_table
+    from station.scene.bundle import build_scene
+    from station.scene.dem import load_dem
+    from station.scene.quality import coding_error_table
 
     t = time.perf_counter()
     rows = coding_error_table(source, codings)

@@ -21,11 +21,11 @@ from datetime import date, datetime, timedelta, timezone
 from pathlib import Path
 from typing import Any
 
-from .compiler.metrics import error_stats
-from .physics.sun import sun_position
-from .sessions.api import Session
-from .sessions.images import save_image
-from .sessions.report import ErrorPool, update_json
+from station.apps.recording import ErrorPool, update_json
+from station.compiler.metrics import error_stats
+from station.files.images import save_image
+from station.physics.sun import sun_position
+from station.sessions.api import Session
 
 __all__ = ["register", "run_demo", "day_times", "DemoPlan"]
 
@@ -167,7 +167,7 @@ def contact_sheet(out: Path, frames: list[dict[str, Any]], path: Path, most: int
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    from .sessions.images import load_image
+    from station.files.images import load_image
 
     day = [f for f in frames if f["sweep"] == "day"]
     haze = [f for f in frames if f["sweep"] == "haze" and f["visibility_km"] is not None]

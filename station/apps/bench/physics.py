@@ -44,16 +44,16 @@ from typing import TYPE_CHECKING, Any  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from ..physics.atmosphere import Atmosphere  # noqa: E402
-from ..physics.lighting import Lighting  # noqa: E402
-from ..physics.reference import render_reference  # noqa: E402
-from ..physics.sun import sun_position, sun_vector  # noqa: E402
-from ..physics.tone import ToneCurve  # noqa: E402
-from ..scene.orientation import horn_normals  # noqa: E402
-from . import write_report  # noqa: E402
+from station.apps.bench import write_report  # noqa: E402
+from station.physics.atmosphere import Atmosphere  # noqa: E402
+from station.physics.lighting import Lighting  # noqa: E402
+from station.physics.reference import render_reference  # noqa: E402
+from station.physics.sun import sun_position, sun_vector  # noqa: E402
+from station.physics.tone import ToneCurve  # noqa: E402
+from station.scene.orientation import horn_normals  # noqa: E402
 
 if TYPE_CHECKING:
-    from ..scene.photo import SamplePhoto
+    from station.scene.photo import SamplePhoto
 
 # pvlib, SciPy, scikit-image and the scene modules built on them are imported where used:
 # ``station`` builds its whole parser (this module's ``add_parser`` included) for every
@@ -260,7 +260,7 @@ def _float32_frame(normals: np.ndarray, mask: np.ndarray, depth: np.ndarray, sun
 def bench_reference(quick: bool, *, frames: int | None = None,
                     source: str = SOURCE) -> dict[str, Any]:
     """Per-frame time of the float64 reference renderer against a float32 NumPy frame."""
-    from ..scene.bundle import build_scene
+    from station.scene.bundle import build_scene
 
     attrs = build_scene(source, coding="paper44").attributes
     h, w = attrs.shape
@@ -310,7 +310,7 @@ def bench_reference(quick: bool, *, frames: int | None = None,
 
 def _photo_case(image: np.ndarray, normals: np.ndarray, mask: np.ndarray, truth: SamplePhoto,
                 sun: tuple[float, float] | None, copy_ms: float) -> dict[str, Any]:
-    from ..scene.photo import albedo_from_photo
+    from station.scene.photo import albedo_from_photo
 
     t = time.perf_counter()
     result = albedo_from_photo(image, normals, mask, sun=sun)
@@ -339,8 +339,8 @@ def _photo_case(image: np.ndarray, normals: np.ndarray, mask: np.ndarray, truth:
 
 def bench_photo(cases: Sequence[str] = PHOTO_CASES, sample: str = "jacksboro") -> dict[str, Any]:
     """Registration and deshading error and time on the sample photograph, per case."""
-    from ..scene.dem import load_dem
-    from ..scene.photo import sample_photo
+    from station.scene.dem import load_dem
+    from station.scene.photo import sample_photo
 
     unknown = [c for c in cases if c not in PHOTO_CASES]
     if unknown:
