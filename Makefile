@@ -20,7 +20,7 @@ test: $(STAMP)
 
 lint: $(STAMP)
 	$(BIN)/ruff check protocol devicesim station tests
-	$(BIN)/mypy protocol devicesim
+	$(BIN)/mypy protocol devicesim station
 	$(BIN)/lint-imports
 
 bench: $(STAMP)
