@@ -14,6 +14,7 @@ from .errors import (
     FramingError,
     PayloadError,
     ProtocolError,
+    StaleSessionError,
     UnknownOpcodeError,
 )
 from .profile import PROFILES, Profile, get_profile
@@ -21,5 +22,5 @@ from .profile import PROFILES, Profile, get_profile
 __all__ = [
     "encode", "decode", "Connection", "Received", "Rejected", "Duplicate", "NEED_DATA",
     "ProtocolError", "DecodeError", "CrcError", "FramingError", "UnknownOpcodeError",
-    "PayloadError", "EncodeError", "Profile", "PROFILES", "get_profile",
+    "PayloadError", "StaleSessionError", "EncodeError", "Profile", "PROFILES", "get_profile",
 ]

@@ -8,9 +8,9 @@ unpacking, converts enum fields and lets the dataclasses validate ranges; any fa
 
 Public functions
 ----------------
-``encode(seq, message, *, reply_to=None, max_payload=None) -> bytes``
-    a whole wire frame, delimiters included.
-``decode(wire) -> (seq, message)``
+``encode(seq, message, *, reply_to=None, max_payload=None, session=0) -> bytes``
+    a whole wire frame, delimiters included (a command carries ``session``).
+``decode(wire) -> (seq, message)`` and ``decode_envelope(wire) -> (seq, session, message)``
     exactly one wire frame back to its message (for tests, tools and SPEC examples).
 ``encode_payload(message, *, reply_to=None) -> (opcode, parts)`` and
 ``decode_payload(opcode, payload, seq=None) -> message``: the layer below.
@@ -25,16 +25,14 @@ from typing import Any
 from . import commands as c
 from .commands import Command, Opcode, Reply
 from .errors import DecodeError, EncodeError, FramingError, PayloadError, UnknownOpcodeError
-from .framing import FrameDecoder, encode_frame
+from .framing import REPLY_BIT, FrameDecoder, encode_frame
 from .profile import Profile
 
 __all__ = [
     "REPLY_BIT", "COMMAND_TYPES", "REPLY_TYPES", "DATA_HEADER", "PROFILE_INT_FIELDS",
-    "reply_opcode", "encode", "decode", "encode_payload", "decode_payload",
+    "reply_opcode", "encode", "decode", "decode_envelope", "encode_payload", "decode_payload",
     "encode_profile", "max_data", "is_reply_to",
 ]
-
-REPLY_BIT = 0x80
 
 #: Command opcode -> command class.
 COMMAND_TYPES: dict[int, type[Command]] = {
@@ -152,7 +150,8 @@ _DATA_LAYOUTS: dict[type[Any], tuple[struct.Struct, tuple[tuple[str, _Conv], ...
     c.FrameData: (struct.Struct("<II"), (("frame", _ident), ("offset", _ident))),
 }
 _DISPLAY = struct.Struct("<BBBBB")
-_STATUS = struct.Struct("<IIBI")
+_STATUS = struct.Struct("<IIBIII")
+_SESSION_GENERATION = struct.Struct("<II")
 _U8 = struct.Struct("<B")
 _U16 = struct.Struct("<H")
 _FLAG_PENDING = 0x01
@@ -234,13 +233,15 @@ def encode_payload(
             _FLAG_COMMITTING if message.committing else 0
         )
         return opcode, (_pack(_STATUS, (message.frame, message.frame_crc, flags,
-                                        message.errors)),)
+                                        message.errors, message.session,
+                                        message.generation)),)
     if isinstance(message, c.IdentifyReply):
         return opcode, (
+            _pack(_SESSION_GENERATION, (message.session, message.generation)),
             _str_bytes(message.device, "device"),
             _str_bytes(message.version, "version"),
             _str_bytes(message.timing, "timing"),
-            encode_profile(message.profile),  # type: ignore[arg-type]
+            encode_profile(message.profile),
         )
     if isinstance(message, c.ErrorReply):
         return opcode, (_pack(_U8, (message.code,)), _str_bytes(message.message, "message"))
@@ -253,14 +254,17 @@ def encode(
     *,
     reply_to: int | None = None,
     max_payload: int | None = None,
+    session: int = 0,
 ) -> bytes:
     """One whole wire frame (both delimiters included) carrying ``message``.
+
+    A command carries ``session`` in its header (SPEC.md 2.1); a reply carries none.
 
     Raises
     ------
     EncodeError
-        ``seq`` is not a u16, a field does not fit its wire type, or the payload is longer
-        than ``max_payload`` (when given).
+        ``seq`` is not a u16, a field does not fit its wire type, the payload is longer
+        than ``max_payload`` (when given), or a reply is given a session.
     """
     if not (isinstance(seq, int) and 0 <= seq <= 0xFFFF):
         raise EncodeError(f"seq={seq!r} not in 0..65535")
@@ -269,7 +273,7 @@ def encode(
         size = sum(len(p) for p in parts)
         if size > max_payload:
             raise EncodeError(f"payload of {size} bytes exceeds the limit {max_payload}")
-    return encode_frame(seq, opcode, parts)
+    return encode_frame(seq, opcode, parts, session=session)
 
 
 # --------------------------------------------------------------------------- decoding
@@ -335,18 +339,19 @@ def _build(kind: type[Any], payload: bytes, reader: _Reader) -> Any:
     if kind is c.StatusReply:
         if len(payload) != _STATUS.size:
             raise reader.fail(f"payload is {len(payload)} bytes, expected {_STATUS.size}")
-        frame, crc, flags, errors = _STATUS.unpack(payload)
+        frame, crc, flags, errors, session, generation = _STATUS.unpack(payload)
         if flags & ~(_FLAG_PENDING | _FLAG_COMMITTING):
             raise reader.fail(f"unknown status flags 0x{flags:02X}")
         return c.StatusReply(frame, crc, bool(flags & _FLAG_PENDING),
-                             bool(flags & _FLAG_COMMITTING), errors)
+                             bool(flags & _FLAG_COMMITTING), errors, session, generation)
     if kind is c.IdentifyReply:
+        session, generation = _SESSION_GENERATION.unpack(reader.take(_SESSION_GENERATION.size))
         device = reader.string("device")
         version = reader.string("version")
         timing = reader.string("timing")
         profile = _read_profile(reader)
         reader.end()
-        return c.IdentifyReply(device, version, timing, profile)
+        return c.IdentifyReply(device, version, timing, profile, session, generation)
     if kind is c.ErrorReply:
         code = c.ErrorCode(reader.take(1)[0])
         message = reader.string("message")
@@ -394,6 +399,21 @@ def decode(wire: bytes, *, max_payload: int | None = None) -> tuple[int, Command
     DecodeError
         The bytes are not exactly one valid frame.
     """
+    seq, _, message = decode_envelope(wire, max_payload=max_payload)
+    return seq, message
+
+
+def decode_envelope(
+    wire: bytes, *, max_payload: int | None = None
+) -> tuple[int, int | None, Command | Reply]:
+    """``(seq, session, message)`` of exactly one wire frame; ``session`` is ``None`` for
+    a reply.
+
+    Raises
+    ------
+    DecodeError
+        The bytes are not exactly one valid frame.
+    """
     decoder = FrameDecoder(max_payload if max_payload is not None else 1 << 32)
     decoder.feed(wire)
     if not wire.endswith(b"\x00"):
@@ -403,4 +423,4 @@ def decode(wire: bytes, *, max_payload: int | None = None) -> tuple[int, Command
         raise FramingError("no frame in the bytes given")
     if decoder.next_frame() is not None:
         raise FramingError("more than one frame in the bytes given")
-    return frame.seq, decode_payload(frame.opcode, frame.payload, frame.seq)
+    return frame.seq, frame.session, decode_payload(frame.opcode, frame.payload, frame.seq)

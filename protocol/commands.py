@@ -4,14 +4,21 @@ The semantics of each command are specified in ``SPEC.md`` (section "Device mode
 byte layout of each payload is specified there too and implemented in ``codec``.  A
 dataclass checks only what it can know alone (field ranges of the wire format); the device
 checks the rest against its profile and answers with an ``ErrorReply``.
+
+What each command *is* to both ends (does it change state, is it staged, does it wait for
+the vertical blank ...) is one table, ``FACTS``, in the style of h11's ``_state.py``: the
+device endpoint schedules by it and the host predicts the state generation by it, so the
+rules live in one place instead of in ``isinstance`` chains on both sides.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from enum import IntEnum
+from enum import Enum, IntEnum
+from typing import ClassVar
 
 from .errors import EncodeError
+from .profile import Profile
 
 __all__ = [
     "Opcode", "ErrorCode", "Source", "AluOp", "Route", "DisplayMode", "LutKind",
@@ -20,6 +27,7 @@ __all__ = [
     "SetSelector", "SetAlu", "SetRouting", "SetDisplay", "Commit", "TriggerPass", "ReadFrame",
     "IdentifyReply", "Ack", "StatusReply", "BankData", "ChecksumReply", "CommitReply",
     "PassReply", "FrameData", "ErrorReply",
+    "Wait", "CommandFacts", "FACTS", "facts", "changes_state", "waits_for_vblank",
 ]
 
 
@@ -51,7 +59,8 @@ class ErrorCode(IntEnum):
     OUT_OF_RANGE = 3  #: an index, offset or length lies outside the profile's limits
     UNSUPPORTED = 4  #: valid command the profile does not offer (e.g. bank pairs)
     BAD_STATE = 5  #: the command is not valid in the current configuration
-    INTERNAL = 6  #: the device failed; the command had no effect
+    INTERNAL = 6  #: the device failed; it cannot promise the command had no effect
+    STALE_SESSION = 7  #: the command's session token is not the device's current session
 
 
 class Source(IntEnum):
@@ -89,7 +98,9 @@ class LutKind(IntEnum):
 
 @dataclass(frozen=True)
 class Command:
-    """Base of every command."""
+    """Base of every command; ``OPCODE`` is the opcode of each concrete class."""
+
+    OPCODE: ClassVar[Opcode]
 
 
 @dataclass(frozen=True)
@@ -114,10 +125,14 @@ def _u32(v: int, name: str) -> None:
 class Identify(Command):
     """Ask for the device's identity and profile."""
 
+    OPCODE: ClassVar[Opcode] = Opcode.IDENTIFY
+
 
 @dataclass(frozen=True)
 class Reset(Command):
     """Clear banks, LUTs and configuration; a ``width``/``height`` of 0 keeps the current one."""
+
+    OPCODE: ClassVar[Opcode] = Opcode.RESET
 
     width: int = 0
     height: int = 0
@@ -130,10 +145,14 @@ class Reset(Command):
 class Status(Command):
     """Ask for frame counter, displayed-frame CRC and pending state."""
 
+    OPCODE: ClassVar[Opcode] = Opcode.STATUS
+
 
 @dataclass(frozen=True)
 class LoadBank(Command):
     """Write ``data`` into bank ``bank`` at byte ``offset`` (row-major, width * height)."""
+
+    OPCODE: ClassVar[Opcode] = Opcode.LOAD_BANK
 
     bank: int
     offset: int
@@ -147,6 +166,8 @@ class LoadBank(Command):
 @dataclass(frozen=True)
 class ReadBank(Command):
     """Read ``length`` bytes of bank ``bank`` from byte ``offset``."""
+
+    OPCODE: ClassVar[Opcode] = Opcode.READ_BANK
 
     bank: int
     offset: int
@@ -162,6 +183,8 @@ class ReadBank(Command):
 class BankChecksum(Command):
     """Ask for the CRC-32 of the whole of bank ``bank``."""
 
+    OPCODE: ClassVar[Opcode] = Opcode.BANK_CHECKSUM
+
     bank: int
 
     def __post_init__(self) -> None:
@@ -171,6 +194,8 @@ class BankChecksum(Command):
 @dataclass(frozen=True)
 class LoadLut(Command):
     """Stage entries ``offset ..`` of one LUT; ``data`` is little-endian (int16 or uint8)."""
+
+    OPCODE: ClassVar[Opcode] = Opcode.LOAD_LUT
 
     kind: LutKind
     processor: int
@@ -190,6 +215,8 @@ class LoadLut(Command):
 class SetSelector(Command):
     """Stage what input path ``path`` of processor ``processor`` reads."""
 
+    OPCODE: ClassVar[Opcode] = Opcode.SET_SELECTOR
+
     processor: int
     path: int
     source: Source
@@ -205,6 +232,8 @@ class SetSelector(Command):
 class SetAlu(Command):
     """Stage the ALU of a processor: ``sat13((A op B) >> shift)``."""
 
+    OPCODE: ClassVar[Opcode] = Opcode.SET_ALU
+
     processor: int
     op: AluOp
     shift: int = 0
@@ -217,6 +246,8 @@ class SetAlu(Command):
 @dataclass(frozen=True)
 class SetRouting(Command):
     """Stage where a processor's output goes."""
+
+    OPCODE: ClassVar[Opcode] = Opcode.SET_ROUTING
 
     processor: int
     route: Route
@@ -231,6 +262,8 @@ class SetRouting(Command):
 @dataclass(frozen=True)
 class SetDisplay(Command):
     """Stage what the video output shows."""
+
+    OPCODE: ClassVar[Opcode] = Opcode.SET_DISPLAY
 
     mode: DisplayMode
     processor: int = 0
@@ -247,10 +280,14 @@ class SetDisplay(Command):
 class Commit(Command):
     """Make everything staged visible together at the next vertical blank."""
 
+    OPCODE: ClassVar[Opcode] = Opcode.COMMIT
+
 
 @dataclass(frozen=True)
 class TriggerPass(Command):
     """Evaluate processor ``processor`` once over the frame and route its output."""
+
+    OPCODE: ClassVar[Opcode] = Opcode.TRIGGER_PASS
 
     processor: int
 
@@ -261,6 +298,8 @@ class TriggerPass(Command):
 @dataclass(frozen=True)
 class ReadFrame(Command):
     """Read ``length`` bytes of the displayed RGB frame (row-major, 3 bytes a pixel)."""
+
+    OPCODE: ClassVar[Opcode] = Opcode.READ_FRAME
 
     offset: int
     length: int
@@ -275,12 +314,18 @@ class ReadFrame(Command):
 
 @dataclass(frozen=True)
 class IdentifyReply(Reply):
-    """Identity and profile.  ``profile`` is a ``protocol.profile.Profile``."""
+    """Identity and profile, and the new session this IDENTIFY opened (SPEC.md 2.5)."""
 
     device: str
     version: str
     timing: str  #: "faithful" or "fast"
-    profile: object  # Profile; typed loosely to keep this module free of cycles
+    profile: Profile
+    session: int  #: the new session token, non-zero; every later command must carry it
+    generation: int  #: the device's state generation now
+
+    def __post_init__(self) -> None:
+        _check(1 <= self.session <= 0xFFFFFFFF, f"session={self.session} not in 1..2**32-1")
+        _u32(self.generation, "generation")
 
 
 @dataclass(frozen=True)
@@ -301,8 +346,14 @@ class StatusReply(Reply):
     frame: int  #: number of the frame now displayed (counts vertical blanks)
     frame_crc: int  #: CRC-32 of the displayed RGB frame
     pending: bool  #: staged changes not yet committed
-    committing: bool  #: a commit waits for the next vertical blank
-    errors: int  #: frames rejected so far (bad CRC, framing, refused commands)
+    committing: bool  #: changes (a commit, bank writes, a reset) wait for the next blank
+    errors: int  #: frames rejected plus commands refused, so far
+    session: int  #: the device's current session token (0: no IDENTIFY yet)
+    generation: int  #: the device's state generation (SPEC.md 2.6)
+
+    def __post_init__(self) -> None:
+        for name in ("frame", "frame_crc", "errors", "session", "generation"):
+            _u32(getattr(self, name), name)
 
 
 @dataclass(frozen=True)
@@ -338,3 +389,86 @@ class FrameData(Reply):
 class ErrorReply(Reply):
     code: ErrorCode
     message: str
+
+
+# --------------------------------------------------------------------------- facts
+
+
+class Wait(Enum):
+    """When a command runs in faithful timing (SPEC.md section 1, "Passes and timing")."""
+
+    NONE = "none"  #: as soon as every command before it has run
+    FRAME = "frame"  #: at the next vertical blank; it runs during the frame that follows
+    SHOWN = "shown"  #: once the displayed frame shows every change made before it
+
+
+@dataclass(frozen=True, slots=True)
+class CommandFacts:
+    """What one command is to both ends of the link.
+
+    ``changes_state``
+        A successful run advances the state generation by 1 (SPEC.md 2.6).
+    ``staged``
+        It writes the staged state only; COMMIT makes it live.
+    ``writes_picture``
+        It may change the displayed picture without a commit (bank memory, a reset): the
+        change shows from the next vertical blank.
+    ``reads_picture``
+        Its reply reports the displayed frame (in fast timing a blank comes first if the
+        picture has changes waiting).
+    ``faithful_wait``
+        When it runs in faithful timing.
+    ``blank_after_in_fast``
+        In fast timing a vertical blank follows it before its reply.
+    ``opens_session``
+        Accepted whatever session it carries; it starts a new session.
+    """
+
+    changes_state: bool = False
+    staged: bool = False
+    writes_picture: bool = False
+    reads_picture: bool = False
+    faithful_wait: Wait = Wait.NONE
+    blank_after_in_fast: bool = False
+    opens_session: bool = False
+
+
+_STAGED = CommandFacts(changes_state=True, staged=True)
+_READ = CommandFacts()
+
+#: The one table of per-command facts, by opcode.
+FACTS: dict[Opcode, CommandFacts] = {
+    Opcode.IDENTIFY: CommandFacts(opens_session=True),
+    Opcode.RESET: CommandFacts(changes_state=True, writes_picture=True),
+    Opcode.STATUS: CommandFacts(reads_picture=True),
+    Opcode.LOAD_BANK: CommandFacts(changes_state=True, writes_picture=True),
+    Opcode.READ_BANK: _READ,
+    Opcode.BANK_CHECKSUM: _READ,
+    Opcode.LOAD_LUT: _STAGED,
+    Opcode.SET_SELECTOR: _STAGED,
+    Opcode.SET_ALU: _STAGED,
+    Opcode.SET_ROUTING: _STAGED,
+    Opcode.SET_DISPLAY: _STAGED,
+    Opcode.COMMIT: CommandFacts(changes_state=True, blank_after_in_fast=True),
+    Opcode.TRIGGER_PASS: CommandFacts(
+        changes_state=True, writes_picture=True, faithful_wait=Wait.FRAME,
+        blank_after_in_fast=True,
+    ),
+    Opcode.READ_FRAME: CommandFacts(reads_picture=True, faithful_wait=Wait.SHOWN),
+}
+
+
+def facts(command: Command | Opcode) -> CommandFacts:
+    """The facts of a command (or of a command opcode)."""
+    return FACTS[command if isinstance(command, Opcode) else command.OPCODE]
+
+
+def changes_state(command: Command | Opcode) -> bool:
+    """Whether running ``command`` successfully advances the device's state generation."""
+    return facts(command).changes_state
+
+
+def waits_for_vblank(command: Command | Opcode) -> bool:
+    """Whether ``command`` may wait for a vertical blank in faithful timing (a host allows
+    it a frame period or two more before it times out)."""
+    return facts(command).faithful_wait is not Wait.NONE

@@ -5,7 +5,9 @@
         ``FramingError`` (COBS damage, a frame too short or too long),
         ``CrcError`` (the frame's CRC-32 does not match),
         ``UnknownOpcodeError`` (CRC good, opcode not one this role accepts),
-        ``PayloadError`` (CRC good, payload does not match the opcode's layout).
+        ``PayloadError`` (CRC good, payload does not match the opcode's layout),
+        ``StaleSessionError`` (CRC good, a command carries a session token that is not
+        the device's current one: SPEC.md section 2.5).
     ``EncodeError`` - a message built locally cannot be put on the wire.
 
 A ``DecodeError`` raised after the CRC was checked carries the frame's ``seq`` and
@@ -16,7 +18,7 @@ from __future__ import annotations
 
 __all__ = [
     "ProtocolError", "DecodeError", "FramingError", "CrcError", "UnknownOpcodeError",
-    "PayloadError", "EncodeError",
+    "PayloadError", "StaleSessionError", "EncodeError",
 ]
 
 
@@ -52,6 +54,15 @@ class UnknownOpcodeError(DecodeError):
 
 class PayloadError(DecodeError):
     """The payload's length or contents do not fit the opcode's layout."""
+
+
+class StaleSessionError(DecodeError):
+    """A command whose session token is not the device's current session: it comes from a
+    host whose session has ended (another IDENTIFY, a restart), so it must never run."""
+
+    def __init__(self, message: str, seq: int, opcode: int, session: int) -> None:
+        super().__init__(message, seq, opcode)
+        self.session = session
 
 
 class EncodeError(ProtocolError, ValueError):

@@ -1,4 +1,5 @@
-"""Helpers for the device-core tests: small devices, LUT writers, ALU read-back."""
+"""Helpers for the device tests: small devices, LUT writers, ALU read-back, and an
+in-process host for the endpoint."""
 
 from __future__ import annotations
 
@@ -7,7 +8,10 @@ from collections.abc import Sequence
 import numpy as np
 
 from devicesim.core import Device
+from devicesim.endpoint import Endpoint
+from protocol import commands as c
 from protocol.commands import LutKind
+from protocol.connection import Connection, NeedData, Received
 from protocol.profile import get_profile
 
 
@@ -47,3 +51,37 @@ def load(dev: Device, bank: int, values: Sequence[int] | np.ndarray) -> None:
 def go_live(dev: Device) -> None:
     dev.commit()
     dev.vblank()
+
+
+class Wire:
+    """A host in process, speaking the real protocol to an ``Endpoint``: one command in,
+    its one reply out (the clock ticks while a faithful command waits)."""
+
+    def __init__(self, endpoint: Endpoint) -> None:
+        self.endpoint = endpoint
+        self.conn = Connection("host")
+        self.seq = 0
+
+    def frame(self, command: c.Command) -> bytes:
+        self.seq += 1
+        return self.conn.send(self.seq, command)
+
+    def replies(self, data: bytes) -> list[c.Reply]:
+        self.conn.receive_data(data)
+        out = []
+        while not isinstance(event := self.conn.next_event(), NeedData):
+            assert isinstance(event, Received) and isinstance(event.message, c.Reply)
+            out.append(event.message)
+        return out
+
+    def call(self, command: c.Command) -> c.Reply:
+        return self.send(self.frame(command))
+
+    def send(self, frame: bytes) -> c.Reply:
+        replies = self.replies(self.endpoint.receive(frame))
+        for _ in range(4):
+            if replies:
+                break
+            replies = self.replies(self.endpoint.vblank())
+        assert len(replies) == 1, replies
+        return replies[0]

@@ -14,9 +14,7 @@ u32 = st.integers(0, 0xFFFFFFFF)
 data = st.binary(max_size=600)
 text = st.text(max_size=40)
 
-profiles = st.builds(
-    Profile, name=text, **{name: u32 for name in PROFILE_INT_FIELDS}  # type: ignore[arg-type]
-)
+profiles = st.builds(Profile, name=text, **{name: u32 for name in PROFILE_INT_FIELDS})
 
 ACKED = sorted(op for op, t in REPLY_TYPES.items() if t is c.Ack)
 
@@ -40,9 +38,9 @@ commands: st.SearchStrategy[c.Command] = st.one_of(
 )
 
 replies: st.SearchStrategy[c.Reply] = st.one_of(
-    st.builds(c.IdentifyReply, text, text, text, profiles),
+    st.builds(c.IdentifyReply, text, text, text, profiles, st.integers(1, 0xFFFFFFFF), u32),
     st.builds(c.Ack, st.sampled_from([c.Opcode(op) for op in ACKED])),
-    st.builds(c.StatusReply, u32, u32, st.booleans(), st.booleans(), u32),
+    st.builds(c.StatusReply, u32, u32, st.booleans(), st.booleans(), u32, u32, u32),
     st.builds(c.BankData, u8, u32, data),
     st.builds(c.ChecksumReply, u32),
     st.builds(c.CommitReply, u32),

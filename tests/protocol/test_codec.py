@@ -22,7 +22,7 @@ from protocol.errors import (
     ProtocolError,
     UnknownOpcodeError,
 )
-from protocol.profile import PROFILES
+from protocol.profile import PROFILES, Profile
 
 from .strategies import messages
 
@@ -36,11 +36,12 @@ def test_every_message_survives_encode_then_decode(seq: int, message: c.Command 
 
 
 @pytest.mark.parametrize("profile", PROFILES.values(), ids=list(PROFILES))
-def test_identify_reply_carries_every_profile_field(profile: object) -> None:
-    reply = c.IdentifyReply("devicesim", "1.2", "faithful", profile)
+def test_identify_reply_carries_every_profile_field(profile: Profile) -> None:
+    reply = c.IdentifyReply("devicesim", "1.2", "faithful", profile, 0xFFFFFFFF, 12)
     (_, decoded) = codec.decode(codec.encode(0, reply))
     assert isinstance(decoded, c.IdentifyReply)
     assert decoded.profile == profile
+    assert (decoded.session, decoded.generation) == (0xFFFFFFFF, 12)
 
 
 def test_reply_opcode_is_command_opcode_or_0x80() -> None:
@@ -85,15 +86,57 @@ def test_illegal_commands_raise_encode_error_when_built(build: object) -> None:
     "message",
     [
         c.CommitReply(1 << 32),
-        c.StatusReply(-1, 0, False, False, 0),
         c.ErrorReply(c.ErrorCode.BAD_STATE, "x" * 70000),
-        c.IdentifyReply("d", "v", "fast", profile="not a profile"),
+        c.IdentifyReply("d", "v", "fast", "not a profile", 1, 0),  # type: ignore[arg-type]
         c.LoadBank(0, 0, "text"),  # type: ignore[arg-type]
     ],
 )
 def test_unencodable_messages_raise_encode_error(message: c.Command | c.Reply) -> None:
     with pytest.raises(EncodeError):
         codec.encode(1, message)
+
+
+@pytest.mark.parametrize(
+    "build",
+    [
+        lambda: c.StatusReply(-1, 0, False, False, 0, 0, 0),
+        lambda: c.StatusReply(0, 0, False, False, 0, 1 << 32, 0),
+        lambda: c.StatusReply(0, 0, False, False, 0, 0, -1),
+        lambda: c.IdentifyReply("d", "v", "fast", PROFILES["gmr270"], 0, 0),  # no session 0
+        lambda: c.IdentifyReply("d", "v", "fast", PROFILES["gmr270"], 1, 1 << 32),
+    ],
+)
+def test_illegal_replies_raise_encode_error_when_built(build: object) -> None:
+    with pytest.raises(EncodeError):
+        build()  # type: ignore[operator]
+
+
+@given(st.integers(0, 0xFFFF), st.integers(0, 0xFFFFFFFF), messages)
+@settings(max_examples=200, deadline=None)
+def test_a_command_carries_its_session_and_a_reply_none(
+    seq: int, session: int, message: c.Command | c.Reply
+) -> None:
+    if isinstance(message, c.Command):
+        wire = codec.encode(seq, message, session=session)
+        assert codec.decode_envelope(wire) == (seq, session, message)
+        assert cobs.decode(wire[1:-1])[3:7] == struct.pack("<I", session)
+    else:
+        assert codec.decode_envelope(codec.encode(seq, message)) == (seq, None, message)
+        if session:
+            with pytest.raises(EncodeError):
+                codec.encode(seq, message, session=session)
+
+
+def test_session_must_be_a_u32() -> None:
+    with pytest.raises(EncodeError):
+        codec.encode(1, c.Status(), session=1 << 32)
+
+
+def test_a_command_frame_too_short_for_its_session_is_a_framing_error() -> None:
+    raw = struct.pack("<HB", 5, 0x03) + b"\x01\x02"  # STATUS with half a session
+    wire = b"\x00" + cobs.encode(raw + struct.pack("<I", crc32(raw))) + b"\x00"
+    with pytest.raises(FramingError):
+        codec.decode(wire)
 
 
 def test_bad_seq_and_payload_limit() -> None:
@@ -108,9 +151,13 @@ def test_encode_error_is_a_protocol_error_not_a_decode_error() -> None:
     assert issubclass(EncodeError, ProtocolError) and not issubclass(EncodeError, DecodeError)
 
 
-def _wire(seq: int, opcode: int, payload: bytes) -> bytes:
-    raw = struct.pack("<HB", seq, opcode) + payload
-    return b"\x00" + cobs.encode(raw + struct.pack("<I", crc32(raw))) + b"\x00"
+def _wire(seq: int, opcode: int, payload: bytes, session: int = 0) -> bytes:
+    raw = struct.pack("<HB", seq, opcode)
+    if not opcode & 0x80:
+        raw += struct.pack("<I", session)
+    raw += payload
+    encoded: bytes = cobs.encode(raw + struct.pack("<I", crc32(raw)))
+    return b"\x00" + encoded + b"\x00"
 
 
 @pytest.mark.parametrize(
@@ -126,15 +173,21 @@ def _wire(seq: int, opcode: int, payload: bytes) -> bytes:
         (0x30, b"\x00\x00\x09\x00\x00", PayloadError),  # no Source 9
         (0x20, b"\x00\x00\x00\x00\x00\x00\x00\x01", PayloadError),  # odd int16 data
         (0x10, b"\x00\x00\x00", PayloadError),  # LOAD_BANK head short
-        (0x83, b"\x00" * 8 + b"\x04" + b"\x00" * 4, PayloadError),  # unknown status flag
+        (0x83, b"\x00" * 8 + b"\x04" + b"\x00" * 12, PayloadError),  # unknown status flag
+        (0x83, b"\x00" * 13, PayloadError),  # status without session and generation
         (0xFF, b"\x63\x00\x00", PayloadError),  # no ErrorCode 99
         (0xFF, b"\x01\x05\x00ab", PayloadError),  # message shorter than its length
         (0xFF, b"\x01\x02\x00\xff\xfe", PayloadError),  # not UTF-8
-        (0x81, b"\x00\x00" * 4 + b"\x03" + b"\x00" * 12, PayloadError),  # 3 profile fields
+        (0x81, b"\x01" + b"\x00" * 7 + b"\x00\x00" * 4 + b"\x03" + b"\x00" * 12,
+         PayloadError),  # 3 profile fields
+        (0x81, b"\x00" * 8 + b"\x00\x00" * 4 + b"\x10" + b"\x00" * 64,
+         PayloadError),  # session 0
         (0xC0, b"\x01\x00\x00\x00\x00", PayloadError),  # trailing byte
     ],
 )
-def test_bad_payloads_are_typed_and_carry_seq(opcode: int, payload: bytes, error: type) -> None:
+def test_bad_payloads_are_typed_and_carry_seq(
+    opcode: int, payload: bytes, error: type[DecodeError]
+) -> None:
     with pytest.raises(error) as info:
         codec.decode(_wire(0x1234, opcode, payload))
     assert info.value.seq == 0x1234

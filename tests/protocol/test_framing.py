@@ -6,13 +6,14 @@ from __future__ import annotations
 import os
 import struct
 import zlib
+from collections.abc import Sequence
 
 import pytest
 from cobs import cobs
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from protocol.errors import CrcError, DecodeError, FramingError, PayloadError
+from protocol.errors import CrcError, DecodeError, EncodeError, FramingError, PayloadError
 from protocol.framing import Frame, FrameDecoder, encode_frame, max_encoded_size
 
 FRAMES = [
@@ -43,7 +44,9 @@ def _decoded(items: list[Frame | type[DecodeError]]) -> list[tuple[int, int, byt
     return [(f.seq, f.opcode, f.payload) for f in items if isinstance(f, Frame)]
 
 
-def _feed(chunks: list[bytes], max_payload: int = 65536) -> list[Frame | type[DecodeError]]:
+def _feed(
+    chunks: Sequence[bytes | bytearray | memoryview], max_payload: int = 65536
+) -> list[Frame | type[DecodeError]]:
     decoder = FrameDecoder(max_payload)
     out: list[Frame | type[DecodeError]] = []
     for chunk in chunks:
@@ -57,7 +60,36 @@ def test_whole_buffer() -> None:
     assert _decoded(items) == FRAMES
     assert len(items) == len(FRAMES)
     assert all(isinstance(f, Frame) and f.crc == zlib.crc32(w) for f, w in zip(
-        items, [struct.pack("<HB", s, o) + p for s, o, p in FRAMES], strict=True))
+        items, [_header(s, o) + p for s, o, p in FRAMES], strict=True))
+    assert [f.session for f in items if isinstance(f, Frame)] == [0, 0, None, None]
+
+
+def _header(seq: int, opcode: int, session: int = 0) -> bytes:
+    """seq, opcode and (for a command) the session, as SPEC 2.1 lays them out."""
+    head = struct.pack("<HB", seq, opcode)
+    return head if opcode & 0x80 else head + struct.pack("<I", session)
+
+
+def test_command_frames_carry_a_session_and_replies_none() -> None:
+    wire = encode_frame(9, 0x41, (b"\x01",), session=0xA1B2C3D4)
+    assert cobs.decode(wire[1:-1])[:8] == bytes.fromhex("0900 41 d4c3b2a1 01".replace(" ", ""))
+    (frame,) = _feed([wire])
+    assert isinstance(frame, Frame) and (frame.session, frame.payload) == (0xA1B2C3D4, b"\x01")
+    with pytest.raises(EncodeError):
+        encode_frame(9, 0xC1, (), session=1)
+    with pytest.raises(EncodeError):
+        encode_frame(9, 0x41, (), session=-1)
+
+
+def test_queued_counts_complete_frames_not_yet_taken() -> None:
+    decoder = FrameDecoder()
+    decoder.feed(WIRE[0] + WIRE[1] + WIRE[2][:5])
+    assert decoder.queued == len(WIRE[0]) + len(WIRE[1]) - 4  # without the delimiters
+    assert decoder.buffered == 4
+    decoder.next_frame()
+    assert decoder.queued == len(WIRE[1]) - 2
+    decoder.next_frame()
+    assert decoder.queued == 0 and decoder.next_frame() is None
 
 
 def test_halved() -> None:
@@ -98,7 +130,7 @@ def test_garbage_with_zeros_between_frames() -> None:
 
 @pytest.mark.parametrize("flip", [0, 2, 3, 10, -1])
 def test_bad_crc_never_delivered(flip: int) -> None:
-    raw = bytearray(struct.pack("<HB", 4, 0x10) + b"\x01" * 20)
+    raw = bytearray(_header(4, 0x10) + b"\x01" * 20)
     raw += struct.pack("<I", zlib.crc32(raw))
     raw[flip] ^= 0x40  # valid COBS, wrong CRC
     items = _feed([WIRE[0], b"\x00" + cobs.encode(bytes(raw)) + b"\x00", WIRE[2]])
@@ -169,7 +201,7 @@ def test_worst_case_cobs_frame_of_max_payload_fits_the_bound() -> None:
 @given(st.integers(0, 2000), st.integers(1, 255))
 @settings(max_examples=100, deadline=None)
 def test_bound_holds_for_the_worst_case_of_every_size(size: int, fill: int) -> None:
-    raw = bytes([fill]) * (size + 7)  # no zero byte: the most COBS overhead
+    raw = bytes([fill]) * (size + 11)  # a command without a zero byte: the most overhead
     assert len(cobs.encode(raw)) <= max_encoded_size(size)
 
 
