@@ -10,6 +10,12 @@ protocol is binary, and made readable and writable by its owner only (mode 0600)
 whoever can open it can drive the device.  The server also keeps its own descriptor of the
 slave open: without it, reads on the master fail with ``EIO`` whenever no host is attached,
 and a host that closes and reopens the port would find the line hung up.
+
+Both directions are non-blocking and bounded: ``read`` takes at most the bytes it is asked
+for and ``write_some`` only what the line accepts now, so the server decides how much it
+holds.  Bytes the server does not read stay in the pty, whose buffer is small (some tens of
+KiB on Linux); once it is full the host's writes block, which is the back-pressure a real
+serial line with flow control gives.
 """
 
 from __future__ import annotations
@@ -22,10 +28,8 @@ import tty
 
 __all__ = ["PtyLink", "process_id"]
 
-#: Largest block asked for in one system call.
-READ_BLOCK = 1 << 20
-#: Bytes gathered from consecutive reads before they are handed on.
-READ_BATCH = 1 << 18
+#: Bytes gathered from consecutive reads before they are handed on, unless asked otherwise.
+READ_BATCH = 1 << 16
 
 
 def process_id() -> int:
@@ -71,32 +75,40 @@ class PtyLink:
         arrives while waiting ends the wait early (returning ``False``), so the server
         can react to SIGTERM at once.
         """
+        readable, can_write = self.poll(timeout, read=not writable, write=writable)
+        return can_write if writable else readable
+
+    def poll(self, timeout: float | None, *, read: bool, write: bool) -> tuple[bool, bool]:
+        """Wait until the master is readable (if ``read``) or writable (if ``write``), or
+        ``timeout`` seconds pass; ``(readable, writable)``.
+
+        With neither asked for this just sleeps, which is how the server waits for the next
+        vertical blank while it holds all it may.  A signal ends the wait early.
+        """
         fd = self.fileno()
         try:
-            if writable:
-                _, ready, _ = select.select([], [fd], [], timeout)
-            else:
-                ready, _, _ = select.select([fd], [], [], timeout)
+            readable, writable, _ = select.select(
+                [fd] if read else [], [fd] if write else [], [], timeout
+            )
         except InterruptedError:  # pragma: no cover - PEP 475 retries unless a handler raises
-            return False
-        return bool(ready)
+            return False, False
+        return bool(readable), bool(writable)
 
-    def read(self, batch: int = READ_BATCH) -> bytes:
-        """Whatever bytes are waiting, ``batch`` or a little more; ``b""`` if none (never
-        blocks).
+    def read(self, limit: int = READ_BATCH) -> bytes:
+        """Whatever bytes are waiting, at most ``limit``; ``b""`` if none (never blocks).
 
         A pty hands over at most one line-discipline buffer (4 KiB on Linux) per read, so
-        this reads on until the line is empty or ``batch`` bytes are in: the caller then
+        this reads on until the line is empty or ``limit`` bytes are in: the caller then
         decodes one block instead of many small ones, and waits in ``select`` only when
-        there is really nothing left.  The cap keeps replies flowing back to a host that
-        pipelines while it is still sending.
+        there is really nothing left.  The limit is strict, so the caller bounds what it
+        holds; what is not read stays in the pty and, once that is full, holds the host.
         """
         fd = self.fileno()
         parts: list[bytes] = []
         total = 0
-        while total < batch:
+        while total < limit:
             try:
-                part = os.read(fd, READ_BLOCK)
+                part = os.read(fd, limit - total)
             except BlockingIOError:
                 break
             except OSError as exc:
@@ -108,6 +120,14 @@ class PtyLink:
             parts.append(part)
             total += len(part)
         return parts[0] if len(parts) == 1 else b"".join(parts)
+
+    def write_some(self, data: bytes | bytearray | memoryview) -> int:
+        """Write what the line takes now (never blocks); the number of bytes written, 0 when
+        the host is not reading and the pty's buffer is full."""
+        try:
+            return os.write(self.fileno(), data)
+        except BlockingIOError:
+            return 0
 
     def write(self, data: bytes | bytearray | memoryview, timeout: float | None = None) -> None:
         """Write all of ``data``, waiting while the line's buffer is full.

@@ -1,17 +1,27 @@
 """The device server: one pty, one endpoint, one video clock, in a single-threaded loop.
 
-The loop waits on the pty until bytes arrive or the next vertical blank is due.  Bytes go
-through the endpoint in the blocks they arrive in (``PtyLink.read`` gathers up to about
-``READ_BATCH`` bytes) and the replies of a block leave in one write, so the per-frame cost
-of the protocol stays in the decoder and the device.  The video clock ticks at the
-profile's frame rate on a monotonic schedule:
+The loop waits on the pty until bytes arrive, the line can take more replies, or the next
+vertical blank is due.  Bytes go through the endpoint in the blocks they arrive in and the
+replies of a block leave together, so the per-frame cost of the protocol stays in the
+decoder and the device.  The video clock ticks at the profile's frame rate on a monotonic
+schedule:
 
-- faithful timing: each tick is the device's vertical blank (``Endpoint.vblank``), which
+- faithful timing: each tick is the device's vertical blank (``Endpoint.tick``), which
   applies a requested commit and advances passes; the frame is published after it;
 - fast timing: the endpoint makes its own blanks when a command needs one, and the frame is
   published at once after such a blank, before the reply leaves, so a host that got the
-  COMMIT reply finds the new picture in the video output; the clock's ticks only publish
-  what bank loads changed in between.
+  COMMIT reply finds the new picture in the video output; a tick makes a blank only when
+  bank loads or passes wait to be shown, and publishes them.
+
+The device reads no more than it can answer (SPEC.md section 2.7).  Replies wait in an
+output buffer of ``output_limit`` bytes (two of the largest frames) and leave with
+non-blocking writes as fast as the host reads them; the endpoint runs commands only while
+their replies fit (``Endpoint.receive(..., max_output=...)``) and keeps the rest of its
+input.  The server reads the pty only while the endpoint holds less than ``input_limit``
+input (one largest frame, plus the commands held for a blank), and never more than makes
+up that amount.  So a host that sends without reading fills the pty and then blocks in its
+own write: back-pressure through the line instead of memory in the device.  None of this
+waits: the video clock keeps ticking while the host is not reading.
 
 A frame is published only when it may have changed.  SIGINT and SIGTERM end the loop
 within one frame period; the pty and the video segment are removed on the way out.
@@ -24,22 +34,52 @@ import json
 import signal
 import sys
 import time
+from collections import deque
 from collections.abc import Callable
 from types import FrameType
 from typing import Any
 
+from protocol.framing import max_encoded_size
 from protocol.profile import Profile
 
 from .core import Device
-from .endpoint import Endpoint, Timing
+from .endpoint import HISTORY, MAX_HELD, Endpoint, Timing
 from .pty_link import PtyLink, process_id
 from .video import VideoWriter, segment_name
 
-__all__ = ["Server", "run"]
+__all__ = [
+    "Server", "run", "largest_frame", "output_limit", "input_limit", "held_bytes_limit",
+]
 
-#: How long a reply may wait for the host to read the line before it is dropped (the host
-#: retries and gets it again from the endpoint's record).
-WRITE_TIMEOUT_S = 2.0
+
+def largest_frame(profile: Profile) -> int:
+    """Bytes on the wire of the largest frame, delimiters included."""
+    return max_encoded_size(profile.max_payload) + 2
+
+
+def output_limit(profile: Profile) -> int:
+    """Reply bytes a server keeps for a host that reads slowly: two of the largest frames.
+    Past it no command runs until the host has read some."""
+    return 2 * largest_frame(profile)
+
+
+def input_limit(profile: Profile) -> int:
+    """The server reads the pty only while ``Endpoint.backlog`` is below this (one largest
+    frame in bytes, plus the commands held for a blank), and never more than up to it."""
+    return largest_frame(profile) + MAX_HELD
+
+
+def held_bytes_limit(profile: Profile) -> int:
+    """The most bytes of frames and replies a server for ``profile`` holds at once.
+
+    Its input (``input_limit`` of complete frames, and one frame still arriving), the
+    commands held for a blank (``MAX_HELD``), the output buffer (``output_limit`` plus the
+    one reply that may pass it) and the endpoint's record of recent replies (``HISTORY``),
+    each at most one largest frame.  The server's memory beyond its fixed state (banks,
+    LUTs, frames, code) stays under this, whatever bytes arrive and whether or not the host
+    reads: 8.7 MB for the default ``max_payload``.
+    """
+    return (2 + MAX_HELD + 3 + HISTORY) * largest_frame(profile)
 
 
 class Server:
@@ -50,6 +90,11 @@ class Server:
         self.timing: Timing = timing
         self.device = Device(profile, engine=engine)
         self.endpoint = Endpoint(self.device, timing)
+        self.output_limit = output_limit(profile)
+        self.input_limit = input_limit(profile)
+        self._out: deque[memoryview] = deque()
+        self._out_bytes = 0
+        self._more = False  # the endpoint stopped at the output limit with work left
         self.pid = process_id()
         self.link: PtyLink | None = None
         self.video: VideoWriter | None = None
@@ -59,7 +104,7 @@ class Server:
         except BaseException:
             self.close()
             raise
-        self._published = -1  # endpoint generation last published
+        self._published = -1  # the endpoint's ``picture`` last published
         self.log: Callable[[str], None] = lambda text: print(text, file=sys.stderr, flush=True)
 
     def info(self) -> dict[str, Any]:
@@ -81,56 +126,87 @@ class Server:
         link, endpoint = self.link, self.endpoint
         assert link is not None
         period = 1.0 / self.profile.frame_rate
-        faithful = self.timing == "faithful"
         self._publish()  # the reset picture, so a viewer has a frame from the start
         next_blank = time.monotonic() + period
         while not stopping():
-            timeout = next_blank - time.monotonic()
-            if timeout > 0 and link.wait(timeout):
-                data = link.read()
+            if self._more and self.room > 0:
+                self._receive(b"")  # go on with the work the output limit stopped
+            busy = self._more and self.room > 0  # more to do at once: do not sleep
+            backlog = endpoint.backlog
+            reading = self.room > 0 and backlog < self.input_limit
+            timeout = 0.0 if busy else max(0.0, next_blank - time.monotonic())
+            readable, writable = link.poll(timeout, read=reading, write=bool(self._out))
+            if writable:
+                self._write()
+            if readable:
+                data = link.read(self.input_limit - backlog)
                 if data:
-                    blanks = endpoint.vblanks
-                    out = endpoint.receive(data)
-                    if endpoint.vblanks != blanks:  # fast timing: a commit or pass showed
-                        self._publish()
-                    self._send(out)
-                continue
+                    self._receive(data)
             now = time.monotonic()
             if now < next_blank:
                 continue
-            if faithful:
-                out = endpoint.vblank()
-                self._publish()
-                self._send(out)
-            else:
-                self._publish()
+            room = max(self.room, 0)
+            out = endpoint.tick(max_output=room)
+            self._more = bool(endpoint.backlog) and len(out) >= room
+            self._publish()
+            self._queue(out)
             next_blank += period
             if next_blank <= now:  # fell behind (a long command): skip, do not burst
                 next_blank = now + period
 
+    @property
+    def room(self) -> int:
+        """Reply bytes the output buffer may still take."""
+        return self.output_limit - self._out_bytes
+
+    def _receive(self, data: bytes) -> None:
+        """Run the endpoint on ``data`` (or on what it kept) while the replies fit."""
+        endpoint = self.endpoint
+        blanks = endpoint.vblanks
+        room = self.room
+        out = endpoint.receive(data, max_output=room)
+        # it stopped at the limit, not for want of a frame or a blank: go on when there is room
+        self._more = bool(endpoint.backlog) and len(out) >= room
+        if endpoint.vblanks != blanks:  # fast timing: a commit or pass showed
+            self._publish()
+        self._queue(out)
+
     def _publish(self) -> None:
         """Copy the displayed frame into the video output if it may have changed."""
         endpoint = self.endpoint
-        if endpoint.generation == self._published or self.video is None:
+        if endpoint.picture == self._published or self.video is None:
             return
-        self._published = endpoint.generation
+        self._published = endpoint.picture
         try:
             frame = endpoint.frame_rgbx()  # the device's RGBX buffer: one copy to publish
         except Exception as exc:  # a device bug: the link reports it as INTERNAL, go on
             self.log(f"devicesim: internal error computing the video frame: {exc!r}")
             return
-        self.video.publish(self.device.frame_number, frame)
+        self.video.publish(endpoint.frame_number, frame)
 
-    def _send(self, out: bytes) -> None:
+    def _queue(self, out: bytes) -> None:
+        """Keep ``out`` for the host and send what the line takes now."""
         errors = self.endpoint.internal_errors
         while errors:
             self.log(f"devicesim: internal error: {errors.popleft()}")
-        if not out or self.link is None:
-            return
-        try:
-            self.link.write(out, timeout=WRITE_TIMEOUT_S)
-        except TimeoutError:
-            self.log(f"devicesim: host not reading; dropped {len(out)} reply bytes")
+        if out:
+            self._out.append(memoryview(out))
+            self._out_bytes += len(out)
+            self._write()
+
+    def _write(self) -> None:
+        """Send queued replies until the line's buffer is full (never blocks)."""
+        link, out = self.link, self._out
+        assert link is not None
+        while out:
+            head = out[0]
+            sent = link.write_some(head)
+            self._out_bytes -= sent
+            if sent < len(head):
+                if sent:
+                    out[0] = head[sent:]
+                return
+            out.popleft()
 
     # ----------------------------------------------------------------- shutdown
 

@@ -2,9 +2,9 @@
 
 The device server publishes its displayed frame into a named shared-memory segment whose
 layout is specified in ``protocol/SPEC.md`` section 4 (a seqlock header and two slots of
-RGBX frames, 4 bytes a pixel, X = 0).  This reader re-states that layout instead of
-importing the simulator, because the station and the device are independent programs that
-share only the protocol's documents.  It hands out the RGB part, ``rgbx[..., :3]``.
+RGBX frames, 4 bytes a pixel, X = 0) and defined in ``protocol.video_layout``, which the
+device's writer uses too: the station and the device are independent programs that share
+only the protocol.  This reader hands out the RGB part, ``rgbx[..., :3]``.
 A reader never sees a torn frame: it copies, then checks that the header's sequence did not
 move while it copied, and retries if it did.
 """
@@ -14,23 +14,17 @@ from __future__ import annotations
 import importlib
 import mmap
 import os
-import struct
 import time
 
 import numpy as np
 from numpy.typing import NDArray
 
+from protocol import video_layout as layout
+from protocol.video_layout import CHANNELS, HEADER_SIZE, MAGIC, VERSION
 from station.errors import LinkError
 
 __all__ = ["VideoReader", "VideoError"]
 
-MAGIC = b"GMRV"
-VERSION = 2
-HEADER_SIZE = 64
-CHANNELS = 4  #: bytes a pixel in a slot: R, G, B, X (X = 0)
-_PREAMBLE = struct.Struct("<4sI")  # magic, version at 0
-_SEQ = struct.Struct("<Q")  # sequence at 8
-_BODY = struct.Struct("<QIIIIQQ")  # frame, width, height, channels, slot, capacity, publishes
 _SETTLE_S = 2.0  #: longest wait for a consistent read before giving up
 _RETRY = object()
 
@@ -86,24 +80,23 @@ class VideoReader:
 
     def __init__(self, name: str) -> None:
         self._map: mmap.mmap | None = _map(name)
+        self._view: memoryview | None = memoryview(self._map)
         self.name = name
         self._last_seq: int | None = None
-        buf = self._buf
-        magic, version = _PREAMBLE.unpack_from(buf, 0)
+        magic, version = layout.read_preamble(self._buf)
         if magic != MAGIC or version != VERSION:
             self.close()
             raise VideoError(f"{name!r} is not a version-{VERSION} video output")
 
     @property
-    def _buf(self) -> mmap.mmap:
-        if self._map is None:
+    def _buf(self) -> memoryview:
+        if self._view is None:
             raise VideoError("video reader is closed")
-        return self._map
+        return self._view
 
     def sequence(self) -> int:
         """The header's sequence counter: it changes whenever a new frame is published."""
-        value: int = _SEQ.unpack_from(self._buf, 8)[0]
-        return value
+        return layout.read_sequence(self._buf)
 
     def read(self) -> tuple[int, NDArray[np.uint8]] | None:
         """The newest frame as ``(frame_number, rgb)``, or ``None`` if nothing new was
@@ -137,32 +130,35 @@ class VideoReader:
                 raise VideoError("the video header never settled (is the writer stuck?)")
             time.sleep(0 if tries < 50 else 1e-4)
 
-    def _attempt(self, buf: mmap.mmap, only_new: bool) -> object:
+    def _attempt(self, buf: memoryview, only_new: bool) -> object:
         """One seqlock read: the frame, ``None`` (nothing new) or ``_RETRY``."""
-        s1 = _SEQ.unpack_from(buf, 8)[0]
+        s1 = layout.read_sequence(buf)
         if s1 & 1:
             return _RETRY  # the writer is updating the header
         if only_new and s1 == self._last_seq:
             return None
-        frame, width, height, channels, slot, capacity, publishes = _BODY.unpack_from(buf, 16)
+        header = layout.read_header(buf)
+        frame, width, height, _, _, _, publishes = header
         if publishes == 0:
             return None
-        size = width * height * CHANNELS
-        if (channels != CHANNELS or slot > 1 or size > capacity
-                or HEADER_SIZE + 2 * capacity > len(buf)):
+        span = layout.frame_span(header, len(buf))
+        if span is None:
             return _RETRY  # read while inconsistent
-        start = HEADER_SIZE + slot * capacity
+        start, size = span
         rgbx = np.frombuffer(buf, dtype=np.uint8, count=size, offset=start).copy()
-        if _SEQ.unpack_from(buf, 8)[0] != s1:
+        if layout.read_sequence(buf) != s1:
             return _RETRY  # a new frame was published while we copied: maybe torn
         self._last_seq = s1
         return int(frame), rgbx.reshape(height, width, CHANNELS)[..., :3]
 
     def close(self) -> None:
         """Unmap the segment (the device still owns and removes it)."""
-        view, self._map = self._map, None
+        view, self._view = self._view, None
         if view is not None:
-            view.close()
+            view.release()
+        mapped, self._map = self._map, None
+        if mapped is not None:
+            mapped.close()
 
     @property
     def closed(self) -> bool:

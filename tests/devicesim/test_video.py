@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ast
 import os
 import struct
 import subprocess
@@ -9,12 +10,14 @@ import sys
 import time
 import types
 from collections.abc import Iterator
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from devicesim import video as dv
 from devicesim.video import VideoWriter, segment_name
+from protocol import video_layout as layout
 from station.transport import video as sv
 from station.transport.video import VideoError, VideoReader
 
@@ -25,9 +28,30 @@ def writer() -> Iterator[VideoWriter]:
         yield w
 
 
-def test_reader_restates_the_writers_layout() -> None:
-    assert (sv.MAGIC, sv.VERSION, sv.HEADER_SIZE) == (dv.MAGIC, dv.VERSION, dv.HEADER_SIZE)
-    assert sv._BODY.format == dv._BODY.format and sv._SEQ.format == dv._SEQ.format
+def test_layout_is_the_spec_table_and_needs_only_struct() -> None:
+    """Offsets and sizes of SPEC.md 4.1, in the one module both ends use, which imports
+    nothing but ``struct`` (the station and the device share only the protocol)."""
+    assert (layout.PREAMBLE.size, layout.SEQUENCE_OFFSET, layout.SEQUENCE.size) == (8, 8, 8)
+    assert (layout.BODY_OFFSET, layout.BODY.size, layout.HEADER_SIZE) == (16, 40, 64)
+    assert len(layout.HEADER_FIELDS) == len(layout.BODY.unpack(bytes(layout.BODY.size)))
+    assert layout.segment_size(100) == 264 and layout.slot_offset(1, 100) == 164
+    tree = ast.parse(Path(layout.__file__).read_text())
+    imported = {alias.name for node in ast.walk(tree) if isinstance(node, ast.Import)
+                for alias in node.names}
+    imported |= {str(node.module) for node in ast.walk(tree)
+                 if isinstance(node, ast.ImportFrom) and node.module != "__future__"}
+    assert imported == {"struct"}
+    assert vars(dv)["layout"] is layout and vars(sv)["layout"] is layout
+
+
+def test_a_header_the_writer_never_wrote_describes_no_frame() -> None:
+    header = (7, 64, 32, 4, 1, 64 * 32 * 4, 3)
+    segment = layout.segment_size(64 * 32 * 4)
+    assert layout.frame_span(header, segment) == (64 + 64 * 32 * 4, 64 * 32 * 4)
+    assert layout.frame_span(header, segment - 1) is None  # capacity beyond the segment
+    assert layout.frame_span((7, 65, 32, 4, 1, 64 * 32 * 4, 3), segment) is None  # too big
+    assert layout.frame_span((7, 64, 32, 3, 1, 64 * 32 * 4, 3), segment) is None  # channels
+    assert layout.frame_span((7, 64, 32, 4, 2, 64 * 32 * 4, 3), segment) is None  # slot
 
 
 def test_header_bytes_match_the_documented_layout(writer: VideoWriter) -> None:
@@ -148,7 +172,9 @@ def test_a_publish_during_the_copy_is_detected(
 ) -> None:
     """The worst interleaving, made to happen: while the reader copies slot 0, the writer
     publishes twice (slot 1, then slot 0 again).  The reader must notice and read again."""
-    full = lambda n: np.full((32, 64, 3), n, np.uint8)  # noqa: E731
+    def full(n: int) -> np.ndarray:
+        return np.full((32, 64, 3), n, np.uint8)
+
     writer.publish(1, full(1))
     real = np.frombuffer
     raced: list[int] = []

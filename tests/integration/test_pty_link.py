@@ -63,3 +63,37 @@ def test_reads_never_block_and_gather_many_pty_buffers() -> None:
             assert 4096 < len(got) <= len(block)
         finally:
             os.close(host)
+
+
+def test_reads_take_at_most_the_limit_and_leave_the_rest_in_the_line() -> None:
+    with PtyLink() as link:
+        host = _open_host(link.port)
+        try:
+            os.write(host, bytes(range(200)) * 20)
+            time.sleep(0.05)
+            assert link.read(1000) == (bytes(range(200)) * 5)
+            assert link.read() == bytes(range(200)) * 15  # nothing lost, nothing skipped
+        finally:
+            os.close(host)
+
+
+def test_writes_never_block_and_a_full_line_pushes_back() -> None:
+    """With no host reading, ``write_some`` takes bytes until the pty's buffer is full,
+    then 0 (no exception, no wait); nothing written is lost, and once the host has read,
+    ``poll`` finds the line writable again."""
+    with PtyLink() as link:
+        host = _open_host(link.port)
+        try:
+            block = bytes(range(256)) * 256  # 64 KiB
+            written = 0
+            while (n := link.write_some(block)) > 0:
+                written += n
+                assert written < 64 * len(block), "the pty never filled"
+            assert written > 0
+            got = bytearray()
+            while len(got) < written:
+                got += os.read(host, 1 << 16)
+            assert len(got) == written
+            assert link.poll(1.0, read=False, write=True) == (False, True)
+        finally:
+            os.close(host)
