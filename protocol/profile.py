@@ -30,7 +30,7 @@ class Profile:
     pair_lut_entries: int  #: entries of an input LUT addressed by a bank pair (0: no pairs)
     alu_bits: int  #: the ALU result saturates to a signed integer of this width (13)
     output_luts: int  #: output LUTs (R, G, B)
-    output_lut_entries: int  #: entries of each output LUT, ``2 ** alu_bits``
+    output_lut_entries: int  #: entries of each output LUT, a power of two <= ``2 ** alu_bits``
     output_bits: int  #: output LUT values are unsigned integers of this width (8)
     max_payload: int  #: largest frame payload either end accepts, in bytes
 
@@ -46,6 +46,12 @@ class Profile:
     @property
     def alu_max(self) -> int:
         return (1 << (self.alu_bits - 1)) - 1
+
+    @property
+    def output_shift(self) -> int:
+        """Low ALU-result bits the output LUT index drops (SPEC section 1): 0 when the LUT has
+        ``2 ** alu_bits`` entries, else ``alu_bits - log2(output_lut_entries)``."""
+        return self.alu_bits - (self.output_lut_entries.bit_length() - 1)
 
     @property
     def lut_min(self) -> int:

@@ -73,8 +73,11 @@ class Aspect:
         if direct:
             if self.sun_azimuth is None or self.sun_elevation is None:
                 raise ValueError("give both sun_azimuth and sun_elevation")
-            if not (math.isfinite(self.sun_azimuth) and math.isfinite(self.sun_elevation)
-                    and -90.0 <= self.sun_elevation <= 90.0):
+            if not (
+                math.isfinite(self.sun_azimuth)
+                and math.isfinite(self.sun_elevation)
+                and -90.0 <= self.sun_elevation <= 90.0
+            ):
                 raise ValueError("sun azimuth must be finite and elevation in -90..90 degrees")
         else:
             if self.time is None or self.lat is None or self.lon is None:

@@ -11,6 +11,14 @@ from .reference import ReferenceEngine
 from .state import Alu, Config, DeviceState, Display, Routing, Selector
 
 __all__ = [
-    "Device", "ENGINES", "FastEngine", "ReferenceEngine",
-    "DeviceState", "Config", "Selector", "Alu", "Routing", "Display",
+    "Device",
+    "ENGINES",
+    "FastEngine",
+    "ReferenceEngine",
+    "DeviceState",
+    "Config",
+    "Selector",
+    "Alu",
+    "Routing",
+    "Display",
 ]

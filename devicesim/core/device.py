@@ -40,8 +40,11 @@ def _check_range(value: int, limit: int, what: str) -> None:
         raise _fault(ErrorCode.OUT_OF_RANGE, f"{what} {value} not in 0..{limit - 1}")
 
 
-def _enum(kind: type[Source] | type[AluOp] | type[Route] | type[DisplayMode] | type[LutKind],
-          value: int, what: str) -> int:
+def _enum(
+    kind: type[Source] | type[AluOp] | type[Route] | type[DisplayMode] | type[LutKind],
+    value: int,
+    what: str,
+) -> int:
     try:
         return int(kind(value))
     except ValueError:
@@ -82,6 +85,12 @@ class Device:
     ) -> None:
         if engine not in ENGINES:
             raise ValueError(f"unknown engine {engine!r}; known: {', '.join(ENGINES)}")
+        entries = profile.output_lut_entries
+        if entries < 2 or entries & (entries - 1) or entries > 1 << profile.alu_bits:
+            raise ValueError(
+                f"profile {profile.name!r}: output LUTs of {entries} entries are "
+                f"not a power of two between 2 and 2 ** alu_bits"
+            )
         self.engine = engine
         self._state = DeviceState(profile)
         self._view: tuple[U8, U8] | None = None  # (RGBX frame, its RGB view)
@@ -147,13 +156,13 @@ class Device:
         """Write ``data`` into bank ``bank`` from byte ``offset`` (not staged)."""
         self._check_span(bank, offset, len(data))
         if data:
-            self._state.banks[bank, offset:offset + len(data)] = np.frombuffer(data, np.uint8)
+            self._state.banks[bank, offset : offset + len(data)] = np.frombuffer(data, np.uint8)
             self._state.bank_written(bank, offset, offset + len(data))
 
     def read_bank(self, bank: int, offset: int, length: int) -> bytes:
         """``length`` bytes of bank ``bank`` from byte ``offset``."""
         self._check_span(bank, offset, length)
-        return self._state.banks[bank, offset:offset + length].tobytes()
+        return self._state.banks[bank, offset : offset + length].tobytes()
 
     def bank_checksum(self, bank: int) -> int:
         """CRC-32 (``zlib.crc32``) of the whole bank."""
@@ -196,7 +205,7 @@ class Device:
             )
         staged = self._state.staged
         table = staged.input_luts if kind == LutKind.INPUT else staged.output_luts
-        table[processor, index, offset:offset + len(values)] = values
+        table[processor, index, offset : offset + len(values)] = values
         self._state.staged_written()
 
     def set_selector(
@@ -246,9 +255,7 @@ class Device:
         self._state.staged.routings[processor] = Routing(Route(route), channel, bank)
         self._state.staged_written()
 
-    def set_display(
-        self, mode: int, processor: int = 0, banks: Sequence[int] = (0, 0, 0)
-    ) -> None:
+    def set_display(self, mode: int, processor: int = 0, banks: Sequence[int] = (0, 0, 0)) -> None:
         """Stage what the video output shows: a live processor or three banks."""
         mode = _enum(DisplayMode, mode, "display mode")
         prof = self._state.profile
@@ -339,10 +346,11 @@ def rgb_from_rgbx(rgbx: U8) -> U8:
     pixels = np.ascontiguousarray(rgbx).reshape(n, 4)
     buf = np.empty(3 * n, dtype=np.uint8)
     if n:
-        words: npt.NDArray[np.uint32] = np.ndarray((n - 1,), dtype=np.uint32, buffer=buf,
-                                                   strides=(3,))
+        words: npt.NDArray[np.uint32] = np.ndarray(
+            (n - 1,), dtype=np.uint32, buffer=buf, strides=(3,)
+        )
         np.copyto(words, pixels[:-1].view(np.uint32).ravel())
-        buf[3 * n - 3:3 * n] = pixels[-1, :3]
+        buf[3 * n - 3 : 3 * n] = pixels[-1, :3]
     rgb = buf.reshape(height, width, 3)
     rgb.flags.writeable = False
     return rgb

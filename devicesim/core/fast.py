@@ -44,8 +44,6 @@ IDX = npt.NDArray[np.intp]
 AnyInt = npt.NDArray[np.integer[Any]]
 AnyArray = npt.NDArray[Any]
 
-#: offset that makes every sum or difference of two int16 values non-negative
-_SUM_OFFSET = 1 << 16
 _INDEX_CACHE = 4
 _TABLE_CACHE = 64
 _CHUNK = 1 << 16  #: pixels per step of an index rebuild (the uint16 temporary stays cached)
@@ -100,22 +98,33 @@ def _packed_output_lut(cfg: Config, processor: int) -> U32:
 
 
 def _saturate_lookup(prof: Profile, table: U32, s: I32, shift: int) -> U32:
-    """``table[sat(s >> shift) - alu_min]`` (``s`` is overwritten).
+    """``table[(sat(s >> shift) - alu_min) >> output_shift]`` (``s`` is overwritten).
 
     Saturating the ALU result to ``[alu_min, alu_max]`` and adding ``-alu_min`` is the same
     as clipping the offset index to the table, which ``take(mode='clip')`` does for free.
+    Dropping the ``output_shift`` low bits commutes with that clip (floor division is
+    monotonic and ``alu_min`` is a multiple of ``2 ** output_shift``), so both shifts are one:
+    ``(s >> (shift + output_shift)) - (alu_min >> output_shift)``, clipped.
     """
-    np.right_shift(s, shift, out=s)
-    s -= prof.alu_min
+    drop = prof.output_shift
+    np.right_shift(s, shift + drop, out=s)
+    s -= prof.alu_min >> drop
     out: U32 = np.take(table, s, mode="clip")
     return out
+
+
+def _sum_offset(prof: Profile) -> int:
+    """Offset that makes every sum or difference of two input-LUT values non-negative."""
+    return 1 << prof.input_lut_bits
 
 
 def _open_grid(keys: tuple[int, ...]) -> dict[int, IDX]:
     """Every value 0..255 of key bank ``keys[i]`` along axis ``i`` (an open mesh)."""
     values = np.arange(256, dtype=np.intp)
-    return {bank: values.reshape([256 if j == i else 1 for j in range(len(keys))])
-            for i, bank in enumerate(keys)}
+    return {
+        bank: values.reshape([256 if j == i else 1 for j in range(len(keys))])
+        for i, bank in enumerate(keys)
+    }
 
 
 class FastEngine:
@@ -140,8 +149,7 @@ class FastEngine:
         self.thread_pixels = thread_pixels
         self._pool: ThreadPoolExecutor | None = None
         self._indices: OrderedDict[tuple[int, ...], tuple[tuple[int, ...], IDX]] = OrderedDict()
-        self._tables: dict[tuple[object, ...],
-                           tuple[tuple[int, ...], npt.NDArray[np.generic]]] = {}
+        self._tables: dict[tuple[object, ...], tuple[tuple[int, ...], npt.NDArray[np.generic]]] = {}
         self._frame_key: tuple[object, ...] | None = None
         self._frame: U8 | None = None
 
@@ -175,8 +183,13 @@ class FastEngine:
 
     # ----------------------------------------------------------------- caches
 
-    def _cached(self, state: DeviceState, p: int, key: tuple[object, ...],
-                build: Callable[[], npt.NDArray[np.generic]]) -> npt.NDArray[np.generic]:
+    def _cached(
+        self,
+        state: DeviceState,
+        p: int,
+        key: tuple[object, ...],
+        build: Callable[[], npt.NDArray[np.generic]],
+    ) -> npt.NDArray[np.generic]:
         """A table of processor ``p``, rebuilt when its cascade's configuration changed."""
         version = _chain_versions(state, p)
         key = (p, *key)
@@ -247,8 +260,9 @@ class FastEngine:
         table = self._cached(state, p, ("key", keys), build)
         return table  # type: ignore[return-value]
 
-    def _compose(self, state: DeviceState, p: int, grid: dict[int, IDX],
-                 memo: dict[int, U32]) -> U32:
+    def _compose(
+        self, state: DeviceState, p: int, grid: dict[int, IDX], memo: dict[int, U32]
+    ) -> U32:
         """Output of ``p`` over an open grid of key-bank values (broadcast, not expanded)."""
         if p in memo:
             return memo[p]
@@ -293,8 +307,10 @@ class FastEngine:
     def _sum_tables(self, state: DeviceState, p: int) -> tuple[I32, I32, U32]:
         """Input LUTs as int32 (A offset to stay non-negative) and the post-sum table."""
 
+        offset = _sum_offset(state.profile)
+
         def build_a() -> I32:
-            lut: I32 = state.live.input_luts[p, 0].astype(np.int32) + _SUM_OFFSET
+            lut: I32 = state.live.input_luts[p, 0].astype(np.int32) + offset
             return lut
 
         def build_b() -> I32:
@@ -302,7 +318,7 @@ class FastEngine:
             return lut
 
         def build_post() -> U32:
-            s = np.arange(2 * _SUM_OFFSET, dtype=np.int32) - _SUM_OFFSET
+            s = np.arange(2 * offset, dtype=np.int32) - offset
             shift = state.live.alus[p].shift
             return _saturate_lookup(state.profile, self._out_lut(state, p), s, shift)
 
@@ -342,8 +358,7 @@ class FastEngine:
         memo[p] = out
         return out
 
-    def _address(self, state: DeviceState, p: int, path: int,
-                 memo: dict[int, U32]) -> U8 | IDX:
+    def _address(self, state: DeviceState, p: int, path: int, memo: dict[int, U32]) -> U8 | IDX:
         sel = state.live.selectors[p][path]
         if sel.source == Source.BANK:
             row: U8 = state.banks[sel.index]
@@ -352,8 +367,9 @@ class FastEngine:
             return _channels(self._packed(state, p - 1, memo))[:, sel.index]
         return self._index(state, (sel.index, sel.index2))
 
-    def _byte_reader(self, state: DeviceState, p: int, path: int,
-                     memo: dict[int, U32]) -> Callable[[int, int], U8] | None:
+    def _byte_reader(
+        self, state: DeviceState, p: int, path: int, memo: dict[int, U32]
+    ) -> Callable[[int, int], U8] | None:
         """Reads the 8-bit address of a path pixels ``lo:hi`` at a time; None for a pair.
 
         A PREVIOUS path whose processor has at most two key banks gathers that processor's
@@ -374,8 +390,7 @@ class FastEngine:
         index = self._index(state, keys)
         return lambda lo, hi: np.take(table, index[lo:hi], mode="wrap")  # in range
 
-    def _channel_table(self, state: DeviceState, p: int, keys: tuple[int, ...],
-                       channel: int) -> U8:
+    def _channel_table(self, state: DeviceState, p: int, keys: tuple[int, ...], channel: int) -> U8:
         def build() -> U8:
             out: U8 = np.ascontiguousarray(_channels(self._key_table(state, p, keys))[:, channel])
             return out
@@ -394,8 +409,7 @@ class FastEngine:
         self._run(n, lambda lo, hi: _pair_key(read_a, read_b, key, lo, hi))
         return key
 
-    def _packed_general(self, state: DeviceState, p: int, memo: dict[int, U32],
-                        out: U32) -> None:
+    def _packed_general(self, state: DeviceState, p: int, memo: dict[int, U32], out: U32) -> None:
         """Output of a processor reading three or more banks: per path, then one gather."""
         key = self._byte_key(state, p, memo)
         if key is not None:

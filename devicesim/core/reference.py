@@ -1,7 +1,8 @@
 """The stage-by-stage reference engine: SPEC section 1 written out literally.
 
 Every stage is a separate NumPy step over the whole frame (input LUTs gathered into int32,
-add or subtract, arithmetic shift, saturation to ``alu_bits``, output LUTs), with no caching
+add or subtract, arithmetic shift, saturation to ``alu_bits``, output LUTs indexed by the
+result's top bits), with no caching
 and no composition, so it is easy to check against the specification.  The fast engine
 must produce the same bytes; the property tests compare the two.
 """
@@ -56,8 +57,9 @@ class ReferenceEngine:
             s = values[0] - values[1]
         r = np.right_shift(s, alu.shift)
         r = np.clip(r, prof.alu_min, prof.alu_max)
-        # Stage 3: output LUTs indexed by the offset-binary ALU result.
-        index = r - prof.alu_min
+        # Stage 3: output LUTs indexed by the offset-binary ALU result, its top bits when the
+        # result is wider than the LUT's index.
+        index = np.right_shift(r - prof.alu_min, prof.output_shift)
         out = np.stack([cfg.output_luts[p, c][index] for c in range(prof.output_luts)])
         memo[p] = out
         return out

@@ -4,9 +4,8 @@
 banks and processors (``plan``), fills their LUTs (``luts``, ``build``) over the scene's
 reachable codes (``prepare``) and returns a ``DeviceProgram`` (``program``); the controller
 (``station.controller.Station``) sends only its difference from the device's state
-(``diff``).  ``metrics.error_stats`` measures a frame against the float64 reference,
-``report`` prints the accuracy and update-cost tables (``python -m station.apps.report``)
-and ``cli`` is ``station render``.
+(``diff``).  ``metrics.error_stats`` measures a frame against the float64 reference.
+The programs built on it (``station render``, ``station report``) are in ``station.apps``.
 """
 
 from station.compiler.build import compile_aspect, frame_for
@@ -14,5 +13,4 @@ from station.compiler.metrics import ErrorStats, error_stats
 from station.compiler.program import DeviceProgram
 from station.errors import PlanError
 
-__all__ = ["compile_aspect", "frame_for", "DeviceProgram", "PlanError", "ErrorStats",
-           "error_stats"]
+__all__ = ["compile_aspect", "frame_for", "DeviceProgram", "PlanError", "ErrorStats", "error_stats"]

@@ -1,19 +1,29 @@
-"""Fixed-point look-up tables for the three kinds of processor evaluation the compiler uses.
+"""Fixed-point look-up tables for the kinds of processor evaluation the compiler uses.
 
-Every evaluation computes ``r = sat13((A[a] + B[b]) >> shift)`` (SPEC section 1) and its
-output LUTs map ``r`` to 8 bits.  The ALU range ``[alu_min, alu_max]`` is laid out the same
-way for every kind so guards never collide with data:
+Every evaluation computes ``r = sat((A[a] + B[b]) >> shift)`` and its output LUTs map the
+entry that ``r`` selects to 8 bits (SPEC section 1).  The builders work in *levels*: one
+level is one output-LUT entry, ``level = entry - E / 2`` for ``E`` entries, so the levels
+are ``[lo, hi] = [-E/2, E/2 - 1]`` (-4096..4095 for 8192 entries) whatever the ALU width.
+An input-LUT value holds ``2 ** frac`` units per level, with ``frac >= output_shift`` (the
+ALU result bits the index drops) and the ALU shift ``frac - output_shift``
+(:class:`Datapath`, from the profile).  The levels are laid out the same way for every
+kind so guards never collide with data:
 
-- ``alu_max`` (4095) is reserved for **sky** (and the frame outside the scene): the sky code
-  of path A holds ``lut_max`` and the sky code of path B holds 0, so the sum saturates there;
-- ``alu_min`` (-4096) is reserved for **zero** in the log domain (a shading ``max(0, S.N)``
-  of 0, an albedo of 0, a haze product below the 8-bit noise): ``lut_min`` on either path
-  saturates there whatever the other path holds, so ``exp`` of it is exactly 0;
+- ``hi`` is reserved for **sky** (and the frame outside the scene): a sky code holds
+  ``lut_max``, which saturates to the last entry;
+- ``lo`` is reserved for **zero** in the log domain (a shading ``max(0, S.N)`` of 0, an
+  albedo of 0, a haze product below the 8-bit noise): ``lut_min`` on either path saturates
+  there whatever the other path holds, so ``exp`` of it is exactly 0;
 - everything between is data, scaled so that the *reachable* values fill it.
+
+How much room the guards leave is a property of the profile: with a 13-bit ALU a 16-bit
+input LUT spans several times the output's levels, with a 16-bit ALU exactly once, so a
+path that a zero guard must override holds only the lower half (``Datapath.zero_top``) and
+the linear shading uses half the levels (``Datapath.shade_scale``); ample for 8-bit output.
 
 Kinds (``Linear``: sums for Lambert shading, equation (3) being linear in N before its clamp;
 ``Log``: products as ``exp(log a + log b)``; ``Haze``: equation (4) with the sign of
-``I' - I00`` coded into two disjoint ranges of the ALU, so one processor does it; ``Table``:
+``I' - I00`` coded into two disjoint ranges of levels, so one processor does it; ``Table``:
 one bank's code straight to the output LUTs, for a function of that code alone).
 All builders are vectorised NumPy over the 256 (or 65536) codes; none loops over pixels.
 """
@@ -24,54 +34,192 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
+
+from protocol.profile import Profile
 
 __all__ = [
-    "ALU_MIN", "ALU_MAX", "LUT_MIN", "LUT_MAX", "SHADE_SCALE", "SKY", "ZERO",
-    "Layout", "LinearLayout", "LogLayout", "HazeLayout",
-    "linear_luts", "log_luts", "haze_luts", "table_luts", "table_index", "IntermediateCode",
+    "Datapath",
+    "SKY",
+    "ZERO",
+    "NORMAL",
+    "Layout",
+    "LinearLayout",
+    "LogLayout",
+    "HazeLayout",
+    "linear_luts",
+    "log_luts",
+    "haze_luts",
+    "table_luts",
+    "table_index",
+    "IntermediateCode",
     "partial_quantizer",
-    "to_int16", "to_uint8",
+    "to_uint8",
 ]
 
-ALU_MIN, ALU_MAX = -4096, 4095  # 13-bit ALU (profile.alu_min / alu_max)
-LUT_MIN, LUT_MAX = -32768, 32767  # int16 input LUT entries
-# Shading S.N in [0, 1] spans the whole ALU: r = SHADE_SCALE * S.N + SHADE_OFFSET, fixed (not
-# fitted to the sun) so the output LUTs of a constant albedo never change with the sun; 1 %
-# headroom for linear3, whose quantised components may sum a little above 1.
-SHADE_SCALE = 8100
-SHADE_OFFSET = ALU_MIN + 1  # S.N = 0 at -4095; S.N < 0 saturates to alu_min, also black
-LINEAR_LIMIT = 16000  # |entries| of a linear LUT: a sky entry (32767) still saturates
-LOG_SHIFT = 2  # log/haze kinds: input LUTs carry 2 more bits than the ALU result
+Floats = npt.NDArray[np.float64]
+Ints = npt.NDArray[np.int64]
+I16 = npt.NDArray[np.int16]
+U8 = npt.NDArray[np.uint8]
+Kinds = npt.NDArray[np.int8]
+Bools = npt.NDArray[np.bool_]
+
+#: Shading S.N in [0, 1] spans this share of the levels: r = scale * S.N + (lo + 1), fixed
+#: (not fitted to the sun) so the output LUTs of a constant albedo never change with the
+#: sun; 1 % headroom for linear3, whose quantised components may sum a little above 1.
+SHADE_SHARE = 8100 / 8192
+PARTIAL_SHARE = 4000 / 8192  #: linear3's partial sum fills this share of the levels
+LOG_FRAC = 2  #: log/haze kinds: input LUTs carry at least 2 bits below one level
 NORMAL, SKY, ZERO = 0, 1, 2  # per-code kinds of an input table
 MAX_RANGE_NATS = 9.0  # below e^-9 of the brightest value a product is neglected (< 0.03 DN)
 UNIFORM_SHARE = 0.5  # partial_quantizer: share of the bins spread uniformly over the span
 
 
-def to_int16(x: np.ndarray) -> np.ndarray:
-    """Round and clip to int16 (clipping first: never wrap around)."""
-    return np.clip(np.rint(np.nan_to_num(x, nan=0.0)), LUT_MIN, LUT_MAX).astype(np.int16)
+@dataclass(frozen=True)
+class Datapath:
+    """What the LUT builders need to know of the device's datapath, read from the profile.
+
+    Examples
+    --------
+    >>> from protocol.profile import get_profile
+    >>> dp = Datapath.of(get_profile("gmr270"))
+    >>> dp.lo, dp.hi, dp.shift(LOG_FRAC)
+    (-4096, 4095, 2)
+    """
+
+    alu_min: int
+    alu_max: int
+    lut_min: int
+    lut_max: int
+    entries: int  #: output LUT entries
+    drop: int  #: ALU result bits below the output LUT index (``profile.output_shift``)
+    input_entries: int  #: entries of a one-bank input LUT
+    pair_entries: int  #: entries of a bank-pair input LUT (0: none)
+
+    @classmethod
+    def of(cls, profile: Profile) -> Datapath:
+        dp = cls(
+            profile.alu_min,
+            profile.alu_max,
+            profile.lut_min,
+            profile.lut_max,
+            profile.output_lut_entries,
+            profile.output_shift,
+            profile.input_lut_entries,
+            profile.pair_lut_entries,
+        )
+        if dp.drop < 0 or dp.lut_max < dp.unit(dp.drop) * dp.hi:
+            raise ValueError(
+                f"profile {profile.name!r}: an input LUT value cannot reach the last output entry"
+            )
+        return dp
+
+    @property
+    def lo(self) -> int:
+        """The lowest level (the zero marker)."""
+        return -(self.entries // 2)
+
+    @property
+    def hi(self) -> int:
+        """The highest level (the sky)."""
+        return self.entries // 2 - 1
+
+    @property
+    def input_size(self) -> int:
+        """Entries of every input LUT (large enough for a bank pair if offered)."""
+        return max(self.input_entries, self.pair_entries)
+
+    def frac(self, wanted: int) -> int:
+        """Bits below one level an input LUT carries: ``wanted``, or more if the ALU is
+        wider than the output's index."""
+        return max(wanted, self.drop)
+
+    def unit(self, frac: int) -> int:
+        """Input-LUT units per level."""
+        return 1 << frac
+
+    def shift(self, frac: int) -> int:
+        """The ALU shift that turns sums with ``frac`` bits below a level into levels."""
+        return frac - self.drop
+
+    def levels(self) -> Ints:
+        """Every level, ``lo .. hi`` (output LUT entry ``i`` is level ``i + lo``)."""
+        return np.arange(self.lo, self.hi + 1, dtype=np.int64)
+
+    def index(self, s: npt.NDArray[np.integer], shift: int) -> Ints:
+        """The output LUT entry of ALU sums ``s`` (SPEC section 1: saturate, then the top
+        bits)."""
+        r = np.clip(
+            np.right_shift(np.asarray(s, dtype=np.int64), shift), self.alu_min, self.alu_max
+        )
+        out: Ints = np.right_shift(r - self.alu_min, self.drop)
+        return out
+
+    def zero_top(self, frac: int) -> int:
+        """The highest level a path may hold so that ``lut_min`` on the other path still
+        saturates to ``lo``: ``lut_min + x < 2**frac (lo + 1)``."""
+        m = self.unit(frac)
+        return (m * (self.lo + 1) - self.lut_min - 1) // m
+
+    def sky_floor(self, frac: int) -> int:
+        """The lowest input-LUT value (in units) a path may hold so that ``lut_max`` on the
+        other path still saturates to ``hi``."""
+        return self.unit(frac) * self.hi - self.lut_max
+
+    def capacity(self, frac: int) -> int:
+        """Levels one input-LUT value can span."""
+        return (self.lut_max - self.lut_min + 1) // self.unit(frac)
+
+    @property
+    def shade_scale(self) -> float:
+        """Levels of shading 0..1.  A path of the linear3 cascade carries the partial sum in
+        [-1, 1], so the scale is at most half of what one input-LUT value spans."""
+        return SHADE_SHARE * min(self.entries, self.capacity(self.frac(0)) // 2)
+
+    @property
+    def shade_offset(self) -> int:
+        """The level of shading 0 (below it saturates to ``lo``, also black)."""
+        return self.lo + 1
+
+    @property
+    def partial_scale(self) -> float:
+        """Levels the largest partial sum of linear3 reaches."""
+        return PARTIAL_SHARE * min(self.entries, self.capacity(self.frac(0)) // 2)
+
+    @property
+    def partial_has_sky(self) -> bool:
+        """Whether linear3's partial code reserves a sky code: needed when a ``lut_max`` on the
+        nz path alone cannot override the partial sum there."""
+        frac = self.frac(0)
+        return self.sky_floor(frac) > -self.unit(frac) * self.shade_scale
+
+    def to_lut(self, x: npt.ArrayLike) -> I16:
+        """Round and clip to input-LUT values (clipping first: never wrap around)."""
+        v = np.nan_to_num(np.asarray(x, dtype=np.float64), nan=0.0)
+        return np.clip(np.rint(v), self.lut_min, self.lut_max).astype(np.int16)
 
 
-def to_uint8(x: np.ndarray) -> np.ndarray:
+def to_uint8(x: npt.ArrayLike) -> U8:
     """Round and clip to uint8 (clipping first: never wrap around)."""
-    return np.clip(np.rint(np.nan_to_num(x, nan=0.0)), 0, 255).astype(np.uint8)
-
-
-def alu_values() -> np.ndarray:
-    """Every ALU result, ``alu_min .. alu_max`` (the output LUT's index minus 4096)."""
-    return np.arange(ALU_MIN, ALU_MAX + 1, dtype=np.int64)
+    v = np.nan_to_num(np.asarray(x, dtype=np.float64), nan=0.0)
+    return np.clip(np.rint(v), 0, 255).astype(np.uint8)
 
 
 class Layout:
-    """What an ALU result stands for: ``value(r)`` (float, 0 for the zero marker)."""
+    """What a level stands for: ``value(r)`` (float, 0 for the zero marker).
 
-    shift: int = 0
+    ``shift`` is the ALU shift the input LUTs were built for.
+    """
 
-    def value(self, r: np.ndarray) -> np.ndarray:  # pragma: no cover - interface
+    shift: int
+
+    def value(self, r: npt.ArrayLike) -> Floats:  # pragma: no cover - interface
         raise NotImplementedError
 
 
 # ------------------------------------------------------------------ linear (shading)
+
+LINEAR_LIMIT_SHARE = 16000 / 8192  #: |levels| of a linear entry, in output entries
 
 
 @dataclass(frozen=True)
@@ -82,32 +230,69 @@ class LinearLayout(Layout):
     offset: float = 0.0
     shift: int = 0
 
-    def value(self, r: np.ndarray) -> np.ndarray:
-        return (np.asarray(r, dtype=np.float64) - self.offset) / self.scale
+    def value(self, r: npt.ArrayLike) -> Floats:
+        out: Floats = (np.asarray(r, dtype=np.float64) - self.offset) / self.scale
+        return out
 
 
-def linear_luts(va: np.ndarray, ka: np.ndarray, vb: np.ndarray, kb: np.ndarray,
-                scale: float, offset: float = 0.0) -> tuple[np.ndarray, np.ndarray, LinearLayout]:
-    """Input LUTs of a sum ``scale * (va + vb) + offset`` with the sky guard.
+def _interval_pick(lo: float, hi: float) -> int:
+    """The integer nearest 0 in ``[lo, hi]``."""
+    if lo > hi:
+        raise ValueError(f"no split of a linear sum fits the input LUTs ({lo:.1f} > {hi:.1f})")
+    if lo > 0:
+        return math.ceil(lo)
+    if hi < 0:
+        return math.floor(hi)
+    return 0
+
+
+def linear_luts(
+    dp: Datapath, va: Floats, ka: Kinds, vb: Floats, kb: Kinds, scale: float, offset: float = 0.0
+) -> tuple[I16, I16, LinearLayout]:
+    """Input LUTs of a sum ``scale * (va + vb) + offset`` (levels) with the sky guard.
 
     Parameters
     ----------
+    dp : Datapath
+        The device's datapath.
     va, vb : ndarray of float
         Value of each code on path A and B.
     ka, kb : ndarray of int8
         Kind of each code (``NORMAL`` or ``SKY``); a sky code holds ``lut_max`` on the path
-        that carries it, which saturates to ``alu_max`` for any value the other path holds
-        (every other entry is clipped to ``LINEAR_LIMIT``).
+        that carries it, which saturates to ``hi`` for any value the other path holds at the
+        same pixels: the other path's own sky code (sky codes of the banks and of the
+        intermediates come together), or any of its values if it has no sky code.
     scale, offset : float
-        ALU units per unit of value, and where 0 lies (path B carries the offset); the
-        caller keeps the reachable sums inside ``[alu_min + 1, alu_max - 1]``.
+        Levels per unit of value, and where 0 lies; the caller keeps the reachable sums
+        inside ``[lo + 1, hi - 1]``.
+
+    Path B carries the offset, unless the input LUTs are too narrow for it (a wide ALU): then
+    whole levels move from B to A, which changes no sum.
     """
-    lim = LINEAR_LIMIT
+    frac = dp.frac(0)
+    m = dp.unit(frac)
+    lim = LINEAR_LIMIT_SHARE * dp.entries
     a = np.clip(va * scale, -lim, lim)
     b = np.clip(vb * scale + offset, -lim, lim)
-    a = np.where(ka == SKY, LUT_MAX, a)
-    b = np.where(kb == SKY, LUT_MAX, b)
-    return to_int16(a), to_int16(b), LinearLayout(scale, offset)
+    sky_a, sky_b = ka == SKY, kb == SKY
+    # c levels move from B to A: both must fit, and a path without sky codes must stay above
+    # what a sky guard on the other path tolerates.
+    data_a, data_b = a[~sky_a], b[~sky_b]
+    cap_lo, cap_hi = dp.lut_min / m, dp.lut_max / m
+    lo, hi = -math.inf, math.inf
+    floor = dp.sky_floor(frac) / m
+    if data_a.size:
+        lo, hi = max(lo, cap_lo - data_a.min()), min(hi, cap_hi - data_a.max())
+        if sky_b.any() and not sky_a.any():
+            lo = max(lo, floor - data_a.min())
+    if data_b.size:
+        lo, hi = max(lo, data_b.max() - cap_hi), min(hi, data_b.min() - cap_lo)
+        if sky_a.any() and not sky_b.any():
+            hi = min(hi, data_b.min() - floor)
+    c = _interval_pick(lo, hi)
+    a = np.where(sky_a, dp.lut_max, m * (a + c))
+    b = np.where(sky_b, dp.lut_max, m * (b - c))
+    return dp.to_lut(a), dp.to_lut(b), LinearLayout(scale, offset, dp.shift(frac))
 
 
 # ------------------------------------------------------------------ log (products)
@@ -115,22 +300,24 @@ def linear_luts(va: np.ndarray, ka: np.ndarray, vb: np.ndarray, kb: np.ndarray,
 
 @dataclass(frozen=True)
 class LogLayout(Layout):
-    """``r = top + K (ln x - ln xmax)``: a product in the log domain (``alu_min`` = 0)."""
+    """``r = top + K (ln x - ln xmax)``: a product in the log domain (level ``zero`` = 0)."""
 
     k: float
     xmax: float
-    top: int = ALU_MAX - 1
-    shift: int = LOG_SHIFT
+    top: int
+    shift: int
+    zero: int  #: the zero marker (the lowest level)
 
-    def value(self, r: np.ndarray) -> np.ndarray:
-        r = np.asarray(r, dtype=np.float64)
-        # r is a floor of (A + B) / 2**shift: the centre of its bin is r + 0.5 (below top).
-        centre = np.minimum(r + 0.5, self.top)
+    def value(self, r: npt.ArrayLike) -> Floats:
+        rf = np.asarray(r, dtype=np.float64)
+        # r is a floor of (A + B) / 2**frac: the centre of its bin is r + 0.5 (below top).
+        centre = np.minimum(rf + 0.5, self.top)
         v = self.xmax * np.exp((centre - self.top) / self.k)
-        return np.where(r <= ALU_MIN, 0.0, v)
+        out: Floats = np.where(rf <= self.zero, 0.0, v)
+        return out
 
 
-def _log_span(x: np.ndarray, reach: np.ndarray) -> tuple[float, float]:
+def _log_span(x: Floats, reach: Bools) -> tuple[float, float]:
     """(max, ln(max/min)) of the positive reachable values (a tiny span if none)."""
     pos = x[reach & (x > 0)]
     if pos.size == 0:
@@ -139,30 +326,33 @@ def _log_span(x: np.ndarray, reach: np.ndarray) -> tuple[float, float]:
     return hi, min(MAX_RANGE_NATS, max(1e-3, math.log(hi / lo)))
 
 
-def log_luts(xa: np.ndarray, ka: np.ndarray, ra: np.ndarray, xb: np.ndarray, kb: np.ndarray,
-             rb: np.ndarray) -> tuple[np.ndarray, np.ndarray, LogLayout]:
+def log_luts(
+    dp: Datapath, xa: Floats, ka: Kinds, ra: Bools, xb: Floats, kb: Kinds, rb: Bools
+) -> tuple[I16, I16, LogLayout]:
     """Input LUTs of a product ``xa * xb`` (both >= 0) as ``exp(log xa + log xb)``.
 
     The logarithm's argument is guarded: a code whose value is <= 0 (shading in shadow, albedo
-    0) holds ``lut_min``, which saturates the sum to ``alu_min``, decoded as exactly 0.  The
-    scale fills the ALU with the reachable dynamic range (``ra``, ``rb``: reachable codes).
+    0) holds ``lut_min``, which saturates the sum to ``lo``, decoded as exactly 0.  The
+    scale fills the levels with the reachable dynamic range (``ra``, ``rb``: reachable
+    codes), up to the highest level the zero guard leaves path A (``Datapath.zero_top``).
     """
     amax, xa_span = _log_span(xa, ra)
     bmax, xb_span = _log_span(xb, rb)
-    top = ALU_MAX - 1
-    # Data occupies [top - K (spanA + spanB) - 2, top], which must stay above alu_min.
-    k = (top - (ALU_MIN + 1) - 4) / (xa_span + xb_span)
-    m = float(1 << LOG_SHIFT)
+    frac = dp.frac(LOG_FRAC)
+    top = min(dp.hi - 1, dp.zero_top(frac))
+    # Data occupies [top - K (spanA + spanB) - 2, top], which must stay above lo.
+    k = (top - (dp.lo + 1) - 4) / (xa_span + xb_span)
+    m = float(dp.unit(frac))
     with np.errstate(divide="ignore", invalid="ignore"):
         la = np.maximum(np.log(np.maximum(xa, 1e-300) / amax), -xa_span)
         lb = np.maximum(np.log(np.maximum(xb, 1e-300) / bmax), -xb_span)
     a = m * (top + k * la)
     b = m * (k * lb)
-    a = np.where(xa > 0, a, LUT_MIN)
-    b = np.where(xb > 0, b, LUT_MIN)
-    a = np.where(ka == SKY, LUT_MAX, a)
+    a = np.where(xa > 0, a, dp.lut_min)
+    b = np.where(xb > 0, b, dp.lut_min)
+    a = np.where(ka == SKY, dp.lut_max, a)
     b = np.where(kb == SKY, 0.0, b)
-    return to_int16(a), to_int16(b), LogLayout(k, amax * bmax, top)
+    return dp.to_lut(a), dp.to_lut(b), LogLayout(k, amax * bmax, top, dp.shift(frac), dp.lo)
 
 
 # ------------------------------------------------------------------ haze (equation 4)
@@ -170,11 +360,11 @@ def log_luts(xa: np.ndarray, ka: np.ndarray, ra: np.ndarray, xb: np.ndarray, kb:
 
 @dataclass(frozen=True)
 class HazeLayout(Layout):
-    """Signed product ``v * exp(-Z (D - dmin))`` with the sign in two disjoint ALU ranges.
+    """Signed product ``v * exp(-Z (D - dmin))`` with the sign in two disjoint level ranges.
 
     Positive ``v`` occupy ``[pos_bottom, pos_top]``, negative ``v`` ``[neg_bottom, neg_top]``
-    below them; ``alu_min`` is a product below the noise (decoded 0: the pixel shows the
-    horizon radiance), ``alu_max`` the sky.
+    below them; level ``zero`` is a product below the noise (decoded 0: the pixel shows the
+    horizon radiance), the highest level the sky.
     """
 
     k: float
@@ -183,25 +373,37 @@ class HazeLayout(Layout):
     neg_top: int
     neg_max: float
     pos_bottom: int
-    shift: int = LOG_SHIFT
+    shift: int
+    zero: int
 
-    def value(self, r: np.ndarray) -> np.ndarray:
-        r = np.asarray(r, dtype=np.float64)
-        pos = r >= self.pos_bottom
+    def value(self, r: npt.ArrayLike) -> Floats:
+        rf = np.asarray(r, dtype=np.float64)
+        pos = rf >= self.pos_bottom
         top = np.where(pos, self.pos_top, self.neg_top)
         vmax = np.where(pos, self.pos_max, -self.neg_max)
-        centre = np.minimum(r + 0.5, top)
+        centre = np.minimum(rf + 0.5, top)
         v = vmax * np.exp((centre - top) / self.k)
-        return np.where(r <= ALU_MIN, 0.0, v)
+        out: Floats = np.where(rf <= self.zero, 0.0, v)
+        return out
 
 
-def haze_luts(v: np.ndarray, ka: np.ndarray, ra: np.ndarray, depth: np.ndarray,
-              kb: np.ndarray, rb: np.ndarray, z: float,
-              noise: float = 1e-4) -> tuple[np.ndarray, np.ndarray, HazeLayout]:
+def haze_luts(
+    dp: Datapath,
+    v: Floats,
+    ka: Kinds,
+    ra: Bools,
+    depth: Floats,
+    kb: Kinds,
+    rb: Bools,
+    z: float,
+    noise: float = 1e-4,
+) -> tuple[I16, I16, HazeLayout]:
     """Input LUTs of ``v * t`` with ``t = exp(-z D)``, for equation (4) ``I00 + (I' - I00) t``.
 
     Parameters
     ----------
+    dp : Datapath
+        The device's datapath.
     v : ndarray
         ``I' - I00`` of each code on path A (changes sign: coded as sign and log-magnitude).
     depth : ndarray
@@ -224,7 +426,7 @@ def haze_luts(v: np.ndarray, ka: np.ndarray, ra: np.ndarray, depth: np.ndarray,
     tau_cut = math.log(max(vmax * att0, noise) / noise) if vmax * att0 > noise else 0.0
     span_b = max(1e-3, min(z * (dmax - dmin), tau_cut, MAX_RANGE_NATS))
 
-    def span(vals: np.ndarray, vm: float) -> float:
+    def span(vals: Floats, vm: float) -> float:
         if vals.size == 0 or vm * att0 <= noise:
             return 0.0
         lo = max(float(vals.min()), noise / max(att0, 1e-300))
@@ -232,12 +434,13 @@ def haze_luts(v: np.ndarray, ka: np.ndarray, ra: np.ndarray, depth: np.ndarray,
 
     span_p, span_n = span(pos_v, pmax), span(neg_v, nmax)
     spans = (span_p + span_b if span_p else 0.0) + (span_n + span_b if span_n else 0.0)
-    usable = (ALU_MAX - 1) - (ALU_MIN + 1) - 8
+    frac = dp.frac(LOG_FRAC)
+    pos_top = min(dp.hi - 1, dp.zero_top(frac))
+    usable = pos_top - (dp.lo + 1) - 8
     k = usable / max(spans, 1e-3)
-    pos_top = ALU_MAX - 1
     pos_bottom = pos_top - int(math.ceil(k * (span_p + span_b))) - 2 if span_p else pos_top
     neg_top = pos_bottom - 2
-    m = float(1 << LOG_SHIFT)
+    m = float(dp.unit(frac))
     absv = np.abs(v)
     with np.errstate(divide="ignore", invalid="ignore"):
         lp = np.log(np.maximum(absv, 1e-300) / max(pmax, 1e-300))
@@ -246,34 +449,38 @@ def haze_luts(v: np.ndarray, ka: np.ndarray, ra: np.ndarray, depth: np.ndarray,
     a_neg = m * (neg_top + k * np.maximum(ln_, -span_n))
     a = np.where(v > 0, a_pos, a_neg)
     small = (absv * att0 <= noise) | ((v > 0) & (span_p == 0)) | ((v < 0) & (span_n == 0))
-    a = np.where(small | (v == 0), LUT_MIN, a)
-    a = np.where(ka == SKY, LUT_MAX, a)
-    b = np.where(tau > span_b + 1e-12, LUT_MIN, m * (-k * np.minimum(tau, span_b)))
+    a = np.where(small | (v == 0), dp.lut_min, a)
+    a = np.where(ka == SKY, dp.lut_max, a)
+    b = np.where(tau > span_b + 1e-12, dp.lut_min, m * (-k * np.minimum(tau, span_b)))
     b = np.where(kb == SKY, 0.0, b)
-    layout = HazeLayout(k, pos_top, pmax * att0, neg_top, nmax * att0, pos_bottom)
-    return to_int16(a), to_int16(b), layout
+    layout = HazeLayout(
+        k, pos_top, pmax * att0, neg_top, nmax * att0, pos_bottom, dp.shift(frac), dp.lo
+    )
+    return dp.to_lut(a), dp.to_lut(b), layout
 
 
 # ------------------------------------------------------------------ tables (one bank)
 
-TABLE_BASE = 0  # ALU result of code 0: codes 0..255 give 0..255, far from both guards
+TABLE_BASE = 0  # level of code 0: codes 0..255 give 0..255, far from both guards
 
 
-def table_luts(ka: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Input LUTs that send each code of one bank to its own ALU result.
+def table_luts(dp: Datapath, ka: Kinds) -> tuple[I16, I16, int]:
+    """Input LUTs that send each code of one bank to its own level, and the ALU shift.
 
     ``r = TABLE_BASE + code`` (path B holds 0), and the code of kind ``SKY`` holds
-    ``lut_max``, which saturates to ``alu_max`` (the sky entry of the output LUTs); the
+    ``lut_max``, which saturates to ``hi`` (the sky entry of the output LUTs); the
     output LUTs then hold any function of the code, exactly (``table_index``).
     """
-    a = np.arange(len(ka), dtype=np.float64) + TABLE_BASE
-    a = np.where(ka == SKY, LUT_MAX, a)
-    return to_int16(a), np.zeros(len(ka), dtype=np.int16)
+    frac = dp.frac(0)
+    a = dp.unit(frac) * (np.arange(len(ka), dtype=np.float64) + TABLE_BASE)
+    a = np.where(ka == SKY, dp.lut_max, a)
+    return dp.to_lut(a), np.zeros(len(ka), dtype=np.int16), dp.shift(frac)
 
 
-def table_index(code: np.ndarray) -> np.ndarray:
-    """Output LUT index (``r - alu_min``) of each code under ``table_luts``."""
-    return np.asarray(code, dtype=np.int64) + TABLE_BASE - ALU_MIN
+def table_index(dp: Datapath, code: npt.ArrayLike) -> Ints:
+    """Output LUT entry (``r - lo``) of each code under ``table_luts``."""
+    out: Ints = np.asarray(code, dtype=np.int64) + TABLE_BASE - dp.lo
+    return out
 
 
 # ------------------------------------------------------------------ 8-bit intermediates
@@ -291,13 +498,13 @@ class IntermediateCode:
     gamma: float = 1.0
     SKY_CODE = 255
 
-    def encode(self, x: np.ndarray) -> np.ndarray:
+    def encode(self, x: npt.ArrayLike) -> U8:
         if self.xmax <= 0:
             return np.zeros(np.shape(x), dtype=np.uint8)
         u = np.clip(np.asarray(x, dtype=np.float64) / self.xmax, 0.0, 1.0)
         return to_uint8(254.0 * u ** (1.0 / self.gamma))
 
-    def decode(self) -> tuple[np.ndarray, np.ndarray]:
+    def decode(self) -> tuple[Floats, Kinds]:
         """(value, kind) of each of the 256 codes."""
         q = np.arange(256, dtype=np.float64)
         val = self.xmax * np.clip(q / 254.0, 0.0, 1.0) ** self.gamma
@@ -307,24 +514,32 @@ class IntermediateCode:
         return val, kind
 
 
-def partial_quantizer(r: np.ndarray, weights: np.ndarray,
-                      values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """An 8-bit quantiser of the reachable ALU results ``r`` (weighted by pixel counts).
+def partial_quantizer(
+    dp: Datapath, r: Ints, weights: Floats, values: Floats, sky: bool = False
+) -> tuple[U8, Floats, Kinds]:
+    """An 8-bit quantiser of the reachable levels ``r`` (weighted by pixel counts).
 
     Bins follow the density to the power 1/3 (the high-resolution optimum for the mean
     squared error) and each code decodes to the pixel-weighted mean of the exact ``values``
     that fall in it, so the partial sum of the ``linear3`` cascade loses as little as 8 bits
-    allow.
+    allow.  ``sky``: code 255 is kept for the sky (the highest level), the terrain gets
+    0..254 (see ``Datapath.partial_has_sky``).
 
     Returns
     -------
-    code_of_r : ndarray uint8 (8192,)
-        Code for every ALU result (indexed ``r - alu_min``).
+    code_of_r : ndarray uint8 (entries,)
+        Code for every level (indexed ``r - lo``).
     decoded : ndarray float (256,)
         Value each code stands for.
+    kinds : ndarray int8 (256,)
+        Kind of each code (``SKY`` for the sky's).
     """
-    n = ALU_MAX - ALU_MIN + 1
-    idx = np.asarray(r, dtype=np.int64) - ALU_MIN
+    n = dp.entries
+    ncodes = 255 if sky else 256
+    kinds = np.zeros(256, dtype=np.int8)
+    if sky:
+        kinds[255] = SKY
+    idx = np.asarray(r, dtype=np.int64) - dp.lo
     w = np.asarray(weights, dtype=np.float64)
     hist = np.bincount(idx, weights=w, minlength=n)
     # Density^(1/3) for the mean error, plus a uniform floor over the reachable span so the
@@ -338,11 +553,15 @@ def partial_quantizer(r: np.ndarray, weights: np.ndarray,
     total = g.sum()
     if total <= 0:
         code = np.zeros(n, dtype=np.uint8)
-        return code, np.zeros(256)
+        if sky:
+            code[-1] = 255
+        return code, np.zeros(256), kinds
     c = (np.cumsum(g) - 0.5 * g) / total
-    code = np.clip(np.floor(c * 256.0), 0, 255).astype(np.uint8)
+    code = np.clip(np.floor(c * ncodes), 0, ncodes - 1).astype(np.uint8)
+    if sky:
+        code[-1] = 255
     pix_code = code[idx]
     num = np.bincount(pix_code, weights=w * values, minlength=256)
     den = np.bincount(pix_code, weights=w, minlength=256)
     decoded = np.where(den > 0, num / np.maximum(den, 1e-300), 0.0)  # unreached: unused
-    return code, decoded
+    return code, decoded, kinds

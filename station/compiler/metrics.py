@@ -25,8 +25,9 @@ class ErrorStats:
         return f"rmse {self.rmse:.3f} DN, p99 {self.p99:.2f}, max {self.max:.2f}"
 
 
-def error_stats(frame: np.ndarray, reference: np.ndarray,
-                mask: np.ndarray | None = None) -> ErrorStats:
+def error_stats(
+    frame: np.ndarray, reference: np.ndarray, mask: np.ndarray | None = None
+) -> ErrorStats:
     """Error statistics of a frame (uint8, (H, W, 3)) against a reference (float DN).
 
     Parameters
@@ -53,5 +54,4 @@ def error_stats(frame: np.ndarray, reference: np.ndarray,
     d = d.reshape(-1)
     if d.size == 0:
         return ErrorStats(0.0, 0.0, 0.0)
-    return ErrorStats(float(np.sqrt(np.mean(d * d))), float(np.percentile(d, 99)),
-                      float(d.max()))
+    return ErrorStats(float(np.sqrt(np.mean(d * d))), float(np.percentile(d, 99)), float(d.max()))

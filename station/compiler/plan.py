@@ -25,15 +25,73 @@ they do not, :class:`~station.errors.PlanError` lists what would.
 
 from __future__ import annotations
 
+import enum
 from dataclasses import dataclass, field
 
+from protocol.commands import Source
+from station.compiler.program import Alternative, NotAtomic, PathConfig
 from station.errors import PlanError
 
-__all__ = ["NodeSpec", "StepPlan", "Schedule", "make_graph", "schedule", "plan_or_explain"]
+__all__ = [
+    "NodeKind",
+    "BankInput",
+    "PairInput",
+    "NodeInput",
+    "NoInput",
+    "Input",
+    "NodeSpec",
+    "PassPlan",
+    "LiveNode",
+    "StepPlan",
+    "Schedule",
+    "Alternative",
+    "make_graph",
+    "schedule",
+    "plan_or_explain",
+]
 
 CHANNEL_NAMES = "rgb"
 #: The albedo bank of each channel (None: grey, the green channel's).
 ALBEDO_BANK = {None: "albedo_g", 0: "albedo_r", 1: "albedo_g", 2: "albedo_b"}
+PAIR_BANKS = ("n_hi", "n_lo")
+
+
+class NodeKind(enum.Enum):
+    """What an evaluation computes (see the module docstring)."""
+
+    SHADE = "shade"
+    PARTIAL = "partial"
+    FINAL = "final"
+    MULT = "mult"
+    HAZE = "haze"
+    TABLE = "table"
+
+
+@dataclass(frozen=True)
+class BankInput:
+    """An input path reading one scene bank."""
+
+    bank: str
+
+
+@dataclass(frozen=True)
+class PairInput:
+    """An input path reading the orientation bank pair (``n_hi``, ``n_lo``) as 16 bits."""
+
+
+@dataclass(frozen=True)
+class NodeInput:
+    """An input path reading another evaluation's 8-bit output."""
+
+    node: str
+
+
+@dataclass(frozen=True)
+class NoInput:
+    """An unused input path (it reads the evaluation's first bank through a zero LUT)."""
+
+
+Input = BankInput | PairInput | NodeInput | NoInput
 
 
 @dataclass(frozen=True)
@@ -41,34 +99,35 @@ class NodeSpec:
     """One evaluation of the graph (see the module docstring)."""
 
     name: str
-    kind: str  # shade | partial | final | mult | haze | table
-    a: tuple[str, ...]  # ("bank", name) | ("pair",) | ("node", name) | ("none",)
-    b: tuple[str, ...]
+    kind: NodeKind
+    a: Input
+    b: Input
     channels: tuple[int, ...] = ()  # displayed channels it computes (empty: intermediate)
     channel: int | None = None  # colour channel whose parameters it uses (None: all / grey)
 
     @property
-    def inputs(self) -> list[tuple[str, ...]]:
-        return [self.a, self.b]
+    def inputs(self) -> tuple[Input, Input]:
+        return (self.a, self.b)
 
     def node_input(self) -> str | None:
         for src in self.inputs:
-            if src[0] == "node":
-                return src[1]
+            if isinstance(src, NodeInput):
+                return src.node
         return None
 
     def banks_read(self) -> list[str]:
         out: list[str] = []
         for src in self.inputs:
-            if src[0] == "bank":
-                out.append(src[1])
-            elif src[0] == "pair":
-                out += ["n_hi", "n_lo"]
+            if isinstance(src, BankInput):
+                out.append(src.bank)
+            elif isinstance(src, PairInput):
+                out += PAIR_BANKS
         return out
 
 
-def make_graph(kind: str, photo: bool, hazy: bool, mono: bool, shading: bool = True,
-               mask_bank: str = "depth") -> list[NodeSpec]:
+def make_graph(
+    kind: str, photo: bool, hazy: bool, mono: bool, shading: bool = True, mask_bank: str = "depth"
+) -> list[NodeSpec]:
     """The evaluations of an aspect, in dependency order.
 
     ``shading`` False is case 2 (no orientation bank); ``mask_bank`` is then the bank a
@@ -80,46 +139,89 @@ def make_graph(kind: str, photo: bool, hazy: bool, mono: bool, shading: bool = T
     if not shading:
         return _visibility_graph(photo, hazy, groups, mask_bank)
     nodes: list[NodeSpec] = []
-    orient: tuple[str, ...] = ("pair",) if kind == "pair" else ("bank", "orient")
-    front: tuple[str, ...] | None = None  # shading source for mult/haze
+    orient: Input = PairInput() if kind == "pair" else BankInput("orient")
+    front: Input | None = None  # shading source for mult/haze
     if kind == "linear3":
-        nodes.append(NodeSpec("partial", "partial", ("bank", "nx"), ("bank", "ny")))
+        nodes.append(NodeSpec("partial", NodeKind.PARTIAL, BankInput("nx"), BankInput("ny")))
         final_last = not photo and not hazy
-        nodes.append(NodeSpec("final", "final", ("node", "partial"), ("bank", "nz"),
-                              channels=(0, 1, 2) if final_last else ()))
-        front = ("node", "final")
+        nodes.append(
+            NodeSpec(
+                "final",
+                NodeKind.FINAL,
+                NodeInput("partial"),
+                BankInput("nz"),
+                channels=(0, 1, 2) if final_last else (),
+            )
+        )
+        front = NodeInput("final")
     elif not photo:
-        nodes.append(NodeSpec("shade", "shade", orient, ("none",),
-                              channels=(0, 1, 2) if not hazy else ()))
-        front = ("node", "shade")
+        nodes.append(
+            NodeSpec(
+                "shade", NodeKind.SHADE, orient, NoInput(), channels=(0, 1, 2) if not hazy else ()
+            )
+        )
+        front = NodeInput("shade")
     for chans, k in groups:  # one channel's chain after the other: work banks free early
         if photo:
             src = front if front is not None else orient
-            nodes.append(NodeSpec(f"mult_{_tag(k)}", "mult", src, ("bank", ALBEDO_BANK[k]),
-                                  channels=() if hazy else chans, channel=k))
+            nodes.append(
+                NodeSpec(
+                    f"mult_{_tag(k)}",
+                    NodeKind.MULT,
+                    src,
+                    BankInput(ALBEDO_BANK[k]),
+                    channels=() if hazy else chans,
+                    channel=k,
+                )
+            )
         if hazy:
-            hsrc = ("node", f"mult_{_tag(k)}") if photo else front
+            hsrc = NodeInput(f"mult_{_tag(k)}") if photo else front
             assert hsrc is not None
-            nodes.append(NodeSpec(f"haze_{_tag(k)}", "haze", hsrc, ("bank", "depth"),
-                                  channels=chans, channel=k))
+            nodes.append(
+                NodeSpec(
+                    f"haze_{_tag(k)}",
+                    NodeKind.HAZE,
+                    hsrc,
+                    BankInput("depth"),
+                    channels=chans,
+                    channel=k,
+                )
+            )
     return nodes
 
 
-def _visibility_graph(photo: bool, hazy: bool, groups: list[tuple[tuple[int, ...], int | None]],
-                      mask_bank: str) -> list[NodeSpec]:
+def _visibility_graph(
+    photo: bool, hazy: bool, groups: list[tuple[tuple[int, ...], int | None]], mask_bank: str
+) -> list[NodeSpec]:
     """Case 2: ``I' = R_k``, hazed (equation 4) or shown as it is."""
     if not photo:  # a function of one bank's code, all three channels at once
         bank = "depth" if hazy else mask_bank
         name = "haze_table" if hazy else "albedo_table"
-        return [NodeSpec(name, "table", ("bank", bank), ("none",), channels=(0, 1, 2))]
+        return [NodeSpec(name, NodeKind.TABLE, BankInput(bank), NoInput(), channels=(0, 1, 2))]
     nodes = []
     for chans, k in groups:
         if hazy:
-            nodes.append(NodeSpec(f"haze_{_tag(k)}", "haze", ("bank", ALBEDO_BANK[k]),
-                                  ("bank", "depth"), channels=chans, channel=k))
+            nodes.append(
+                NodeSpec(
+                    f"haze_{_tag(k)}",
+                    NodeKind.HAZE,
+                    BankInput(ALBEDO_BANK[k]),
+                    BankInput("depth"),
+                    channels=chans,
+                    channel=k,
+                )
+            )
         else:
-            nodes.append(NodeSpec(f"albedo_{_tag(k)}", "table", ("bank", ALBEDO_BANK[k]), ("none",),
-                                  channels=chans, channel=k))
+            nodes.append(
+                NodeSpec(
+                    f"albedo_{_tag(k)}",
+                    NodeKind.TABLE,
+                    BankInput(ALBEDO_BANK[k]),
+                    NoInput(),
+                    channels=chans,
+                    channel=k,
+                )
+            )
     return nodes
 
 
@@ -127,12 +229,29 @@ def _tag(k: int | None) -> str:
     return "grey" if k is None else CHANNEL_NAMES[k]
 
 
+@dataclass(frozen=True)
+class PassPlan:
+    """A pass of processor ``processor`` writing output ``channel`` into ``bank``."""
+
+    processor: int
+    bank: int
+    channel: int
+
+
+@dataclass(frozen=True)
+class LiveNode:
+    """The evaluation the display shows LIVE, and its processor."""
+
+    processor: int
+    node: str
+
+
 @dataclass
 class StepPlan:
     """Processors (-> evaluation) configured together, and the passes run after the commit."""
 
     procs: dict[int, str]
-    passes: list[tuple[int, int, int]] = field(default_factory=list)  # (proc, bank, channel)
+    passes: list[PassPlan] = field(default_factory=list)
 
 
 @dataclass
@@ -141,21 +260,26 @@ class Schedule:
 
     method: str
     steps: list[StepPlan]
-    live: tuple[int, str] | None  # (processor, node) displayed LIVE
+    live: LiveNode | None
     display_banks: tuple[int, int, int] | None
-    bank_index: dict[str, int]  # scene bank name or "work:<node>" -> device bank
-    sources: dict[str, tuple[tuple[str, int, int], tuple[str, int, int]]]
-    cascade_edges: set[tuple[str, str]] = field(default_factory=set)
+    scene_index: dict[str, int]  #: scene bank name -> device bank
+    work_index: dict[str, int]  #: evaluation -> device (work) bank holding its output
+    sources: dict[str, tuple[PathConfig, PathConfig]]  #: what each evaluation's paths read
+    cascade_edges: set[tuple[str, str]] = field(default_factory=set)  #: (producer, consumer)
     scene_banks: list[str] = field(default_factory=list)
-    work_banks: list[str] = field(default_factory=list)
     banks_used: int = 0
     writes: dict[str, int] = field(default_factory=dict)  # node -> bank its pass writes
     aliased: list[str] = field(default_factory=list)  # work values kept in a display bank
     #: two display sets (front/back, swapped by the controller) when the budget allows
     display_sets: tuple[tuple[int, int, int], tuple[int, int, int]] | None = None
     atomic: bool = True  #: every update shows the old picture, then the new one, nothing between
-    atomic_note: str = ""  #: why not (and what would make it atomic)
+    not_atomic: NotAtomic | None = None  #: why not (and what would make it atomic)
     double_needs: int = 0  #: banks two display sets would need
+
+    @property
+    def work_banks(self) -> list[str]:
+        """Evaluations whose output goes through a work bank."""
+        return list(self.work_index)
 
 
 class _OverBudget(Exception):
@@ -178,7 +302,7 @@ def schedule(nodes: list[NodeSpec], method: str, processors: int, banks: int) ->
     live_node: str | None = None
     if mono_final:
         f = finals[0]
-        grey = f.kind in ("haze", "mult") and f.channel is None
+        grey = f.kind in (NodeKind.HAZE, NodeKind.MULT) and f.channel is None
         # multipass shows a grey haze through a display bank, so a haze change is one pass
         if len(nodes) == 1 or method == "cascade" or not grey:
             live_node = f.name
@@ -195,14 +319,23 @@ def schedule(nodes: list[NodeSpec], method: str, processors: int, banks: int) ->
     try:  # several passes write displayed banks: give them a second set to write into
         if n_display != 3:
             raise _OverBudget(0, "one display bank at most")
-        index, display, writes, aliased = _allocate(order, by_name, consumers, cascade,
-                                                    live_node, scene_banks, 6, mono_final,
-                                                    banks, allow_alias=False)
+        index, work, display, writes, aliased = _allocate(
+            order,
+            by_name,
+            consumers,
+            cascade,
+            live_node,
+            scene_banks,
+            6,
+            mono_final,
+            banks,
+            allow_alias=False,
+        )
     except _OverBudget as exc:
         double_needs = exc.needed
-        index, display, writes, aliased = _allocate(order, by_name, consumers, cascade,
-                                                    live_node, scene_banks, n_display,
-                                                    mono_final, banks)
+        index, work, display, writes, aliased = _allocate(
+            order, by_name, consumers, cascade, live_node, scene_banks, n_display, mono_final, banks
+        )
     sources = {n.name: _sources(n, index, writes, cascade) for n in nodes}
     for u, (si, where) in zip(units, unit_step, strict=True):
         name = u[-1]
@@ -211,25 +344,42 @@ def schedule(nodes: list[NodeSpec], method: str, processors: int, banks: int) ->
         proc = next(p for p, nm in where.items() if nm == name)
         node = by_name[name]
         channel = 0 if (not node.channels or mono_final) else node.channels[0]
-        steps[si].passes.append((proc, writes[name], channel))
+        steps[si].passes.append(PassPlan(proc, writes[name], channel))
     live = None
     if live_node is not None:
         where = unit_step[-1][1]
-        live = (next(p for p, nm in where.items() if nm == live_node), live_node)
+        live = LiveNode(next(p for p, nm in where.items() if nm == live_node), live_node)
     disp = None
     if live is None:
         disp = (display[0],) * 3 if mono_final else (display[0], display[1], display[2])
-    used = sorted(set(index.values()) | set(display))
+    used = sorted(set(index.values()) | set(work.values()) | set(display))
     sets = None
     if len(display) == 6:
         sets = ((display[0], display[1], display[2]), (display[3], display[4], display[5]))
     # LIVE: atomic if its one commit makes the whole picture (no pass writes a bank it reads)
-    atomic = sets is not None or (live is None and mono_final) or (
-        live is not None and not any(st.passes for st in steps))
-    note = ""
-    return Schedule(method, steps, live, disp, index, sources, cascade, scene_banks,
-                    [w for w in index if w.startswith("work:")], len(used), writes, aliased,
-                    sets, atomic, note, double_needs)
+    atomic = (
+        sets is not None
+        or (live is None and mono_final)
+        or (live is not None and not any(st.passes for st in steps))
+    )
+    return Schedule(
+        method,
+        steps,
+        live,
+        disp,
+        index,
+        work,
+        sources,
+        cascade,
+        scene_banks,
+        len(used),
+        writes,
+        aliased,
+        sets,
+        atomic,
+        None,
+        double_needs,
+    )
 
 
 def _cascade_edges(nodes: list[NodeSpec], method: str, processors: int) -> set[tuple[str, str]]:
@@ -246,19 +396,25 @@ def _cascade_edges(nodes: list[NodeSpec], method: str, processors: int) -> set[t
     return cascade
 
 
-def _units(nodes: list[NodeSpec], consumers: dict[str, list[str]],
-           cascade: set[tuple[str, str]], live_node: str | None) -> list[tuple[str, ...]]:
+def _units(
+    nodes: list[NodeSpec],
+    consumers: dict[str, list[str]],
+    cascade: set[tuple[str, str]],
+    live_node: str | None,
+) -> list[tuple[str, ...]]:
     """Evaluations that run as passes (or live), each with its cascaded producer."""
     linked = {n.name for n in nodes if any((n.name, c) not in cascade for c in consumers[n.name])}
-    units = [_unit(n, cascade) for n in nodes
-             if n.name in linked or (n.channels and n.name != live_node)]
+    units = [
+        _unit(n, cascade) for n in nodes if n.name in linked or (n.channels and n.name != live_node)
+    ]
     if live_node is not None:
         units.append(_unit(next(n for n in nodes if n.name == live_node), cascade))
     return units
 
 
-def _pack(units: list[tuple[str, ...]],
-          processors: int) -> tuple[list[StepPlan], list[tuple[int, dict[int, str]]]]:
+def _pack(
+    units: list[tuple[str, ...]], processors: int
+) -> tuple[list[StepPlan], list[tuple[int, dict[int, str]]]]:
     """Greedy packing of units onto processors, a new step (commit) when they run out."""
     steps: list[StepPlan] = []
     procs: dict[int, str] = {}
@@ -277,11 +433,18 @@ def _pack(units: list[tuple[str, ...]],
     return steps, unit_step
 
 
-def _allocate(order: list[str], by_name: dict[str, NodeSpec], consumers: dict[str, list[str]],
-              cascade: set[tuple[str, str]], live_node: str | None, scene_banks: list[str],
-              n_display: int, mono_final: bool, banks: int,
-              allow_alias: bool = True) -> tuple[dict[str, int], list[int], dict[str, int],
-                                                 list[str]]:
+def _allocate(
+    order: list[str],
+    by_name: dict[str, NodeSpec],
+    consumers: dict[str, list[str]],
+    cascade: set[tuple[str, str]],
+    live_node: str | None,
+    scene_banks: list[str],
+    n_display: int,
+    mono_final: bool,
+    banks: int,
+    allow_alias: bool = True,
+) -> tuple[dict[str, int], dict[str, int], list[int], dict[str, int], list[str]]:
     """Scene banks, then display banks, then work banks (shared only when over budget).
 
     ``n_display`` 6 is two display sets (double buffering): no work value may then live in a
@@ -292,15 +455,25 @@ def _allocate(order: list[str], by_name: dict[str, NodeSpec], consumers: dict[st
     base = len(scene_banks) + n_display
     reuse = base + len(work_nodes) > banks  # then free a work bank after its last reader
     # ... and let a work value read only by one display pass live in that display bank.
-    alias = {w: consumers[w][0] for w in work_nodes
-             if reuse and allow_alias and len(consumers[w]) == 1 and consumers[w][0] in order
-             and by_name[consumers[w][0]].channels and not mono_final}
+    alias = {
+        w: consumers[w][0]
+        for w in work_nodes
+        if reuse
+        and allow_alias
+        and len(consumers[w]) == 1
+        and consumers[w][0] in order
+        and by_name[consumers[w][0]].channels
+        and not mono_final
+    }
     peak = _work_peak([o for o in order if o not in alias], by_name, last_use, reuse)
     if base + peak > banks:
-        raise _OverBudget(base + peak,
-                          f"{len(scene_banks)} scene banks ({', '.join(scene_banks)}), "
-                          f"{peak} work and {n_display} display banks")
+        raise _OverBudget(
+            base + peak,
+            f"{len(scene_banks)} scene banks ({', '.join(scene_banks)}), "
+            f"{peak} work and {n_display} display banks",
+        )
     index: dict[str, int] = {b: i for i, b in enumerate(scene_banks)}
+    work: dict[str, int] = {}
     display = list(range(len(scene_banks), base))
     free_work = list(range(base, banks))
     writes: dict[str, int] = {}
@@ -316,31 +489,32 @@ def _allocate(order: list[str], by_name: dict[str, NodeSpec], consumers: dict[st
             writes[name] = display[0 if mono_final else node.channels[0]]
         elif name in alias:
             writes[name] = display[by_name[alias[name]].channels[0]]
-            index[f"work:{name}"] = writes[name]
+            work[name] = writes[name]
         else:
             writes[name] = free_work.pop(0)
             held[name] = writes[name]
-            index[f"work:{name}"] = writes[name]
-    return index, display, writes, sorted(alias)
+            work[name] = writes[name]
+    return index, work, display, writes, sorted(alias)
 
 
-def _sources(n: NodeSpec, index: dict[str, int], writes: dict[str, int],
-             cascade: set[tuple[str, str]]) -> tuple[tuple[str, int, int], tuple[str, int, int]]:
+def _sources(
+    n: NodeSpec, index: dict[str, int], writes: dict[str, int], cascade: set[tuple[str, str]]
+) -> tuple[PathConfig, PathConfig]:
     """What each input path of an evaluation reads on the device."""
-    pair: list[tuple[str, int, int]] = []
+    pair: list[PathConfig] = []
     for src in n.inputs:
-        if src[0] == "bank":
-            pair.append(("bank", index[src[1]], 0))
-        elif src[0] == "pair":
-            pair.append(("pair", index["n_hi"], index["n_lo"]))
-        elif src[0] == "node":
-            if (src[1], n.name) in cascade:
-                pair.append(("prev", 0, 0))
+        if isinstance(src, BankInput):
+            pair.append(PathConfig(Source.BANK, index[src.bank]))
+        elif isinstance(src, PairInput):
+            pair.append(PathConfig(Source.BANK_PAIR, index[PAIR_BANKS[0]], index[PAIR_BANKS[1]]))
+        elif isinstance(src, NodeInput):
+            if (src.node, n.name) in cascade:
+                pair.append(PathConfig(Source.PREVIOUS, 0))
             else:
-                pair.append(("bank", writes[src[1]], 0))
+                pair.append(PathConfig(Source.BANK, writes[src.node]))
         else:  # an unused path reads the evaluation's first bank through a zero LUT
             first = n.banks_read()
-            pair.append(("bank", index[first[0]] if first else 0, 0))
+            pair.append(PathConfig(Source.BANK, index[first[0]] if first else 0))
     return pair[0], pair[1]
 
 
@@ -351,8 +525,9 @@ def _unit(n: NodeSpec, cascade: set[tuple[str, str]]) -> tuple[str, ...]:
     return (n.name,)
 
 
-def _placement(unit: tuple[str, ...], procs: dict[int, str],
-               processors: int) -> dict[int, str] | None:
+def _placement(
+    unit: tuple[str, ...], procs: dict[int, str], processors: int
+) -> dict[int, str] | None:
     if len(unit) == 2:
         for p in range(1, processors):
             if procs.get(p - 1, unit[0]) == unit[0] and p not in procs:
@@ -364,8 +539,12 @@ def _placement(unit: tuple[str, ...], procs: dict[int, str],
     return None
 
 
-def _last_use(order: list[str], by_name: dict[str, NodeSpec], cascade: set[tuple[str, str]],
-              live_node: str | None) -> dict[str, int]:
+def _last_use(
+    order: list[str],
+    by_name: dict[str, NodeSpec],
+    cascade: set[tuple[str, str]],
+    live_node: str | None,
+) -> dict[str, int]:
     """Index (in pass order) of the last pass reading each work bank (live: never freed)."""
     last: dict[str, int] = {}
     for i, name in enumerate([*order, *([live_node] if live_node else [])]):
@@ -376,8 +555,9 @@ def _last_use(order: list[str], by_name: dict[str, NodeSpec], cascade: set[tuple
     return last
 
 
-def _work_peak(order: list[str], by_name: dict[str, NodeSpec], last_use: dict[str, int],
-               reuse: bool) -> int:
+def _work_peak(
+    order: list[str], by_name: dict[str, NodeSpec], last_use: dict[str, int], reuse: bool
+) -> int:
     held: set[str] = set()
     peak = 0
     for i, name in enumerate(order):
@@ -389,9 +569,18 @@ def _work_peak(order: list[str], by_name: dict[str, NodeSpec], last_use: dict[st
     return peak
 
 
-def plan_or_explain(kind: str, photo: bool, hazy: bool, mono: bool, method: str,
-                    processors: int, banks: int, profile_name: str, shading: bool = True,
-                    mask_bank: str = "depth") -> tuple[list[NodeSpec], Schedule]:
+def plan_or_explain(
+    kind: str,
+    photo: bool,
+    hazy: bool,
+    mono: bool,
+    method: str,
+    processors: int,
+    banks: int,
+    profile_name: str,
+    shading: bool = True,
+    mask_bank: str = "depth",
+) -> tuple[list[NodeSpec], Schedule]:
     """Graph and schedule for the request, or PlanError saying what would fit."""
     methods = ["cascade", "multipass"] if method == "auto" else [method]
     nodes = make_graph(kind, photo, hazy, mono, shading, mask_bank)
@@ -405,73 +594,125 @@ def plan_or_explain(kind: str, photo: bool, hazy: bool, mono: bool, method: str,
             if needed is None or exc.needed < needed.needed:
                 needed = exc
             continue
-        if not sched.atomic and not sched.atomic_note:
-            sched.atomic_note = _not_atomic_note(sched, kind, photo, hazy, methods, processors,
-                                                 banks, shading)
+        if not sched.atomic and sched.not_atomic is None:
+            sched.not_atomic = _not_atomic(
+                sched, kind, photo, hazy, methods, processors, banks, shading
+            )
         return nodes, sched
     assert needed is not None
     fits: list[str] = []
-    for alt_kind, label in (("single", "coding paper44 or palette (one orientation bank)"),
-                            ("pair", "coding pair88 (two banks, extended profile only)"),
-                            ("linear3", "coding linear3")):
-        if kind != "none" and alt_kind != kind and _fits(alt_kind, photo, hazy, mono, methods,
-                                                         processors, banks):
+    for alt_kind, label in (
+        ("single", "coding paper44 or palette (one orientation bank)"),
+        ("pair", "coding pair88 (two banks, extended profile only)"),
+        ("linear3", "coding linear3"),
+    ):
+        if (
+            kind != "none"
+            and alt_kind != kind
+            and _fits(alt_kind, photo, hazy, mono, methods, processors, banks)
+        ):
             fits.append(label)
     if not mono and _fits(kind, photo, hazy, True, methods, processors, banks):
         fits.append("monochrome")
-    if method != "auto" and _fits(kind, photo, hazy, mono, ["cascade", "multipass"],
-                                  processors, banks):
+    if method != "auto" and _fits(
+        kind, photo, hazy, mono, ["cascade", "multipass"], processors, banks
+    ):
         fits.append("method auto")
     if _fits(kind, photo, hazy, mono, methods, processors, 16):
         fits.append("the extended profile (16 banks)")
-    what = (f"{'colour' if not mono else 'monochrome'} {'photo' if photo else 'constant'} "
-            f"albedo{' + haze' if hazy else ''} "
-            + (f"with {kind} orientation" if shading else "without shading")
-            + f" ({', '.join(methods)})")
-    raise PlanError(f"{what} needs {needed.needed} banks, profile {profile_name} has {banks}: "
-                    f"{needed}; would fit: {', '.join(fits) if fits else 'nothing smaller'}")
+    what = (
+        f"{'colour' if not mono else 'monochrome'} {'photo' if photo else 'constant'} "
+        f"albedo{' + haze' if hazy else ''} "
+        + (f"with {kind} orientation" if shading else "without shading")
+        + f" ({', '.join(methods)})"
+    )
+    raise PlanError(
+        f"{what} needs {needed.needed} banks, profile {profile_name} has {banks}: "
+        f"{needed}; would fit: {', '.join(fits) if fits else 'nothing smaller'}"
+    )
 
 
-def _not_atomic_note(sched: Schedule, kind: str, photo: bool, hazy: bool, methods: list[str],
-                     processors: int, banks: int, shading: bool) -> str:
+_METHOD = {"cascade": Alternative.METHOD_CASCADE, "multipass": Alternative.METHOD_MULTIPASS}
+
+
+def _not_atomic(
+    sched: Schedule,
+    kind: str,
+    photo: bool,
+    hazy: bool,
+    methods: list[str],
+    processors: int,
+    banks: int,
+    shading: bool,
+) -> NotAtomic:
     """Why a plan is not atomic (shows a mixed frame while an update runs), and what would
     make it atomic."""
     base = kind if shading else "none"
+    alts: list[Alternative] = []
     if sched.live is not None:
-        p = sched.live[0]
-        shown = {p, p - 1} if any(b == sched.live[1] for _, b in sched.cascade_edges) else {p}
+        p = sched.live.processor
+        shown = {p, p - 1} if any(b == sched.live.node for _, b in sched.cascade_edges) else {p}
         touched = any(shown & set(st.procs) for st in sched.steps[:-1])
-        alts = [f"method {m}" for m in ("cascade", "multipass") if m not in methods and _fits(
-            base, photo, hazy, True, [m], processors, banks, atomic=True)]
+        alts += [
+            _METHOD[m]
+            for m in ("cascade", "multipass")
+            if m not in methods
+            and _fits(base, photo, hazy, True, [m], processors, banks, atomic=True)
+        ]
         if len(sched.steps) > 1:
-            alts.append("a profile with more processors (one step)")
-        return ("not atomic: the shown (live) evaluation reads a work bank that a pass "
-                "rewrites after the commit of its new LUTs"
-                + (", and an earlier step reconfigures its processor" if touched else "")
-                + f"; atomic with: {', '.join(alts) if alts else 'nothing smaller'}")
-    alts: list[str] = ["monochrome (one display bank, written by one pass)"]
+            alts.append(Alternative.MORE_PROCESSORS)
+        return NotAtomic(
+            live=True,
+            reconfigured=touched,
+            steps=len(sched.steps),
+            double_needs=sched.double_needs,
+            banks=banks,
+            alternatives=tuple(alts),
+        )
+    alts.append(Alternative.MONOCHROME)
     for other in ("cascade", "multipass"):
-        if other not in methods and _fits(base, photo, hazy, False, [other], processors, banks,
-                                          atomic=True):
-            alts.append(f"method {other}")
-    for alt_kind, label in (("single", "coding paper44 or palette"), ("linear3", "coding linear3"),
-                            ("pair", "coding pair88")):
-        if shading and alt_kind != kind and (alt_kind != "pair" or banks >= 16) and _fits(
-                alt_kind, photo, hazy, False, methods, processors, banks, atomic=True):
-            alts.append(label)
-    if base != "none" and _fits("none", photo, hazy, False, methods, processors, banks,
-                                atomic=True):
-        alts.append("no shading (case 2)")
+        if other not in methods and _fits(
+            base, photo, hazy, False, [other], processors, banks, atomic=True
+        ):
+            alts.append(_METHOD[other])
+    for alt_kind, alt in (
+        ("single", Alternative.CODING_SINGLE),
+        ("linear3", Alternative.CODING_LINEAR3),
+        ("pair", Alternative.CODING_PAIR),
+    ):
+        if (
+            shading
+            and alt_kind != kind
+            and (alt_kind != "pair" or banks >= 16)
+            and _fits(alt_kind, photo, hazy, False, methods, processors, banks, atomic=True)
+        ):
+            alts.append(alt)
+    if base != "none" and _fits(
+        "none", photo, hazy, False, methods, processors, banks, atomic=True
+    ):
+        alts.append(Alternative.NO_SHADING)
     if banks < 16 and _fits(base, photo, hazy, False, methods, processors, 16, atomic=True):
-        alts.append("the extended profile (16 banks)")
-    return (f"not atomic: the passes rewrite the three shown display banks one by one over "
-            f"{len(sched.steps)} step(s), so a frame may show some channels new and others old; "
-            f"two display sets (double buffering) would need {sched.double_needs} banks and "
-            f"the profile has {banks}; atomic with: {', '.join(alts)}")
+        alts.append(Alternative.EXTENDED_PROFILE)
+    return NotAtomic(
+        live=False,
+        reconfigured=False,
+        steps=len(sched.steps),
+        double_needs=sched.double_needs,
+        banks=banks,
+        alternatives=tuple(alts),
+    )
 
 
-def _fits(kind: str, photo: bool, hazy: bool, mono: bool, methods: list[str], processors: int,
-          banks: int, atomic: bool = False) -> bool:
+def _fits(
+    kind: str,
+    photo: bool,
+    hazy: bool,
+    mono: bool,
+    methods: list[str],
+    processors: int,
+    banks: int,
+    atomic: bool = False,
+) -> bool:
     shading = kind != "none"
     nodes = make_graph(kind if shading else "single", photo, hazy, mono, shading)
     for m in methods:

@@ -19,15 +19,47 @@ import hashlib
 import threading
 import weakref
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
+import numpy.typing as npt
 
 from station.errors import PlanError, SceneError
+from station.scene.bundle import SceneBundle
+from station.scene.codings import Paper44Coding
 
 __all__ = ["PreparedScene", "prepare_scene", "orientation_kind", "Tuples"]
 
-def orientation_kind(scene: Any) -> str:
+
+@runtime_checkable
+class _Codebook(Protocol):
+    """An orientation coding that gives the normal of each code (slope grids, palette)."""
+
+    def normals(self) -> npt.NDArray[np.float64]: ...
+
+
+@runtime_checkable
+class _Values(Protocol):
+    """A bank coding that gives the value of each code (components, albedo, depth)."""
+
+    def values(self) -> npt.NDArray[np.float64]: ...
+
+
+def _codebook(scene: SceneBundle, name: str) -> npt.NDArray[np.float64]:
+    coding = scene.codings.get(name)
+    if not isinstance(coding, _Codebook):
+        raise SceneError(f"bank {name!r} has no orientation codebook ({coding!r})")
+    return np.asarray(coding.normals(), dtype=np.float64)
+
+
+def _values(scene: SceneBundle, name: str) -> npt.NDArray[np.float64]:
+    coding = scene.codings.get(name)
+    if not isinstance(coding, _Values):
+        raise SceneError(f"bank {name!r} has no per-code values ({coding!r})")
+    return np.asarray(coding.values(), dtype=np.float64)
+
+
+def orientation_kind(scene: SceneBundle) -> str:
     """``single`` (paper44/palette), ``pair`` (pair88) or ``linear3``, from the banks."""
     banks = scene.banks
     if "orient" in banks:
@@ -74,8 +106,9 @@ class PreparedScene:
         for name in key:
             packed = (packed << 8) | self.banks[name].reshape(-1).astype(np.int64)
         uniq, inverse = np.unique(packed, return_inverse=True)
-        weight = np.bincount(inverse, weights=terrain.reshape(-1).astype(np.float64),
-                             minlength=len(uniq))
+        weight = np.bincount(
+            inverse, weights=terrain.reshape(-1).astype(np.float64), minlength=len(uniq)
+        )
         codes: dict[str, np.ndarray] = {}
         rest = uniq.copy()
         for name in reversed(key):
@@ -98,8 +131,9 @@ class PreparedScene:
     reach_cache: dict[Any, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
 
 
-def _free_code(codes: np.ndarray, mask: np.ndarray, distance: np.ndarray,
-               preferred: int | None) -> tuple[int, np.ndarray, int]:
+def _free_code(
+    codes: np.ndarray, mask: np.ndarray, distance: np.ndarray, preferred: int | None
+) -> tuple[int, np.ndarray, int]:
     """A code no terrain pixel uses, re-coding the least harmful one if needed.
 
     Returns (code, terrain codes after re-coding, number of re-coded pixels).
@@ -121,8 +155,9 @@ def _free_code(codes: np.ndarray, mask: np.ndarray, distance: np.ndarray,
     return victim, out, int(counts[victim])
 
 
-def _free_orientation_code(codes: np.ndarray, mask: np.ndarray, codebook: np.ndarray,
-                           normals: np.ndarray) -> tuple[int, np.ndarray, int]:
+def _free_orientation_code(
+    codes: np.ndarray, mask: np.ndarray, codebook: np.ndarray, normals: np.ndarray
+) -> tuple[int, np.ndarray, int]:
     """Free an orientation code with the least worst-case harm.
 
     For every code, the worst angle any of its pixels would get from its best *other*
@@ -190,11 +225,11 @@ def _digest(a: np.ndarray) -> str:
     return hashlib.blake2b(np.ascontiguousarray(a).data, digest_size=12).hexdigest()
 
 
-def _prepare(scene: Any, frame: tuple[int, int]) -> PreparedScene:
+def _prepare(scene: SceneBundle, frame: tuple[int, int]) -> PreparedScene:
     kind = orientation_kind(scene)
     # The paper's own coding (paper44) shades its cell centres, as in 1982; the finer
     # codings shade the minimax of their pixels (CodeSpread).
-    refine = not isinstance(scene.codings.get("orient"), _paper44_type())
+    refine = not isinstance(scene.codings.get("orient"), Paper44Coding)
     attrs = scene.attributes
     mask = np.asarray(attrs.mask, dtype=bool)
     h, w = mask.shape
@@ -219,11 +254,12 @@ def _prepare(scene: Any, frame: tuple[int, int]) -> PreparedScene:
         if name in ("n_hi", "n_lo"):
             continue
         if name == "orient":
-            values[name] = np.asarray(coding.normals(), dtype=np.float64)
-            code, codes2, n = _free_orientation_code(codes, mask, values[name],
-                                                     np.asarray(attrs.normals))
+            values[name] = _codebook(scene, name)
+            code, codes2, n = _free_orientation_code(
+                codes, mask, values[name], np.asarray(attrs.normals)
+            )
         else:
-            vals = np.asarray(coding.values(), dtype=np.float64)
+            vals = _values(scene, name)
             values[name] = vals
             if name == "depth":  # relative depth error matters for the transmittance
                 lv = np.log(np.maximum(vals, 1e-3))
@@ -245,23 +281,21 @@ def _prepare(scene: Any, frame: tuple[int, int]) -> PreparedScene:
         addr = int(free[-1])
         place("n_hi", hi.astype(np.uint8), addr >> 8)
         place("n_lo", lo.astype(np.uint8), addr & 0xFF)
-        values["pair"] = np.asarray(scene.codings["n_hi"].normals(), dtype=np.float64)
+        values["pair"] = _codebook(scene, "n_hi")
 
         sky_code["pair"] = addr
     spread = None
     if refine and kind in ("single", "pair"):
-        flat = (banks["orient"][:h, :w] if kind == "single" else
-                banks["n_hi"][:h, :w].astype(np.intp) * 256 + banks["n_lo"][:h, :w])[mask]
+        flat = (
+            banks["orient"][:h, :w]
+            if kind == "single"
+            else banks["n_hi"][:h, :w].astype(np.intp) * 256 + banks["n_lo"][:h, :w]
+        )[mask]
         spread = CodeSpread.build(flat.astype(np.intp), np.asarray(attrs.normals)[mask])
     digest = {name: _digest(b) for name, b in banks.items()}
-    return PreparedScene(h, w, frame, kind, banks, sky_code, values, digest, merged, mask=mask,
-                         spread=spread)
-
-
-def _paper44_type() -> type:
-    from station.scene.codings import Paper44Coding
-
-    return Paper44Coding
+    return PreparedScene(
+        h, w, frame, kind, banks, sky_code, values, digest, merged, mask=mask, spread=spread
+    )
 
 
 _CACHE: dict[int, tuple[Any, dict[tuple[int, int], PreparedScene]]] = {}
@@ -269,7 +303,7 @@ _LOCK = threading.Lock()
 _CACHE_SIZE = 8
 
 
-def prepare_scene(scene: Any, frame: tuple[int, int]) -> PreparedScene:
+def prepare_scene(scene: SceneBundle, frame: tuple[int, int]) -> PreparedScene:
     """The prepared banks of ``scene`` for a ``frame`` = (height, width) (cached per scene).
 
     Keyed by identity (bundles are mutable dataclasses, not hashable); the entry holds a

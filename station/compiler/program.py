@@ -17,16 +17,32 @@ has them (the diff never sends them), which is what makes a sun move cheap.
 from __future__ import annotations
 
 import dataclasses
+import enum
 import hashlib
+import math
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from protocol.commands import AluOp, DisplayMode, Route, Source
 
-__all__ = ["PathConfig", "ProcessorConfig", "PassSpec", "DisplayConfig", "Step",
-           "DeviceProgram"]
+__all__ = [
+    "PathConfig",
+    "ProcessorConfig",
+    "PassSpec",
+    "DisplayConfig",
+    "Step",
+    "DeviceProgram",
+    "Plan",
+    "NotAtomic",
+    "Alternative",
+]
+
+I16 = npt.NDArray[np.int16]
+U8 = npt.NDArray[np.uint8]
+Bools = npt.NDArray[np.bool_]
+BankSets = tuple[tuple[int, int, int], tuple[int, int, int]]
 
 
 @dataclass(frozen=True)
@@ -40,9 +56,16 @@ class PathConfig:
 
 @dataclass(frozen=True)
 class DisplayConfig:
+    """What the display shows (SET_DISPLAY)."""
+
     mode: DisplayMode
     processor: int = 0
     banks: tuple[int, int, int] = (0, 0, 0)
+
+    def __str__(self) -> str:
+        if self.mode == DisplayMode.LIVE:
+            return f"LIVE {self.processor}"
+        return "BANKS {} {} {}".format(*self.banks)
 
 
 @dataclass(eq=False)
@@ -50,12 +73,12 @@ class ProcessorConfig:
     """Everything one processor holds for one evaluation."""
 
     paths: tuple[PathConfig, PathConfig]
-    luts_in: tuple[np.ndarray, np.ndarray]  #: int16, input LUT entries
-    care_in: tuple[np.ndarray, np.ndarray]  #: bool, entries some pixel reaches
+    luts_in: tuple[I16, I16]  #: input LUT entries
+    care_in: tuple[Bools, Bools]  #: entries some pixel reaches
     op: AluOp
     shift: int
-    luts_out: np.ndarray  #: (3, 8192) uint8
-    care_out: np.ndarray  #: (8192,) bool
+    luts_out: U8  #: (output LUTs, output LUT entries)
+    care_out: Bools  #: (output LUT entries,)
     route: Route = Route.DISPLAY
     channel: int = 0
     bank: int = 0
@@ -74,8 +97,9 @@ class ProcessorConfig:
                 h.update(np.packbits(care).data)
             h.update(bytes((int(self.op), self.shift)))
             h.update(bytes(self.out_channels))
-            h.update(np.ascontiguousarray(self.luts_out[list(self.out_channels)][:, self.care_out])
-                     .data)
+            h.update(
+                np.ascontiguousarray(self.luts_out[list(self.out_channels)][:, self.care_out]).data
+            )
             h.update(np.packbits(self.care_out).data)
             self._sig = h.hexdigest()
         return self._sig
@@ -94,9 +118,142 @@ class PassSpec:
 
 @dataclass
 class Step:
+    """Processor configurations committed together, then the passes they run."""
+
     processors: dict[int, ProcessorConfig]
     passes: list[PassSpec]
     display: DisplayConfig | None = None  #: the last step sets the display
+
+
+class Alternative(enum.Enum):
+    """A change of request that would make a plan atomic (its ``value`` says it in words)."""
+
+    METHOD_CASCADE = "method cascade"
+    METHOD_MULTIPASS = "method multipass"
+    MORE_PROCESSORS = "a profile with more processors (one step)"
+    MONOCHROME = "monochrome (one display bank, written by one pass)"
+    CODING_SINGLE = "coding paper44 or palette"
+    CODING_LINEAR3 = "coding linear3"
+    CODING_PAIR = "coding pair88"
+    NO_SHADING = "no shading (case 2)"
+    EXTENDED_PROFILE = "the extended profile (16 banks)"
+
+
+@dataclass(frozen=True)
+class NotAtomic:
+    """Why an update of a plan may show a frame mixing old and new, and what would not."""
+
+    live: bool  #: the live evaluation reads a work bank a pass rewrites after the commit
+    reconfigured: bool  #: (live) an earlier step reconfigures the shown processor
+    steps: int  #: configuration steps of the plan
+    double_needs: int  #: banks two display sets (double buffering) would need
+    banks: int  #: banks the profile has
+    alternatives: tuple[Alternative, ...]  #: requests that would be atomic
+
+    def note(self) -> str:
+        """The reason in words (the plan's notes)."""
+        alts = ", ".join(a.value for a in self.alternatives) or "nothing smaller"
+        if self.live:
+            return (
+                "not atomic: the shown (live) evaluation reads a work bank that a pass "
+                "rewrites after the commit of its new LUTs"
+                + (", and an earlier step reconfigures its processor" if self.reconfigured else "")
+                + f"; atomic with: {alts}"
+            )
+        return (
+            f"not atomic: the passes rewrite the three shown display banks one by one over "
+            f"{self.steps} step(s), so a frame may show some channels new and others old; "
+            f"two display sets (double buffering) would need {self.double_needs} banks and "
+            f"the profile has {self.banks}; atomic with: {alts}"
+        )
+
+
+@dataclass(frozen=True)
+class Plan:
+    """What the compiler decided for one aspect, for reports and tests (``to_json``)."""
+
+    coding: str  #: orientation coding
+    method: str  #: cascade or multipass
+    evaluations: tuple[str, ...]
+    passes: tuple[str, ...]  #: evaluations run as passes, in order
+    steps: int  #: configuration steps (commits)
+    cascade: tuple[str, ...]  #: edges evaluated by PREVIOUS, ``producer->consumer``
+    scene_banks: dict[str, int]  #: scene bank -> device bank
+    work_banks: dict[str, int]  #: evaluation -> work bank holding its output
+    display: DisplayConfig
+    banks_used: int
+    atomic: bool
+    display_sets: BankSets | None  #: double buffering
+    albedo: str
+    haze: bool
+    monochrome: bool
+    shading: bool
+    frame: tuple[int, int]  #: (width, height) of the device frame
+    visibility_km: float
+    per_channel: bool  #: one evaluation per colour channel
+    aliased: tuple[str, ...] = ()  #: work values kept in a display bank (over budget)
+    not_atomic: NotAtomic | None = None
+    merged: tuple[tuple[str, int], ...] = ()  #: (bank, pixels re-coded to free a sky code)
+
+    @property
+    def banks(self) -> dict[str, int]:
+        """Every bank used by name (work banks as ``work:<evaluation>``), by device index."""
+        named = [*self.scene_banks.items(), *((f"work:{k}", v) for k, v in self.work_banks.items())]
+        return dict(sorted(named, key=lambda x: x[1]))
+
+    def notes(self) -> list[str]:
+        """What a reader should know about the plan, in words."""
+        notes = []
+        if self.per_channel:
+            notes.append(
+                "colour: one evaluation per channel, written back into three display "
+                "banks shown as BANKS(r, g, b)"
+            )
+        if self.aliased:
+            notes.append(
+                "over budget: " + ", ".join(self.aliased) + " written into the "
+                "display bank its haze pass then overwrites (a haze change re-runs it)"
+            )
+        if self.display_sets is not None:
+            notes.append(
+                "atomic: double-buffered display banks {} and {}: an update writes "
+                "every channel into the set not shown, then one commit switches the "
+                "display (a picture change re-runs all three display passes, even for "
+                "channels that did not change, plus one commit)".format(*self.display_sets)
+            )
+        elif self.not_atomic is not None:
+            notes.append(self.not_atomic.note())
+        if self.merged:
+            notes.append(
+                "codes merged to reserve a sky code: "
+                + ", ".join(f"{b}: {n} px" for b, n in self.merged)
+            )
+        return notes
+
+    def to_json(self) -> dict[str, object]:
+        """The plan as a JSON-friendly dict (reports)."""
+        out: dict[str, object] = {
+            "coding": self.coding,
+            "method": self.method,
+            "evaluations": list(self.evaluations),
+            "passes": list(self.passes),
+            "steps": self.steps,
+            "cascade": list(self.cascade),
+            "banks": self.banks,
+            "display": str(self.display),
+            "banks_used": self.banks_used,
+            "atomic": self.atomic,
+            "display_sets": [list(x) for x in self.display_sets] if self.display_sets else None,
+            "albedo": self.albedo,
+            "haze": self.haze,
+            "monochrome": self.monochrome,
+            "shading": self.shading,
+            "frame": list(self.frame),
+            "notes": self.notes(),
+        }
+        if math.isinf(self.visibility_km):
+            out["visibility_km"] = "inf"
+        return out
 
 
 @dataclass
@@ -105,13 +262,13 @@ class DeviceProgram:
 
     frame: tuple[int, int]  #: (height, width) of the device frame
     region: tuple[int, int]  #: (height, width) of the scene at the frame's top-left
-    banks: dict[int, np.ndarray]  #: device bank index -> (H, W) uint8 contents to load
+    banks: dict[int, U8]  #: device bank index -> (H, W) uint8 contents to load
     bank_digest: dict[int, str]  #: content hash per loaded bank
     steps: list[Step]
     display: DisplayConfig
-    plan: dict[str, Any]
+    plan: Plan
     #: (set 0, set 1) display banks R, G, B; the program as compiled writes and shows set 0
-    display_sets: tuple[tuple[int, int, int], tuple[int, int, int]] | None = None
+    display_sets: BankSets | None = None
 
     @property
     def passes(self) -> list[PassSpec]:
@@ -131,15 +288,30 @@ class DeviceProgram:
         def disp(d: DisplayConfig | None) -> DisplayConfig | None:
             if d is None or d.mode != DisplayMode.BANKS:
                 return d
-            return DisplayConfig(d.mode, d.processor,
-                                 (to.get(d.banks[0], d.banks[0]), to.get(d.banks[1], d.banks[1]),
-                                  to.get(d.banks[2], d.banks[2])))
+            return DisplayConfig(
+                d.mode,
+                d.processor,
+                (
+                    to.get(d.banks[0], d.banks[0]),
+                    to.get(d.banks[1], d.banks[1]),
+                    to.get(d.banks[2], d.banks[2]),
+                ),
+            )
 
-        steps = [Step({p: cfg(c) for p, c in s.processors.items()},
-                      [dataclasses.replace(q, bank=to.get(q.bank, q.bank),
-                                           reads=tuple(to.get(b, b) for b in q.reads))
-                       for q in s.passes], disp(s.display)) for s in self.steps]
+        steps = [
+            Step(
+                {p: cfg(c) for p, c in s.processors.items()},
+                [
+                    dataclasses.replace(
+                        q, bank=to.get(q.bank, q.bank), reads=tuple(to.get(b, b) for b in q.reads)
+                    )
+                    for q in s.passes
+                ],
+                disp(s.display),
+            )
+            for s in self.steps
+        ]
         display = disp(self.display)
         assert display is not None
-        plan = dict(self.plan, display="BANKS {} {} {}".format(*display.banks))
+        plan = dataclasses.replace(self.plan, display=display)
         return dataclasses.replace(self, steps=steps, display=display, plan=plan)

@@ -2,16 +2,22 @@
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from devicesim.core import Device
 from devicesim.errors import DeviceFault
 from protocol.commands import AluOp, DisplayMode, LutKind, Route, Source
-from protocol.profile import get_profile
+from protocol.profile import Profile, get_profile
+
+#: A 16-bit ALU in front of the same 8192-entry output LUTs: the index is the result's top 13
+#: bits (SPEC section 1).
+ALU16 = dataclasses.replace(get_profile("gmr270"), name="alu16", alu_bits=16)
 
 BANKS = st.integers(0, 3)  # few banks, so paths often share one
 SCALES = st.sampled_from([1, 3, 64, 2048, 4096, 32768])
@@ -24,13 +30,22 @@ def _op() -> st.SearchStrategy[tuple[Any, ...]]:
         st.tuples(st.just("bank"), BANKS, seed, st.booleans()),
         st.tuples(st.just("in_lut"), proc, st.integers(0, 1), seed, SCALES, st.booleans()),
         st.tuples(st.just("out_lut"), proc, st.integers(0, 2), seed, st.booleans()),
-        st.tuples(st.just("selector"), proc, st.integers(0, 1), st.sampled_from(list(Source)),
-                  BANKS, BANKS),
+        st.tuples(
+            st.just("selector"),
+            proc,
+            st.integers(0, 1),
+            st.sampled_from(list(Source)),
+            BANKS,
+            BANKS,
+        ),
         st.tuples(st.just("alu"), proc, st.sampled_from(list(AluOp)), st.integers(0, 15)),
-        st.tuples(st.just("routing"), proc, st.sampled_from(list(Route)), st.integers(0, 2),
-                  BANKS),
-        st.tuples(st.just("display"), st.sampled_from(list(DisplayMode)), proc,
-                  st.tuples(BANKS, BANKS, BANKS)),
+        st.tuples(st.just("routing"), proc, st.sampled_from(list(Route)), st.integers(0, 2), BANKS),
+        st.tuples(
+            st.just("display"),
+            st.sampled_from(list(DisplayMode)),
+            proc,
+            st.tuples(BANKS, BANKS, BANKS),
+        ),
         st.tuples(st.just("commit")),
         st.tuples(st.just("vblank")),
         st.tuples(st.just("go_live")),
@@ -42,34 +57,64 @@ def _op() -> st.SearchStrategy[tuple[Any, ...]]:
 def _setup() -> st.SearchStrategy[list[tuple[Any, ...]]]:
     """A complete random configuration made live: every bank, LUT, selector and ALU."""
     seed = st.integers(0, 2**32 - 1)
-    banks = st.tuples(*[st.tuples(st.just("bank"), st.just(b), seed, st.just(False))
-                        for b in range(4)])
-    paths = st.tuples(*[
-        st.tuples(
-            st.tuples(st.just("in_lut"), st.just(p), st.just(path), seed, SCALES,
-                      st.just(False)),
-            st.tuples(st.just("selector"), st.just(p), st.just(path),
-                      st.sampled_from(list(Source)[p == 0:]), BANKS, BANKS),
-        )
-        for p in range(2) for path in range(2)
-    ])
-    per_processor = st.tuples(*[
-        st.tuples(
-            st.tuples(st.just("alu"), st.just(p), st.sampled_from(list(AluOp)),
-                      st.integers(0, 15)),
-            st.tuples(st.just("routing"), st.just(p), st.sampled_from(list(Route)),
-                      st.integers(0, 2), BANKS),
-            *[st.tuples(st.just("out_lut"), st.just(p), st.just(c), seed, st.booleans())
-              for c in range(3)],
-        )
-        for p in range(2)
-    ])
-    display = st.tuples(st.just("display"), st.sampled_from(list(DisplayMode)),
-                        st.integers(0, 1), st.tuples(BANKS, BANKS, BANKS))
+    banks = st.tuples(
+        *[st.tuples(st.just("bank"), st.just(b), seed, st.just(False)) for b in range(4)]
+    )
+    paths = st.tuples(
+        *[
+            st.tuples(
+                st.tuples(
+                    st.just("in_lut"), st.just(p), st.just(path), seed, SCALES, st.just(False)
+                ),
+                st.tuples(
+                    st.just("selector"),
+                    st.just(p),
+                    st.just(path),
+                    st.sampled_from(list(Source)[p == 0 :]),
+                    BANKS,
+                    BANKS,
+                ),
+            )
+            for p in range(2)
+            for path in range(2)
+        ]
+    )
+    per_processor = st.tuples(
+        *[
+            st.tuples(
+                st.tuples(
+                    st.just("alu"), st.just(p), st.sampled_from(list(AluOp)), st.integers(0, 15)
+                ),
+                st.tuples(
+                    st.just("routing"),
+                    st.just(p),
+                    st.sampled_from(list(Route)),
+                    st.integers(0, 2),
+                    BANKS,
+                ),
+                *[
+                    st.tuples(st.just("out_lut"), st.just(p), st.just(c), seed, st.booleans())
+                    for c in range(3)
+                ],
+            )
+            for p in range(2)
+        ]
+    )
+    display = st.tuples(
+        st.just("display"),
+        st.sampled_from(list(DisplayMode)),
+        st.integers(0, 1),
+        st.tuples(BANKS, BANKS, BANKS),
+    )
     return st.tuples(banks, paths, per_processor, display).map(
-        lambda parts: [*parts[0], *[op for pair in parts[1] for op in pair],
-                       *[op for group in parts[2] for op in group], parts[3],
-                       ("go_live",), ("frame",)]
+        lambda parts: [
+            *parts[0],
+            *[op for pair in parts[1] for op in pair],
+            *[op for group in parts[2] for op in group],
+            parts[3],
+            ("go_live",),
+            ("frame",),
+        ]
     )
 
 
@@ -95,8 +140,12 @@ def _apply(dev: Device, op: tuple[Any, ...]) -> object:
         elif kind == "out_lut":
             p, c, seed, ramp = args
             rng = np.random.default_rng(seed)
-            values = (np.arange(8192) * int(rng.integers(1, 7)) // 32 % 256 if ramp
-                      else rng.integers(0, 256, 8192))
+            n = dev.profile.output_lut_entries
+            values = (
+                np.arange(n) * int(rng.integers(1, 7)) // 32 % 256
+                if ramp
+                else rng.integers(0, 256, n)
+            )
             dev.load_lut(LutKind.OUTPUT, p, c, 0, values.astype(np.uint8).tobytes())
         elif kind == "selector":
             dev.set_selector(*args)
@@ -125,13 +174,22 @@ def _apply(dev: Device, op: tuple[Any, ...]) -> object:
 def _observe(dev: Device) -> tuple[object, ...]:
     pixels = dev.profile.width * dev.profile.height
     banks = tuple(dev.read_bank(b, 0, pixels) for b in range(4))
-    return (dev.frame_rgbx().tobytes(), dev.frame_rgb().tobytes(), dev.frame().tobytes(),
-            dev.frame_crc(), banks, dev.frame_number, dev.pending, dev.committing)
+    return (
+        dev.frame_rgbx().tobytes(),
+        dev.frame_rgb().tobytes(),
+        dev.frame().tobytes(),
+        dev.frame_crc(),
+        banks,
+        dev.frame_number,
+        dev.pending,
+        dev.committing,
+    )
 
 
-def _check(profile: str, size: tuple[int, int], ops: list[tuple[Any, ...]],
-           **fast_options: int) -> None:
-    prof = get_profile(profile).with_size(*size)
+def _check(
+    profile: str | Profile, size: tuple[int, int], ops: list[tuple[Any, ...]], **fast_options: int
+) -> None:
+    prof = (get_profile(profile) if isinstance(profile, str) else profile).with_size(*size)
     with Device(prof, "fast", **fast_options) as fast:
         staged = Device(prof, "staged")
         for op in ops:
@@ -159,3 +217,41 @@ def test_fast_equals_staged_gmr270(ops: list[tuple[Any, ...]]) -> None:
 def test_fast_equals_staged_with_threads(ops: list[tuple[Any, ...]]) -> None:
     # Splitting a 33-pixel frame across two threads exercises the span boundaries.
     _check("extended", (11, 3), ops, threads=2, thread_pixels=1)
+
+
+@settings(max_examples=40, deadline=None)
+@given(PROGRAMS)
+def test_fast_equals_staged_alu16(ops: list[tuple[Any, ...]]) -> None:
+    _check(ALU16, (7, 5), ops)
+
+
+@pytest.mark.parametrize("engine", ["fast", "staged"])
+@pytest.mark.parametrize(
+    ("a", "shift", "entry"),
+    [
+        (0, 0, 4096),
+        (7, 0, 4096),
+        (8, 0, 4097),
+        (-1, 0, 4095),
+        (-8, 0, 4095),
+        (-9, 0, 4094),
+        (32767, 0, 8191),
+        (-32768, 0, 0),
+        (40000, 0, 8191),
+        (-40000, 0, 0),
+        (16, 1, 4097),
+    ],
+)
+def test_alu16_output_index_is_the_top_bits(engine: str, a: int, shift: int, entry: int) -> None:
+    """index = (sat16((A + B) >> shift) + 32768) >> 3: saturate first, then drop 3 bits."""
+    with Device(ALU16.with_size(1, 1), engine) as dev:
+        half = a // 2
+        dev.load_lut(LutKind.INPUT, 0, 0, 0, np.array([half], "<i2").tobytes())
+        dev.load_lut(LutKind.INPUT, 0, 1, 0, np.array([a - half], "<i2").tobytes())
+        dev.set_alu(0, AluOp.ADD, shift)
+        marker = np.zeros(8192, np.uint8)
+        marker[entry] = 255
+        dev.load_lut(LutKind.OUTPUT, 0, 0, 0, marker.tobytes())
+        dev.commit()
+        dev.vblank()
+        assert int(dev.frame()[0, 0, 0]) == 255

@@ -27,8 +27,12 @@ def station_for() -> Iterator[Callable[..., Station]]:
     the commands that reached the device)."""
     links: list[DeviceLink] = []
 
-    def make(scene: object, profile: str = "gmr270", size: tuple[int, int] = (64, 64),
-             engine: str = ENGINE) -> Station:
+    def make(
+        scene: object,
+        profile: str = "gmr270",
+        size: tuple[int, int] = (64, 64),
+        engine: str = ENGINE,
+    ) -> Station:
         link = DeviceLink(profile, engine=engine, size=size)
         links.append(link)
         return Station(link, scene)

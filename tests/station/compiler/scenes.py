@@ -20,8 +20,14 @@ def terrain(h: int = 48, w: int = 64, seed: int = 1) -> np.ndarray:
     return z
 
 
-def make_scene(coding: str = "paper44", photo: bool = False, sky: bool = False,
-               h: int = 48, w: int = 64, seed: int = 1) -> SceneBundle:
+def make_scene(
+    coding: str = "paper44",
+    photo: bool = False,
+    sky: bool = False,
+    h: int = 48,
+    w: int = 64,
+    seed: int = 1,
+) -> SceneBundle:
     """A bundle like build_scene's: orientation banks, depth, albedo banks if ``photo``.
 
     ``sky``: the top rows are sky (mask False, as in a perspective view).
@@ -55,5 +61,6 @@ def make_scene(coding: str = "paper44", photo: bool = False, sky: bool = False,
     dc = DepthCoding.fit(depth, mask)
     banks["depth"] = dc.encode(depth, mask)
     codings["depth"] = dc
-    return SceneBundle(attributes=attrs, banks=banks, codings=codings,
-                       meta={"orientation": coding, "view": "test"})
+    return SceneBundle(
+        attributes=attrs, banks=banks, codings=codings, meta={"orientation": coding, "view": "test"}
+    )

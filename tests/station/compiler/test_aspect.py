@@ -40,15 +40,20 @@ def test_night_lighting_is_finite():
     assert np.isfinite(light.sun).all()
 
 
-@pytest.mark.parametrize("kwargs", [
-    dict(sun_azimuth=10.0), dict(sun_elevation=10.0), dict(),
-    dict(sun_azimuth=0.0, sun_elevation=95.0),
-    dict(sun_azimuth=0.0, sun_elevation=10.0, visibility_km=0.0),
-    dict(sun_azimuth=0.0, sun_elevation=10.0, albedo="texture"),
-    dict(sun_azimuth=0.0, sun_elevation=10.0, method="fast"),
-    dict(sun_azimuth=0.0, sun_elevation=10.0, colour=(1.2, 0.0, 0.0)),
-    dict(time=datetime(2024, 1, 1, tzinfo=UTC), lat=95.0, lon=0.0),
-])
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        dict(sun_azimuth=10.0),
+        dict(sun_elevation=10.0),
+        dict(),
+        dict(sun_azimuth=0.0, sun_elevation=95.0),
+        dict(sun_azimuth=0.0, sun_elevation=10.0, visibility_km=0.0),
+        dict(sun_azimuth=0.0, sun_elevation=10.0, albedo="texture"),
+        dict(sun_azimuth=0.0, sun_elevation=10.0, method="fast"),
+        dict(sun_azimuth=0.0, sun_elevation=10.0, colour=(1.2, 0.0, 0.0)),
+        dict(time=datetime(2024, 1, 1, tzinfo=UTC), lat=95.0, lon=0.0),
+    ],
+)
 def test_invalid_aspects(kwargs):
     with pytest.raises(ValueError):
         Aspect(**kwargs)

@@ -18,6 +18,7 @@ from protocol.commands import DisplayMode
 from protocol.profile import get_profile
 from station.aspect import Aspect
 from station.compiler import compile_aspect
+from station.compiler.program import Alternative
 
 SUN = Aspect(sun_azimuth=315.0, sun_elevation=45.0)
 HAZE = SUN.with_(visibility_km=8.0, colour=(0.9, 0.8, 0.6))
@@ -59,8 +60,10 @@ def _update(st: Any, rec: Recorder, aspect: Aspect) -> tuple[Any, list[str]]:
     rec.clear()
     report = st.apply(aspect)
     new = np.array(st.link.device.frame())
-    seen = ["old" if np.array_equal(f, old) else "new" if np.array_equal(f, new) else "mixed"
-            for f in rec.frames]
+    seen = [
+        "old" if np.array_equal(f, old) else "new" if np.array_equal(f, new) else "mixed"
+        for f in rec.frames
+    ]
     return report, seen
 
 
@@ -70,25 +73,32 @@ def _assert_fresh(st: Any, scene: Any, station_for: Any) -> None:
     np.testing.assert_array_equal(st.link.read_frame(), fresh.link.read_frame())
 
 
-@pytest.mark.parametrize(("profile", "coding", "photo", "base"), [
-    ("extended", "paper44", True, PHOTO_HAZE),  # colour photo + haze: 3 steps
-    ("extended", "pair88", True, PHOTO_HAZE.with_(method="multipass")),
-    ("extended", "linear3", False, HAZE),
-    ("gmr270", "paper44", False, HAZE.with_(method="cascade")),  # 8 banks: just fits
-])
-def test_colour_updates_show_old_then_new_never_a_mix(profile, coding, photo, base, scene_for,
-                                                      station_for):
+@pytest.mark.parametrize(
+    ("profile", "coding", "photo", "base"),
+    [
+        ("extended", "paper44", True, PHOTO_HAZE),  # colour photo + haze: 3 steps
+        ("extended", "pair88", True, PHOTO_HAZE.with_(method="multipass")),
+        ("extended", "linear3", False, HAZE),
+        ("gmr270", "paper44", False, HAZE.with_(method="cascade")),  # 8 banks: just fits
+    ],
+)
+def test_colour_updates_show_old_then_new_never_a_mix(
+    profile, coding, photo, base, scene_for, station_for
+):
     scene = scene_for(coding, photo=photo, sky=True)
     st = station_for(scene, profile)
     rec = Recorder(st.link)
     st.apply(base)
-    assert st.program.plan["atomic"] is True and len(st.program.steps) > 1
-    assert st.program.plan["display_sets"] is not None
-    assert any("double-buffered" in n for n in st.program.plan["notes"])
-    sets = [tuple(s) for s in st.program.plan["display_sets"]]
+    assert st.program.plan.atomic is True and len(st.program.steps) > 1
+    assert st.program.plan.display_sets is not None
+    sets = [tuple(s) for s in st.program.plan.display_sets]
     shown = []
-    for aspect in (base.with_(visibility_km=3.0), base.with_(sun_azimuth=200.0),
-                   base.with_(visibility_km=20.0, sun_elevation=20.0), base):
+    for aspect in (
+        base.with_(visibility_km=3.0),
+        base.with_(sun_azimuth=200.0),
+        base.with_(visibility_km=20.0, sun_elevation=20.0),
+        base,
+    ):
         report, seen = _update(st, rec, aspect)
         assert "mixed" not in seen, seen
         assert seen.count("new") >= 1 and seen[-1] == "new"
@@ -117,15 +127,15 @@ def test_going_back_only_switches_and_nothing_changed_sends_nothing(scene_for, s
     assert report.wire.passes == 0 and report.wire.commits == 1 and report.wire.luts == 0
     assert report.wire.bytes < 100 and "mixed" not in seen and seen[-1] == "new"
     _assert_fresh(st, scene, station_for)
-    n0, b0 = len(st.link.commands), st.link.stats.bytes_sent
     assert st.apply(a).wire.bytes == 0
     # case 2 ignores the sun: a sun move compiles to the same picture, nothing is sent
     flat = a.with_(shading=False)
     st.apply(flat)
-    n0, b0 = len(st.link.commands), st.link.stats.bytes_sent
+    n0 = len(st.link.commands)
     rep = st.apply(flat.with_(sun_azimuth=10.0))
     assert rep.wire.bytes == 0 and rep.wire.passes == 0
-    assert len(st.link.commands) == n0 and st.link.stats.bytes_sent == b0
+    # nothing that changes the device (the link may ask STATUS whether anyone else did)
+    assert all(isinstance(x, c.Status) for x in st.link.commands[n0:])
 
 
 def test_one_channel_change_rewrites_all_three(scene_for, station_for):
@@ -137,7 +147,7 @@ def test_one_channel_change_rewrites_all_three(scene_for, station_for):
     st.apply(HAZE)
     report, seen = _update(st, rec, HAZE.with_(colour=(0.9, 0.5, 0.6)))  # green only
     assert report.wire.passes == 3 and "mixed" not in seen
-    assert any("re-runs all three" in n for n in report.plan["notes"])
+    assert report.plan.display_sets is not None  # double-buffered: all three re-run
     _assert_fresh(st, scene, station_for)
 
 
@@ -145,15 +155,21 @@ def test_gmr270_without_room_is_not_atomic_and_says_why(scene_for, station_for):
     """paper44 colour photo + haze: 5 scene and 3 display banks fill gmr270's 8."""
     scene = scene_for("paper44", photo=True, sky=True)
     prog = compile_aspect(scene, get_profile("gmr270").with_size(64, 64), PHOTO_HAZE)
-    assert prog.plan["atomic"] is False and prog.plan["display_sets"] is None
-    note = next(n for n in prog.plan["notes"] if n.startswith("not atomic"))
-    for hint in ("11 banks", "has 8", "monochrome", "extended"):
-        assert hint in note, note
+    why = prog.plan.not_atomic
+    assert prog.plan.atomic is False and prog.plan.display_sets is None and why is not None
+    assert not why.live and why.double_needs == 11 and why.banks == 8
+    assert {Alternative.MONOCHROME, Alternative.EXTENDED_PROFILE} <= set(why.alternatives)
     # and the hints hold: monochrome and the extended profile are atomic
-    assert compile_aspect(scene, get_profile("gmr270").with_size(64, 64),
-                          PHOTO_HAZE.with_(monochrome=True)).plan["atomic"] is True
-    assert compile_aspect(scene, get_profile("extended").with_size(64, 64),
-                          PHOTO_HAZE).plan["atomic"] is True
+    assert (
+        compile_aspect(
+            scene, get_profile("gmr270").with_size(64, 64), PHOTO_HAZE.with_(monochrome=True)
+        ).plan.atomic
+        is True
+    )
+    assert (
+        compile_aspect(scene, get_profile("extended").with_size(64, 64), PHOTO_HAZE).plan.atomic
+        is True
+    )
     # the recorder does see the mix there: channel by channel, as before
     st = station_for(scene)
     rec = Recorder(st.link)
@@ -165,15 +181,17 @@ def test_gmr270_without_room_is_not_atomic_and_says_why(scene_for, station_for):
 def test_every_plan_says_whether_it_is_atomic(scene_for):
     scene = scene_for("linear3", photo=True, sky=True)
     gmr = get_profile("gmr270").with_size(64, 64)
-    for aspect in (SUN, SUN.with_(monochrome=True, visibility_km=4.0, method="multipass"),
-                   SUN.with_(visibility_km=4.0), SUN.with_(albedo="photo", monochrome=True),
-                   SUN.with_(visibility_km=4.0, shading=False, albedo="photo")):
+    for aspect in (
+        SUN,
+        SUN.with_(monochrome=True, visibility_km=4.0, method="multipass"),
+        SUN.with_(visibility_km=4.0),
+        SUN.with_(albedo="photo", monochrome=True),
+        SUN.with_(visibility_km=4.0, shading=False, albedo="photo"),
+    ):
         plan = compile_aspect(scene, gmr, aspect).plan
-        assert isinstance(plan["atomic"], bool)
-        if not plan["atomic"]:
-            assert any(n.startswith("not atomic") and "atomic with" in n
-                       for n in plan["notes"]), plan["notes"]
-    assert compile_aspect(scene, gmr, SUN).plan["atomic"] is True  # one commit, live
+        assert isinstance(plan.atomic, bool)
+        assert (plan.not_atomic is None) == plan.atomic
+    assert compile_aspect(scene, gmr, SUN).plan.atomic is True  # one commit, live
 
 
 def test_multipass_equals_cascade_double_buffered(scene_for, station_for):
@@ -183,7 +201,7 @@ def test_multipass_equals_cascade_double_buffered(scene_for, station_for):
         st = station_for(scene, "extended")
         st.apply(PHOTO_HAZE.with_(method=method))
         st.apply(PHOTO_HAZE.with_(method=method, visibility_km=2.5))  # on the second set
-        assert st.program.plan["atomic"] is True
+        assert st.program.plan.atomic is True
         frames.append(np.asarray(st.link.read_frame()))
         sent = [x for x in st.link.commands if isinstance(x, c.SetDisplay)]
         assert len({tuple(x.banks) for x in sent}) == 2  # both sets were shown

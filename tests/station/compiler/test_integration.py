@@ -36,10 +36,13 @@ def test_pty_station_matches_in_process_device(device, scene_for):
     scene = scene_for("palette", sky=True)
     st = Station(link, scene, video=video)
     local = Station(DeviceLink("gmr270", engine="staged"), scene)  # SPEC reference
-    for aspect in (SUN, SUN.with_(sun_azimuth=200.0),
-                   SUN.with_(visibility_km=4.0, monochrome=True, method="multipass"),
-                   SUN.with_(visibility_km=2.0, monochrome=True, method="multipass"),
-                   SUN.with_(visibility_km=2.0, method="cascade")):
+    for aspect in (
+        SUN,
+        SUN.with_(sun_azimuth=200.0),
+        SUN.with_(visibility_km=4.0, monochrome=True, method="multipass"),
+        SUN.with_(visibility_km=2.0, monochrome=True, method="multipass"),
+        SUN.with_(visibility_km=2.0, method="cascade"),
+    ):
         rep = st.apply(aspect)
         local.apply(aspect)
         np.testing.assert_array_equal(st.frame(), local.frame())
@@ -73,8 +76,23 @@ def test_render_command(tmp_path, scene_for):
     assert isinstance(scene, SceneBundle)
     scene.save(path)
     out, report = tmp_path / "out.png", tmp_path / "report.json"
-    code = main(["render", "--scene", str(path), "--sun-az", "315", "--sun-el", "45",
-                 "--visibility", "5", "--out", str(out), "--report", str(report)])
+    code = main(
+        [
+            "render",
+            "--scene",
+            str(path),
+            "--sun-az",
+            "315",
+            "--sun-el",
+            "45",
+            "--visibility",
+            "5",
+            "--out",
+            str(out),
+            "--report",
+            str(report),
+        ]
+    )
     assert code == 0 and out.exists()
     rep = json.loads(report.read_text())
     assert rep["error"]["rmse"] < 0.6 and rep["error"]["max"] <= 3.0

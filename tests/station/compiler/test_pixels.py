@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -10,13 +11,19 @@ import pytest
 from station.aspect import Aspect
 from station.compiler.metrics import error_stats
 from station.controller import reference_for
+from station.scene.attributes import SceneAttributes
+from station.scene.bundle import SceneBundle
 
 SUN = dict(sun_azimuth=135.0, sun_elevation=35.0)
 
 # (rmse, max) bounds in DN on the synthetic 48 x 64 scene; the orientation coding dominates
 # paper44 (4 + 4 bits), the others come close to the 0.29 DN rounding floor.
-BOUNDS = {"paper44": (8.0, 45.0), "palette": (6.0, 45.0), "linear3": (0.6, 3.0),
-          "pair88": (0.6, 3.0)}  # the cliff widens the slope range the codings span
+BOUNDS = {
+    "paper44": (8.0, 45.0),
+    "palette": (6.0, 45.0),
+    "linear3": (0.6, 3.0),
+    "pair88": (0.6, 3.0),
+}  # the cliff widens the slope range the codings span
 CASES = [
     # (albedo, visibility, monochrome)
     ("constant", math.inf, False),
@@ -47,8 +54,14 @@ def test_error_against_reference(coding, case, method, scene_for, station_for):
         pytest.skip("does not fit gmr270 (PlanError tested separately)")
     scene = scene_for(coding, photo=albedo == "photo", sky=True)
     st = station_for(scene, _profile(coding))
-    aspect = Aspect(**SUN, visibility_km=vis, albedo=albedo, monochrome=mono, method=method,
-                    colour=(0.9, 0.8, 0.6) if not mono else (1.0, 1.0, 1.0))
+    aspect = Aspect(
+        **SUN,
+        visibility_km=vis,
+        albedo=albedo,
+        monochrome=mono,
+        method=method,
+        colour=(0.9, 0.8, 0.6) if not mono else (1.0, 1.0, 1.0),
+    )
     st.apply(aspect)
     frame = st.frame()
     err = error_stats(frame, st.reference())
@@ -63,10 +76,17 @@ def test_error_against_reference(coding, case, method, scene_for, station_for):
 
 
 @pytest.mark.parametrize("coding", ["paper44", "linear3", "pair88"])
-@pytest.mark.parametrize("case", [("constant", 3.0, False), ("constant", 3.0, True),
-                                  ("photo", 3.0, True), ("photo", math.inf, True),
-                                  ("photo", 3.0, False)],
-                         ids=lambda c: f"{c[0]}-{c[1]}-{'mono' if c[2] else 'rgb'}")
+@pytest.mark.parametrize(
+    "case",
+    [
+        ("constant", 3.0, False),
+        ("constant", 3.0, True),
+        ("photo", 3.0, True),
+        ("photo", math.inf, True),
+        ("photo", 3.0, False),
+    ],
+    ids=lambda c: f"{c[0]}-{c[1]}-{'mono' if c[2] else 'rgb'}",
+)
 def test_multipass_equals_cascade(coding, case, scene_for, station_for):
     albedo, vis, mono = case
     if coding == "linear3" and albedo == "photo" and not mono:
@@ -75,13 +95,14 @@ def test_multipass_equals_cascade(coding, case, scene_for, station_for):
     frames, plans = [], []
     for method in ("multipass", "cascade"):
         st = station_for(scene, _profile(coding))
-        report = st.apply(Aspect(**SUN, visibility_km=vis, albedo=albedo, monochrome=mono,
-                                 method=method))
+        report = st.apply(
+            Aspect(**SUN, visibility_km=vis, albedo=albedo, monochrome=mono, method=method)
+        )
         frames.append(np.asarray(st.link.read_frame()))
         plans.append(report.plan)
-    assert plans[0]["method"] == "multipass" and plans[1]["method"] == "cascade"
-    if len(plans[0]["evaluations"]) > 1:  # two evaluations: write-back vs PREVIOUS
-        assert plans[0]["passes"] != plans[1]["passes"] and plans[1]["cascade"]
+    assert plans[0].method == "multipass" and plans[1].method == "cascade"
+    if len(plans[0].evaluations) > 1:  # two evaluations: write-back vs PREVIOUS
+        assert plans[0].passes != plans[1].passes and plans[1].cascade
     np.testing.assert_array_equal(frames[0], frames[1])
 
 
@@ -92,23 +113,33 @@ def test_outside_scene_shows_the_sky(scene_for, station_for):
     st.apply(Aspect(**SUN, visibility_km=2.0))
     full = np.asarray(st.link.read_frame())
     h, w = np.asarray(scene.attributes.mask).shape
-    sky_ref = reference_for(_sky_scene(), Aspect(**SUN, visibility_km=2.0), st.tone)[0, 0]
+    sky_ref = reference_for(_sky_scene(scene), Aspect(**SUN, visibility_km=2.0), st.tone)[0, 0]
     outside = np.concatenate([full[h:].reshape(-1, 3), full[:h, w:].reshape(-1, 3)])
     assert outside.size and np.all(np.abs(outside - sky_ref) <= 0.5)
     assert sky_ref.max() > 100  # hazy horizon, not black
 
 
-def _sky_scene():
-    from types import SimpleNamespace
-
-    return SimpleNamespace(attributes=SimpleNamespace(
-        normals=np.array([[[0.0, 0.0, 1.0]]]), albedo=np.zeros((1, 1, 3)),
-        depth=np.zeros((1, 1)), mask=np.zeros((1, 1), bool)))
+def _sky_scene(scene: SceneBundle) -> SceneBundle:
+    """One sky pixel (no terrain), otherwise ``scene``."""
+    sky = SceneAttributes(
+        normals=np.array([[[0.0, 0.0, 1.0]]]),
+        albedo=np.zeros((1, 1, 3)),
+        depth=np.zeros((1, 1)),
+        mask=np.zeros((1, 1), bool),
+    )
+    return dataclasses.replace(scene, attributes=sky)
 
 
 @pytest.mark.parametrize("tone", [(1.0, 2.2), (1.6, 1.0), (0.7, 1.8)])
-@pytest.mark.parametrize("case", [("constant", math.inf, False), ("constant", 6.0, True),
-                                  ("photo", 6.0, True), ("photo", math.inf, False)])
+@pytest.mark.parametrize(
+    "case",
+    [
+        ("constant", math.inf, False),
+        ("constant", 6.0, True),
+        ("photo", 6.0, True),
+        ("photo", math.inf, False),
+    ],
+)
 def test_tone_curve_is_the_reference_one(tone, case, scene_for):
     from station.controller import Station
     from station.physics.tone import ToneCurve
@@ -117,8 +148,11 @@ def test_tone_curve_is_the_reference_one(tone, case, scene_for):
 
     albedo, vis, mono = case
     scene = scene_for("pair88", photo=albedo == "photo", sky=True)
-    st = Station(DeviceLink("extended", engine="staged", size=(64, 64)), scene,
-                 tone=ToneCurve(gain=tone[0], gamma=tone[1]))
+    st = Station(
+        DeviceLink("extended", engine="staged", size=(64, 64)),
+        scene,
+        tone=ToneCurve(gain=tone[0], gamma=tone[1]),
+    )
     st.apply(Aspect(**SUN, visibility_km=vis, albedo=albedo, monochrome=mono))
     err = error_stats(st.frame(), st.reference())
     assert err.rmse <= 0.6 and err.max <= 3.5, err

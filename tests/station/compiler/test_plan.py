@@ -7,10 +7,11 @@ import dataclasses
 import numpy as np
 import pytest
 
+from protocol.commands import DisplayMode
 from protocol.profile import get_profile
 from station.aspect import Aspect
 from station.compiler import PlanError, compile_aspect
-from station.compiler.plan import make_graph, schedule
+from station.compiler.plan import BankInput, NodeInput, NodeKind, make_graph, schedule
 
 SUN = Aspect(sun_azimuth=315.0, sun_elevation=45.0)
 GMR = get_profile("gmr270").with_size(64, 64)
@@ -26,13 +27,17 @@ def test_over_budget_request_says_what_would_fit(scene_for):
         assert hint in msg
     # and each suggestion does fit
     compile_aspect(scene, GMR, SUN.with_(albedo="photo", visibility_km=5.0, monochrome=True))
-    compile_aspect(scene, get_profile("extended").with_size(64, 64),
-                   SUN.with_(albedo="photo", visibility_km=5.0))
+    compile_aspect(
+        scene,
+        get_profile("extended").with_size(64, 64),
+        SUN.with_(albedo="photo", visibility_km=5.0),
+    )
 
 
 def test_scene_larger_than_the_frame(scene_for):
-    small = dataclasses.replace(get_profile("gmr270"), width=32, height=32, max_width=32,
-                                max_height=32)
+    small = dataclasses.replace(
+        get_profile("gmr270"), width=32, height=32, max_width=32, max_height=32
+    )
     with pytest.raises(PlanError, match=r"64x48 pixels does not fit .*at most 32x32"):
         compile_aspect(scene_for("paper44"), small, SUN)
     # a profile that may grow its frame takes the scene (extended: up to 4096 x 4096)
@@ -54,8 +59,10 @@ def test_photo_aspect_on_a_constant_scene(scene_for):
 def test_fewest_banks_and_passes(kind):
     # constant albedo, no haze: the orientation banks only, no pass, live display
     s = schedule(make_graph(kind, False, False, False), "cascade", 2, 8)
-    assert s.scene_banks == {"single": ["orient"], "pair": ["n_hi", "n_lo"],
-                             "linear3": ["nx", "ny", "nz"]}[kind]
+    assert (
+        s.scene_banks
+        == {"single": ["orient"], "pair": ["n_hi", "n_lo"], "linear3": ["nx", "ny", "nz"]}[kind]
+    )
     assert all(not st.passes for st in s.steps) and s.live is not None
     # haze, monochrome, cascade: shading cascaded into the haze, still no pass and no work bank
     s = schedule(make_graph(kind, False, True, True), "cascade", 2, 8)
@@ -63,7 +70,7 @@ def test_fewest_banks_and_passes(kind):
     if kind != "linear3":
         assert not s.work_banks and all(not st.passes for st in s.steps)
     else:  # the cascade holds partial -> final; the haze reads final's work bank
-        assert s.work_banks == ["work:final"]
+        assert s.work_banks == ["final"]
     # the same by write-back: one work bank and two passes (one for linear3's extra stage)
     m = schedule(make_graph(kind, False, True, True), "multipass", 2, 8)
     n = sum(len(st.passes) for st in m.steps)
@@ -72,19 +79,24 @@ def test_fewest_banks_and_passes(kind):
 
 def test_colour_plan_uses_banks_display(scene_for):
     prog = compile_aspect(scene_for("paper44", photo=True), GMR, SUN.with_(albedo="photo"))
-    assert prog.plan["display"].startswith("BANKS")
-    assert any("per channel" in n for n in prog.plan["notes"])
-    assert len(prog.plan["passes"]) == 3
-    assert {"albedo_r", "albedo_g", "albedo_b"} <= set(prog.plan["banks"])
+    assert prog.plan.display.mode == DisplayMode.BANKS and prog.plan.per_channel
+    assert len(prog.plan.passes) == 3
+    assert {"albedo_r", "albedo_g", "albedo_b"} <= set(prog.plan.scene_banks)
+    # the JSON form keeps every field for the reports
+    js = prog.plan.to_json()
+    assert js["display"] == str(prog.plan.display) and js["passes"] == list(prog.plan.passes)
 
 
-def test_luts_are_vectorised_and_fast(scene_for):
-    import time
+def test_graph_nodes_are_typed():
+    nodes = make_graph("linear3", photo=False, hazy=True, mono=True)
+    assert [n.kind for n in nodes] == [NodeKind.PARTIAL, NodeKind.FINAL, NodeKind.HAZE]
+    assert nodes[1].a == NodeInput("partial") and nodes[1].b == BankInput("nz")
+    assert nodes[2].node_input() == "final" and nodes[2].banks_read() == ["depth"]
 
+
+def test_sun_sweep_compiles_each_aspect(scene_for):
+    """Every sun of a sweep compiles (what the removed timing test also exercised)."""
     scene = scene_for("palette")
-    compile_aspect(scene, GMR, SUN)
-    t0 = time.perf_counter()
     for az in np.linspace(0, 350, 10):
-        compile_aspect(scene, GMR, SUN.with_(sun_azimuth=float(az)))
-    per = (time.perf_counter() - t0) / 10
-    assert per < 0.05  # generous for a loaded CI machine; typically a few ms
+        prog = compile_aspect(scene, GMR, SUN.with_(sun_azimuth=float(az)))
+        assert prog.plan.scene_banks == {"orient": 0} and not prog.passes

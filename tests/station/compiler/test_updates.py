@@ -63,7 +63,7 @@ def test_haze_only_change_runs_one_pass_in_multipass_mono(scene_for, station_for
     passes = [x for x in sent if isinstance(x, c.TriggerPass)]
     assert len(passes) == 1 and sum(isinstance(x, c.Commit) for x in sent) == 1
     # the pass that ran is the haze pass: it is the one reading the depth bank
-    assert rep.plan["passes"][-1].startswith("haze")
+    assert rep.plan.passes[-1].startswith("haze")
     assert_fresh(st, scene_for("paper44"), station_for)
 
 
@@ -89,24 +89,27 @@ def test_constant_albedo_loads_no_albedo_bank_and_no_haze_no_depth(scene_for, st
     scene = scene_for("paper44", photo=True)  # the scene has albedo banks, unused here
     st = station_for(scene)
     rep = st.apply(SUN)
-    assert set(rep.plan["banks"]) == {"orient"}
-    assert rep.wire.banks == 1 and rep.plan["passes"] == []
+    assert set(rep.plan.scene_banks) == {"orient"}
+    assert rep.wire.banks == 1 and rep.plan.passes == ()
     hazy = st.apply(SUN.with_(visibility_km=5.0, monochrome=True))
-    assert "depth" in hazy.plan["banks"] and "albedo_g" not in hazy.plan["banks"]
+    assert "depth" in hazy.plan.scene_banks and "albedo_g" not in hazy.plan.scene_banks
     assert hazy.wire.banks == 1  # only the depth bank is new
     photo = st.apply(SUN.with_(albedo="photo", monochrome=True))
-    assert "albedo_g" in photo.plan["banks"] and "depth" not in photo.plan["banks"]
+    assert "albedo_g" in photo.plan.scene_banks and "depth" not in photo.plan.scene_banks
 
 
 def test_method_switch_and_back_is_correct(scene_for, station_for):
     """The mirrored state stays right through program changes (every switch checked)."""
     st = station_for(scene_for("linear3", photo=True, sky=True))
     sequence = [
-        SUN, SUN.with_(visibility_km=3.0), SUN.with_(visibility_km=3.0, method="multipass"),
+        SUN,
+        SUN.with_(visibility_km=3.0),
+        SUN.with_(visibility_km=3.0, method="multipass"),
         SUN.with_(albedo="photo", monochrome=True),
         SUN.with_(albedo="photo", monochrome=True, visibility_km=2.0, method="multipass"),
         SUN.with_(albedo="photo", monochrome=True, visibility_km=2.0, method="cascade"),
-        SUN.with_(sun_azimuth=100.0), SUN,
+        SUN.with_(sun_azimuth=100.0),
+        SUN,
     ]
     for aspect in sequence:
         st.apply(aspect)
@@ -120,8 +123,13 @@ def test_time_of_day_sequence_and_night(scene_for, station_for):
     from datetime import UTC, datetime
 
     st = station_for(scene_for("palette"))
-    base = Aspect(time=datetime(2024, 6, 21, 12, tzinfo=UTC), lat=36.7, lon=-84.4,
-                  visibility_km=20.0, monochrome=True)
+    base = Aspect(
+        time=datetime(2024, 6, 21, 12, tzinfo=UTC),
+        lat=36.7,
+        lon=-84.4,
+        visibility_km=20.0,
+        monochrome=True,
+    )
     for hour in (10, 14, 18, 23, 3):
         aspect = base.with_(time=datetime(2024, 6, 21, hour, tzinfo=UTC))
         rep = st.apply(aspect)

@@ -18,6 +18,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from protocol import commands as c
+from protocol.commands import DisplayMode
 from protocol.profile import get_profile
 from station.aspect import Aspect
 from station.compiler import PlanError, compile_aspect
@@ -28,6 +29,8 @@ from station.physics.atmosphere import DEFAULT_HORIZON
 
 from .scenes import make_scene
 
+DP = L.Datapath.of(get_profile("gmr270"))
+
 SUN = dict(sun_azimuth=135.0, sun_elevation=35.0)
 ORIENTATION_BANKS = {"orient", "nx", "ny", "nz", "n_hi", "n_lo"}
 FIXTURE = HealthCheck.function_scoped_fixture  # the fixtures are factories, safe to share
@@ -37,8 +40,12 @@ FIXTURE = HealthCheck.function_scoped_fixture  # the fixtures are factories, saf
 # differ by 1 DN from the correctly rounded reference (the depth coding, the haze product's
 # 13-bit log step), none by more.
 RMSE, MAX, OFF_BY_ONE = 0.4, 0.75, 0.03
-CASES = [(albedo, vis, mono) for albedo in ("constant", "photo")
-         for vis in (math.inf, 4.0, 0.3) for mono in (False, True)]
+CASES = [
+    (albedo, vis, mono)
+    for albedo in ("constant", "photo")
+    for vis in (math.inf, 4.0, 0.3)
+    for mono in (False, True)
+]
 
 
 def _visibility(**kw: object) -> Aspect:
@@ -65,20 +72,25 @@ def test_pixels_against_the_reference_both_methods(coding, case, scene_for, stat
     frames = []
     for method in ("multipass", "cascade"):
         st_ = station_for(scene, "gmr270")
-        rep = st_.apply(_visibility(visibility_km=vis, albedo=albedo, monochrome=mono,
-                                    method=method))
+        rep = st_.apply(
+            _visibility(visibility_km=vis, albedo=albedo, monochrome=mono, method=method)
+        )
         frame, ref = st_.frame(), st_.reference()
         err = error_stats(frame, ref)
         assert err.rmse <= RMSE and err.max <= MAX, (case, method, err)
         off = np.abs(frame.astype(float) - np.rint(ref))
         assert off.max() <= 1.0 and (off > 0).mean() <= OFF_BY_ONE, (off > 0).mean()
         # no orientation bank in the plan, and none went over the wire
-        assert not ORIENTATION_BANKS & set(rep.plan["banks"]), rep.plan["banks"]
+        assert not ORIENTATION_BANKS & set(rep.plan.banks), rep.plan.banks
         assert _loaded_banks(st_) == set(st_.program.banks)
-        assert rep.plan["shading"] is False and rep.plan["evaluations"] == (
-            ["haze_table" if math.isfinite(vis) else "albedo_table"] if albedo == "constant"
-            else [f"{'haze' if math.isfinite(vis) else 'albedo'}_{t}"
-                  for t in (("grey",) if mono else "rgb")])
+        assert rep.plan.shading is False and list(rep.plan.evaluations) == (
+            ["haze_table" if math.isfinite(vis) else "albedo_table"]
+            if albedo == "constant"
+            else [
+                f"{'haze' if math.isfinite(vis) else 'albedo'}_{t}"
+                for t in (("grey",) if mono else "rgb")
+            ]
+        )
         frames.append(np.asarray(st_.link.read_frame()))
     np.testing.assert_array_equal(frames[0], frames[1])
 
@@ -100,21 +112,27 @@ def test_constant_albedo_loads_only_the_depth_bank(vis, scene_for, station_for):
     scene = scene_for("linear3", photo=True)  # albedo and three orientation banks, unused
     st_ = station_for(scene)
     rep = st_.apply(_visibility(visibility_km=vis))
-    assert set(rep.plan["banks"]) == {"depth"}
+    assert set(rep.plan.banks) == {"depth"}
     assert rep.wire.banks == 1 and len(_loaded_banks(st_)) == 1
-    assert rep.plan["passes"] == [] and rep.plan["display"].startswith("LIVE")
-    assert rep.plan["banks_used"] == 1
+    assert rep.plan.passes == () and rep.plan.display.mode == DisplayMode.LIVE
+    assert rep.plan.banks_used == 1
     photo = st_.apply(_visibility(visibility_km=vis, albedo="photo", monochrome=True))
-    assert set(photo.plan["banks"]) == ({"albedo_g", "depth"} if math.isfinite(vis)
-                                        else {"albedo_g"})
+    assert set(photo.plan.banks) == ({"albedo_g", "depth"} if math.isfinite(vis) else {"albedo_g"})
 
 
-@pytest.mark.parametrize(("albedo", "mono", "method", "passes"), [
-    ("constant", False, "auto", 0), ("constant", True, "cascade", 0),
-    ("photo", True, "multipass", 0), ("photo", False, "multipass", 3),
-    ("photo", False, "cascade", 3)])
-def test_haze_change_resends_only_the_haze_luts(albedo, mono, method, passes, scene_for,
-                                                station_for):
+@pytest.mark.parametrize(
+    ("albedo", "mono", "method", "passes"),
+    [
+        ("constant", False, "auto", 0),
+        ("constant", True, "cascade", 0),
+        ("photo", True, "multipass", 0),
+        ("photo", False, "multipass", 3),
+        ("photo", False, "cascade", 3),
+    ],
+)
+def test_haze_change_resends_only_the_haze_luts(
+    albedo, mono, method, passes, scene_for, station_for
+):
     scene = scene_for("paper44", photo=albedo == "photo", sky=True)
     st_ = station_for(scene)
     aspect = _visibility(visibility_km=8.0, albedo=albedo, monochrome=mono, method=method)
@@ -125,7 +143,8 @@ def test_haze_change_resends_only_the_haze_luts(albedo, mono, method, passes, sc
         sent = st_.link.commands[n0:]
         assert rep.change == "haze"
         assert rep.wire.banks == 0 and rep.wire.luts > 0 and rep.wire.passes == passes
-        kinds = {type(x) for x in sent} - {c.ReadFrame}  # (the read-back of the new frame)
+        # (the read-back of the new frame, and the link's STATUS: did anyone else change it?)
+        kinds = {type(x) for x in sent} - {c.ReadFrame, c.Status}
         allowed = {c.LoadLut, c.Commit, c.TriggerPass}
         if len(st_.program.steps) > 1:  # three channels on two processors: one of them
             allowed |= {c.SetSelector, c.SetRouting}  # switches channel between the steps
@@ -139,21 +158,30 @@ def test_haze_change_resends_only_the_haze_luts(albedo, mono, method, passes, sc
         assert err.rmse <= RMSE and err.max <= MAX, (vis, err)
 
 
-@pytest.mark.parametrize(("albedo", "mono", "vis"), [
-    ("constant", False, 6.0), ("photo", False, 6.0), ("photo", True, math.inf)])
+@pytest.mark.parametrize(
+    ("albedo", "mono", "vis"),
+    [("constant", False, 6.0), ("photo", False, 6.0), ("photo", True, math.inf)],
+)
 def test_sun_change_sends_nothing(albedo, mono, vis, scene_for, station_for):
     st_ = station_for(scene_for("palette", photo=albedo == "photo", sky=True))
     aspect = _visibility(visibility_km=vis, albedo=albedo, monochrome=mono)
     st_.apply(aspect)
     for az, el in ((300.0, 10.0), (20.0, -30.0), (180.0, 0.5)):
-        n0, b0 = len(st_.link.commands), st_.link.stats.bytes_sent
+        n0 = len(st_.link.commands)
         rep = st_.apply(aspect.with_(sun_azimuth=az, sun_elevation=el))
         assert rep.change == "sun"
         assert rep.wire.bytes == 0 and rep.wire.luts == 0 and rep.wire.passes == 0
-        assert len(st_.link.commands) == n0 and st_.link.stats.bytes_sent == b0
-    timed = Aspect(time=datetime(2024, 6, 21, 12, tzinfo=UTC), lat=36.7, lon=-84.4,
-                   visibility_km=vis, albedo=albedo, monochrome=mono, colour=(0.9, 0.8, 0.6),
-                   shading=False)
+        assert all(isinstance(x, c.Status) for x in st_.link.commands[n0:])
+    timed = Aspect(
+        time=datetime(2024, 6, 21, 12, tzinfo=UTC),
+        lat=36.7,
+        lon=-84.4,
+        visibility_km=vis,
+        albedo=albedo,
+        monochrome=mono,
+        colour=(0.9, 0.8, 0.6),
+        shading=False,
+    )
     st_.apply(timed)
     for hour in (18, 23, 3):  # through sunset and night: still daylight haze, nothing sent
         rep = st_.apply(timed.with_(time=datetime(2024, 6, 21, hour, tzinfo=UTC)))
@@ -164,13 +192,18 @@ def test_switching_shading_on_and_off(scene_for, station_for):
     scene = scene_for("paper44", photo=True, sky=True)
     st_ = station_for(scene)
     base = Aspect(**SUN, visibility_km=4.0, albedo="photo", monochrome=True)
-    for aspect in (base, base.with_(shading=False), base.with_(shading=False, monochrome=False),
-                   base, base.with_(shading=False, albedo="constant")):
+    for aspect in (
+        base,
+        base.with_(shading=False),
+        base.with_(shading=False, monochrome=False),
+        base,
+        base.with_(shading=False, albedo="constant"),
+    ):
         rep = st_.apply(aspect)
         assert_fresh(st_, scene, station_for)
         err = error_stats(st_.frame(), st_.reference())
         assert err.max <= (MAX if not aspect.shading else 45.0), (aspect, err)
-        assert ("orient" in rep.plan["banks"]) == aspect.shading
+        assert ("orient" in rep.plan.banks) == aspect.shading
     assert classify_change(base, base.with_(shading=False)) == "shading"
 
 
@@ -179,15 +212,21 @@ unit = st.one_of(st.just(0.0), st.just(1.0), st.floats(0.0, 1.0))
 
 
 @settings(max_examples=30, deadline=None, suppress_health_check=[FIXTURE])
-@given(vis=visibility, colour=st.one_of(st.tuples(unit, unit, unit), st.just(DEFAULT_HORIZON)),
-       photo=st.booleans(), mono=st.booleans())
-def test_any_visibility_and_albedo_is_finite_and_exact(vis, colour, photo, mono, scene_for,
-                                                       station_for):
+@given(
+    vis=visibility,
+    colour=st.one_of(st.tuples(unit, unit, unit), st.just(DEFAULT_HORIZON)),
+    photo=st.booleans(),
+    mono=st.booleans(),
+)
+def test_any_visibility_and_albedo_is_finite_and_exact(
+    vis, colour, photo, mono, scene_for, station_for
+):
     """10 m .. inf, albedo 0 .. 1 (and exactly the horizon radiance: I' - I00 = 0)."""
     scene = scene_for("paper44", photo=True, sky=True)  # albedo 0 (a road) and 1 (a corner)
     st_ = station_for(scene)
-    aspect = _visibility(visibility_km=vis, colour=colour, monochrome=mono,
-                         albedo="photo" if photo else "constant")
+    aspect = _visibility(
+        visibility_km=vis, colour=colour, monochrome=mono, albedo="photo" if photo else "constant"
+    )
     st_.apply(aspect)
     ref = st_.reference()
     assert np.isfinite(ref).all()
@@ -206,11 +245,11 @@ def test_haze_luts_on_albedo_codes_guard_sign_and_zero(z):
     depth = np.geomspace(50.0, 60000.0, 256)
     k = np.zeros(256, np.int8)
     reach = np.ones(256, bool)
-    a, b, layout = L.haze_luts(v, k, reach, depth, k, reach, z)
-    r = np.clip((a[:, None].astype(int) + b[None, :].astype(int)) >> layout.shift, -4096, 4095)
+    a, b, layout = L.haze_luts(DP, v, k, reach, depth, k, reach, z)
+    r = DP.index(a[:, None].astype(int) + b[None, :].astype(int), layout.shift) + DP.lo
     got = layout.value(r)
     want = v[:, None] * np.exp(-z * depth[None, :])
-    assert np.isfinite(got).all() and (r < 4095).all()  # no product reaches the sky entry
+    assert np.isfinite(got).all() and (r < DP.hi).all()  # no product reaches the sky entry
     assert np.abs(got - want).max() < 0.5 / 255  # below half a DN
     assert np.all(got[128] == 0.0)  # I' = I00: exactly the horizon
     big = np.abs(want) > 1e-3
@@ -219,11 +258,13 @@ def test_haze_luts_on_albedo_codes_guard_sign_and_zero(z):
 
 def test_program_has_no_orientation_bank_even_when_budget_is_tight(scene_for):
     """Colour photo haze: 3 albedo + depth + 3 display banks fit gmr270's 8."""
-    prog = compile_aspect(scene_for("linear3", photo=True, sky=True),
-                          get_profile("gmr270").with_size(64, 64),
-                          _visibility(visibility_km=2.0, albedo="photo"))
-    assert set(prog.plan["banks"]) == {"albedo_r", "albedo_g", "albedo_b", "depth"}
-    assert prog.plan["banks_used"] == 7 and len(prog.passes) == 3
+    prog = compile_aspect(
+        scene_for("linear3", photo=True, sky=True),
+        get_profile("gmr270").with_size(64, 64),
+        _visibility(visibility_km=2.0, albedo="photo"),
+    )
+    assert set(prog.plan.banks) == {"albedo_r", "albedo_g", "albedo_b", "depth"}
+    assert prog.plan.banks_used == 7 and len(prog.passes) == 3
 
 
 def test_render_no_shading_option():
@@ -232,16 +273,44 @@ def test_render_no_shading_option():
     parser = argparse.ArgumentParser()
     sub = parser.add_subparsers()
     register(sub)
-    args = parser.parse_args(["render", "--scene", "sample:x", "--out", "o.png",
-                              "--no-shading", "--visibility", "7", "--albedo", "photo"])
+    args = parser.parse_args(
+        [
+            "render",
+            "--scene",
+            "sample:x",
+            "--out",
+            "o.png",
+            "--no-shading",
+            "--visibility",
+            "7",
+            "--albedo",
+            "photo",
+        ]
+    )
     aspect = aspect_from_args(args)  # no sun given: none needed
     assert aspect.shading is False and aspect.visibility_km == 7.0 and aspect.albedo == "photo"
-    given_sun = aspect_from_args(parser.parse_args(
-        ["render", "--scene", "s", "--out", "o", "--no-shading", "--sun-az", "10",
-         "--sun-el", "20"]))
+    given_sun = aspect_from_args(
+        parser.parse_args(
+            [
+                "render",
+                "--scene",
+                "s",
+                "--out",
+                "o",
+                "--no-shading",
+                "--sun-az",
+                "10",
+                "--sun-el",
+                "20",
+            ]
+        )
+    )
     assert given_sun.shading is False and given_sun.sun() == (10.0, 20.0)
-    assert aspect_from_args(parser.parse_args(["render", "--scene", "s", "--out", "o",
-                                               "--sun-az", "1", "--sun-el", "2"])).shading
+    assert aspect_from_args(
+        parser.parse_args(
+            ["render", "--scene", "s", "--out", "o", "--sun-az", "1", "--sun-el", "2"]
+        )
+    ).shading
     with pytest.raises(ValueError):  # with shading the sun is still required
         aspect_from_args(parser.parse_args(["render", "--scene", "s", "--out", "o"]))
     assert "case 2" in sub.choices["render"].format_help()
@@ -252,9 +321,10 @@ def test_over_budget_says_what_would_fit():
     scene = make_scene("paper44", photo=True)
     with pytest.raises(PlanError, match=r"without shading .* needs 7 banks.*monochrome"):
         compile_aspect(scene, small, _visibility(visibility_km=3.0, albedo="photo"))
-    mono = compile_aspect(scene, small, _visibility(visibility_km=3.0, albedo="photo",
-                                                    monochrome=True))
-    assert mono.plan["banks_used"] == 2
+    mono = compile_aspect(
+        scene, small, _visibility(visibility_km=3.0, albedo="photo", monochrome=True)
+    )
+    assert mono.plan.banks_used == 2
 
 
 def test_constant_albedo_without_depth_bank_reads_one_orientation_bank():
@@ -262,13 +332,13 @@ def test_constant_albedo_without_depth_bank_reads_one_orientation_bank():
     profile = get_profile("extended").with_size(64, 64)
     for coding, bank in (("paper44", "orient"), ("linear3", "nz")):
         scene = make_scene(coding, sky=True)
-        scene = dataclasses.replace(scene, banks={k: v for k, v in scene.banks.items()
-                                                  if k != "depth"})
+        scene = dataclasses.replace(
+            scene, banks={k: v for k, v in scene.banks.items() if k != "depth"}
+        )
         prog = compile_aspect(scene, profile, _visibility())
-        assert set(prog.plan["banks"]) == {bank}
+        assert set(prog.plan.banks) == {bank}
     scene = make_scene("pair88", sky=True)
-    scene = dataclasses.replace(scene, banks={k: v for k, v in scene.banks.items()
-                                              if k != "depth"})
+    scene = dataclasses.replace(scene, banks={k: v for k, v in scene.banks.items() if k != "depth"})
     with pytest.raises(PlanError, match="marks the sky"):
         compile_aspect(scene, profile, _visibility())
     compile_aspect(scene, profile, Aspect(**SUN))  # shading: the pair marks the sky itself
