@@ -1,1 +1,2 @@
-"""Files the station writes and reads that are not scenes: images and tables."""
+"""Files: the one safe way to write an output (``atomic``), NumPy files read without
+trusting their headers (``arrays``), and images and tables (``images``)."""

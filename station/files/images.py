@@ -12,7 +12,13 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
+from station.files.arrays import read_npy
+from station.files.atomic import atomic_write
+
 __all__ = ["save_image", "load_image", "load_table", "frame_crc"]
+
+MAX_IMAGE_BYTES = 1 << 30  # a .npy image larger than this is refused before it is read
+MAX_TABLE_BYTES = 1 << 24
 
 
 def frame_crc(frame: np.ndarray) -> int:
@@ -21,14 +27,17 @@ def frame_crc(frame: np.ndarray) -> int:
 
 
 def save_image(path: str | Path, image: np.ndarray) -> Path:
-    """Write an (H, W) or (H, W, 3) uint8 image as ``.png`` or ``.npy`` (by the suffix)."""
+    """Write an (H, W) or (H, W, 3) uint8 image as ``.png`` or ``.npy`` (by the suffix).
+
+    The file is written whole or not at all (:func:`station.files.atomic.atomic_write`).
+    """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     image = np.ascontiguousarray(image, dtype=np.uint8)
-    if path.suffix.lower() == ".npy":
-        np.save(path, image)
-    else:
-        Image.fromarray(image).save(path, format="PNG")
+    with atomic_write(path) as f:
+        if path.suffix.lower() == ".npy":
+            np.save(f, image)
+        else:
+            Image.fromarray(image).save(f, format="PNG")
     return path
 
 
@@ -36,7 +45,7 @@ def load_image(path: str | Path) -> np.ndarray:
     """An image file as uint8: ``.npy`` as stored, PNG/others through Pillow."""
     path = Path(path)
     if path.suffix.lower() == ".npy":
-        data: np.ndarray = np.load(path, allow_pickle=False)
+        data = read_npy(path, max_bytes=MAX_IMAGE_BYTES)
         if data.dtype != np.uint8:
             if data.size and (data.min() < 0 or data.max() > 255):
                 raise ValueError(f"{path}: values outside 0..255")
@@ -51,7 +60,7 @@ def load_table(path: str | Path) -> np.ndarray:
     """LUT values from ``.npy`` or text (integers separated by blanks or commas, ``#`` comments)."""
     path = Path(path)
     if path.suffix.lower() == ".npy":
-        data = np.load(path, allow_pickle=False)
+        data = read_npy(path, max_bytes=MAX_TABLE_BYTES)
         return np.asarray(data).reshape(-1).astype(np.int64)
     numbers: list[int] = []
     for line in path.read_text().splitlines():

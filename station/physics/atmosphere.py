@@ -35,11 +35,12 @@ def kruse_exponent(visibility_km: float) -> float:
         return 1.6
     if visibility_km > 6.0:
         return 1.3
-    return 0.585 * float(visibility_km) ** (1.0 / 3.0)
+    return 0.585 * math.pow(float(visibility_km), 1.0 / 3.0)
 
 
-def _check_rgb(name: str, values: tuple[float, float, float], lo: float,
-               hi: float) -> tuple[float, float, float]:
+def _check_rgb(
+    name: str, values: tuple[float, float, float], lo: float, hi: float
+) -> tuple[float, float, float]:
     out = [float(v) for v in values]
     if len(out) != 3 or not all(math.isfinite(v) and lo <= v <= hi for v in out):
         raise ValueError(f"{name} must be three finite values in [{lo}, {hi}], not {values!r}")
@@ -62,15 +63,18 @@ class Atmosphere:
     horizon: tuple[float, float, float] = DEFAULT_HORIZON
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "scattering",
-                           _check_rgb("scattering", self.scattering, 0.0, math.inf))
+        object.__setattr__(
+            self, "scattering", _check_rgb("scattering", self.scattering, 0.0, math.inf)
+        )
         object.__setattr__(self, "horizon", _check_rgb("horizon", self.horizon, 0.0, 1.0))
 
     @classmethod
-    def from_visibility(cls, visibility_km: float,
-                        horizon: tuple[float, float, float] | None = None,
-                        wavelength_exponent: float | Literal["kruse"] = DEFAULT_EXPONENT,
-                        ) -> Atmosphere:
+    def from_visibility(
+        cls,
+        visibility_km: float,
+        horizon: tuple[float, float, float] | None = None,
+        wavelength_exponent: float | Literal["kruse"] = DEFAULT_EXPONENT,
+    ) -> Atmosphere:
         """Atmosphere for a meteorological visibility (Koschmieder + Angstrom/Kruse).
 
         Parameters
@@ -98,14 +102,14 @@ class Atmosphere:
             raise ValueError(f"wavelength exponent must be finite, not {wavelength_exponent}")
         base = 0.0 if math.isinf(v) else KOSCHMIEDER / (v * 1000.0)
         zr, zg, zb = (base * (lam / 550.0) ** -q for lam in WAVELENGTHS_NM)
-        return cls(scattering=(zr, zg, zb),
-                   horizon=DEFAULT_HORIZON if horizon is None else horizon)
+        return cls(scattering=(zr, zg, zb), horizon=DEFAULT_HORIZON if horizon is None else horizon)
 
     @classmethod
     def clear(cls, horizon: tuple[float, float, float] | None = None) -> Atmosphere:
         """No haze: ``Z_k = 0``, transmittance 1 (equation (3) only)."""
-        return cls(scattering=(0.0, 0.0, 0.0),
-                   horizon=DEFAULT_HORIZON if horizon is None else horizon)
+        return cls(
+            scattering=(0.0, 0.0, 0.0), horizon=DEFAULT_HORIZON if horizon is None else horizon
+        )
 
     @property
     def is_clear(self) -> bool:

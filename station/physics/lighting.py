@@ -113,5 +113,7 @@ class Lighting:
         return hash(self._key())
 
     def __repr__(self) -> str:
-        return (f"Lighting(azimuth={self.azimuth:.3f}, elevation={self.elevation:.3f}, "
-                f"direct={self.direct:.4f}, sky={self.sky:.4f})")
+        return (
+            f"Lighting(azimuth={self.azimuth:.3f}, elevation={self.elevation:.3f}, "
+            f"direct={self.direct:.4f}, sky={self.sky:.4f})"
+        )

@@ -17,105 +17,125 @@ infinite depth, i.e. the limit of equation (4) as ``D -> inf``: ``H_k`` in every
 scatters (``Z_k > 0``), and 0 (black) in a clear atmosphere. This is what the device gives
 when the sky is coded with zero albedo and the depth bank's "far" code, so the compiler can
 reproduce it exactly; a clear sky is black as in the paper's pictures.
+
+Arrays first, options as keywords (as scikit-image's functions are): the renderer takes the
+four attribute arrays, not a scene object, so physics needs nothing of the layers above it.
 """
 
 from __future__ import annotations
 
-from typing import Literal, Protocol
-
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from station.physics.atmosphere import Atmosphere
 from station.physics.lighting import Lighting
 from station.physics.tone import ToneCurve
 
-__all__ = ["render_radiance", "render_reference", "SceneArrays"]
+__all__ = ["render_radiance", "render_reference"]
+
+_WHITE = (1.0, 1.0, 1.0)
 
 
-class SceneArrays(Protocol):
-    """What the renderer reads of a scene (``station.scene.attributes.SceneAttributes`` has
-    it; physics sits below the scene layer, so it names only the arrays)."""
-
-    @property
-    def normals(self) -> ArrayLike: ...
-    @property
-    def albedo(self) -> ArrayLike: ...
-    @property
-    def depth(self) -> ArrayLike: ...
-    @property
-    def mask(self) -> ArrayLike: ...
-
-
-def render_radiance(attrs: SceneArrays, lighting: Lighting, atmosphere: Atmosphere | None,
-                    albedo: Literal["photo", "constant"] = "photo",
-                    constant_albedo: tuple[float, float, float] = (1.0, 1.0, 1.0),
-                    shading: bool = True) -> np.ndarray:
-    """Equations (3)-(5) in relative radiance, shape (H, W, 3) float64, before the tone curve.
-
-    Parameters are those of :func:`render_reference`.
-    """
-    normals = np.asarray(attrs.normals, dtype=np.float64)
-    mask = np.asarray(attrs.mask, dtype=bool)
-    if normals.ndim != 3 or normals.shape[2] != 3 or mask.shape != normals.shape[:2]:
-        raise ValueError(f"normals must be (H, W, 3) and mask (H, W); got {normals.shape}, "
-                         f"{mask.shape}")
-    shape = mask.shape
-
-    if albedo == "photo":
-        refl = np.asarray(attrs.albedo, dtype=np.float64)
+def _albedo(
+    albedo: ArrayLike | None,
+    constant_albedo: tuple[float, float, float] | None,
+    shape: tuple[int, ...],
+) -> NDArray[np.float64]:
+    """The (H, W, 3) albedo in 0..1 (NaN as 0): the array, or the constant everywhere."""
+    if albedo is not None:
+        if constant_albedo is not None:
+            raise ValueError("give an albedo array or constant_albedo, not both")
+        refl = np.asarray(albedo, dtype=np.float64)
         if refl.shape != shape + (3,):
             raise ValueError(f"albedo must be {shape + (3,)}, not {refl.shape}")
-    elif albedo == "constant":
-        const = np.asarray(constant_albedo, dtype=np.float64).reshape(3)
-        refl = np.broadcast_to(const, shape + (3,))
     else:
-        raise ValueError(f"albedo must be 'photo' or 'constant', not {albedo!r}")
-    refl = np.clip(np.nan_to_num(refl, nan=0.0), 0.0, 1.0)
+        const = np.asarray(
+            _WHITE if constant_albedo is None else constant_albedo, dtype=np.float64
+        ).reshape(3)
+        refl = np.broadcast_to(const, shape + (3,))
+    return np.clip(np.nan_to_num(refl, nan=0.0), 0.0, 1.0)
+
+
+def render_radiance(
+    normals: ArrayLike,
+    albedo: ArrayLike | None,
+    depth: ArrayLike,
+    mask: ArrayLike,
+    *,
+    lighting: Lighting,
+    atmosphere: Atmosphere | None = None,
+    constant_albedo: tuple[float, float, float] | None = None,
+    shading: bool = True,
+) -> NDArray[np.float64]:
+    """Equations (3)-(5) in relative radiance, shape (H, W, 3) float64, before the tone curve.
+
+    Parameters are those of :func:`render_reference` (without ``tone``).
+    """
+    n = np.asarray(normals, dtype=np.float64)
+    terrain = np.asarray(mask, dtype=bool)
+    if n.ndim != 3 or n.shape[2] != 3 or terrain.shape != n.shape[:2]:
+        raise ValueError(
+            f"normals must be (H, W, 3) and mask (H, W); got {n.shape}, {terrain.shape}"
+        )
+    shape = terrain.shape
+    refl = _albedo(albedo, constant_albedo, shape)
 
     if shading:
         # (3): Lambert shading. Off-terrain normals may be anything (NaN included): ignored.
-        cos_i = np.where(mask, np.nan_to_num(normals @ lighting.sun, nan=0.0), 0.0)
+        cos_i = np.where(terrain, np.nan_to_num(n @ lighting.sun, nan=0.0), 0.0)
         shade = lighting.direct * np.clip(cos_i, 0.0, 1.0)
-        lit = refl * shade[..., None]
+        lit: NDArray[np.float64] = refl * shade[..., None]
     else:  # case 2: the intensity is the albedo itself
         lit = np.array(refl, dtype=np.float64)
-    lit[~mask] = 0.0
+    lit[~terrain] = 0.0
 
     if atmosphere is None or atmosphere.is_clear:
         return lit
 
     # (4): haze towards the (twilight-scaled) horizon radiance; sky at infinite depth.
-    depth = np.asarray(attrs.depth, dtype=np.float64)
-    if depth.shape != shape:
-        raise ValueError(f"depth must be {shape}, not {depth.shape}")
-    depth = np.where(mask, np.nan_to_num(depth, nan=np.inf), np.inf)
-    trans = atmosphere.transmittance(depth)
+    d = np.asarray(depth, dtype=np.float64)
+    if d.shape != shape:
+        raise ValueError(f"depth must be {shape}, not {d.shape}")
+    d = np.where(terrain, np.nan_to_num(d, nan=np.inf), np.inf)
+    trans = atmosphere.transmittance(d)
     horizon = np.asarray(atmosphere.horizon, dtype=np.float64) * lighting.sky
-    return horizon + (lit - horizon) * trans
+    hazy: NDArray[np.float64] = horizon + (lit - horizon) * trans
+    return hazy
 
 
-def render_reference(attrs: SceneArrays, lighting: Lighting, atmosphere: Atmosphere | None,
-                     tone: ToneCurve, albedo: Literal["photo", "constant"] = "photo",
-                     constant_albedo: tuple[float, float, float] = (1.0, 1.0, 1.0),
-                     shading: bool = True) -> np.ndarray:
+def render_reference(
+    normals: ArrayLike,
+    albedo: ArrayLike | None,
+    depth: ArrayLike,
+    mask: ArrayLike,
+    *,
+    lighting: Lighting,
+    atmosphere: Atmosphere | None = None,
+    tone: ToneCurve,
+    constant_albedo: tuple[float, float, float] | None = None,
+    shading: bool = True,
+) -> NDArray[np.float64]:
     """Render the aspect in float64 DN on unquantised attributes (the device's ground truth).
 
     Parameters
     ----------
-    attrs : SceneAttributes
-        ``normals`` (H, W, 3) unit, ``albedo`` (H, W, 3) 0..1, ``depth`` (H, W) metres,
-        ``mask`` (H, W) True on terrain.
+    normals : (H, W, 3) array
+        Unit world-frame normals; ignored off the terrain (may be NaN there).
+    albedo : (H, W, 3) array or None
+        R, G, B albedo in 0..1; None for a scene without albedo banks, whose terrain is
+        ``constant_albedo`` everywhere.
+    depth : (H, W) array
+        Metres from the observer; read only when the atmosphere scatters.
+    mask : (H, W) bool array
+        True on terrain, False on sky and nodata.
     lighting : Lighting
         Sun direction and direct/sky scales.
     atmosphere : Atmosphere or None
         Haze of equation (4); None or clear = equation (3) only.
     tone : ToneCurve
         Radiance to DN (the same curve the device's output LUTs hold).
-    albedo : {"photo", "constant"}
-        Use ``attrs.albedo``, or ``constant_albedo`` everywhere (a scene without albedo bank).
-    constant_albedo : tuple of 3 floats
-        R, G, B albedo of the constant mode.
+    constant_albedo : tuple of 3 floats, optional
+        R, G, B albedo when ``albedo`` is None (default white); giving both is an error.
     shading : bool
         True: equation (3). False: case 2, ``I'_k = R_k`` (``lighting`` then matters only
         through ``sky``, the scale of the horizon radiance).
@@ -125,14 +145,27 @@ def render_reference(attrs: SceneArrays, lighting: Lighting, atmosphere: Atmosph
     numpy.ndarray
         (H, W, 3) float64 DN in [0, 255], unrounded; finite for every input in range.
 
+    Raises
+    ------
+    ValueError
+        Shapes that do not agree, or both ``albedo`` and ``constant_albedo``.
+
     Examples
     --------
-    >>> from types import SimpleNamespace
-    >>> flat = SimpleNamespace(normals=np.tile([0.0, 0.0, 1.0], (1, 1, 1)),
-    ...                        albedo=np.full((1, 1, 3), 0.5), depth=np.zeros((1, 1)),
-    ...                        mask=np.ones((1, 1), bool))
-    >>> render_reference(flat, Lighting.from_sun(0.0, 90.0), None, ToneCurve())[0, 0].tolist()
+    >>> up = np.array([[[0.0, 0.0, 1.0]]])
+    >>> out = render_reference(up, np.full((1, 1, 3), 0.5), np.zeros((1, 1)), np.ones((1, 1), bool),
+    ...                        lighting=Lighting.from_sun(0.0, 90.0), tone=ToneCurve())
+    >>> out[0, 0].tolist()
     [127.5, 127.5, 127.5]
     """
-    radiance = render_radiance(attrs, lighting, atmosphere, albedo, constant_albedo, shading)
+    radiance = render_radiance(
+        normals,
+        albedo,
+        depth,
+        mask,
+        lighting=lighting,
+        atmosphere=atmosphere,
+        constant_albedo=constant_albedo,
+        shading=shading,
+    )
     return tone.apply(radiance)

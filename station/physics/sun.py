@@ -58,8 +58,9 @@ class SunPosition:
     true_elevation: float
 
 
-def refraction(true_elevation: float, pressure_hpa: float = 1010.0,
-               temperature_c: float = 10.0) -> float:
+def refraction(
+    true_elevation: float, pressure_hpa: float = 1010.0, temperature_c: float = 10.0
+) -> float:
     """Atmospheric refraction in degrees to add to a true elevation (finite everywhere).
 
     Parameters
@@ -94,8 +95,14 @@ def _julian_day(when: datetime) -> float:
     return when.timestamp() / 86400.0 + _JD_UNIX_EPOCH
 
 
-def sun_position(when: datetime, lat: float, lon: float, *, pressure_hpa: float = 1010.0,
-                 temperature_c: float = 10.0) -> SunPosition:
+def sun_position(
+    when: datetime,
+    lat: float,
+    lon: float,
+    *,
+    pressure_hpa: float = 1010.0,
+    temperature_c: float = 10.0,
+) -> SunPosition:
     """Solar azimuth and apparent elevation at a time and place (NOAA/Meeus).
 
     Parameters
@@ -129,8 +136,9 @@ def sun_position(when: datetime, lat: float, lon: float, *, pressure_hpa: float 
     """
     jd = _julian_day(when)
     if not _JD_MIN <= jd < _JD_MAX:
-        raise ValueError(f"sun position is valid for years {_YEAR_MIN}-{_YEAR_MAX} (UTC), "
-                         f"not {when.isoformat()}")
+        raise ValueError(
+            f"sun position is valid for years {_YEAR_MIN}-{_YEAR_MAX} (UTC), not {when.isoformat()}"
+        )
     if not (math.isfinite(lat) and -90.0 <= lat <= 90.0):
         raise ValueError(f"latitude must be in -90..90 degrees, not {lat}")
     if not math.isfinite(lon):
@@ -143,9 +151,11 @@ def sun_position(when: datetime, lat: float, lon: float, *, pressure_hpa: float 
     # Low-precision solar coordinates (Meeus ch. 25, NOAA's calculator).
     l0 = (280.46646 + t * (36000.76983 + t * 0.0003032)) % 360.0
     mr = (357.52911 + t * (35999.05029 - 0.0001537 * t)) * _RAD
-    centre = (math.sin(mr) * (1.914602 - t * (0.004817 + 0.000014 * t))
-              + math.sin(2.0 * mr) * (0.019993 - 0.000101 * t)
-              + math.sin(3.0 * mr) * 0.000289)
+    centre = (
+        math.sin(mr) * (1.914602 - t * (0.004817 + 0.000014 * t))
+        + math.sin(2.0 * mr) * (0.019993 - 0.000101 * t)
+        + math.sin(3.0 * mr) * 0.000289
+    )
     omega = (125.04452 - 1934.136261 * t) * _RAD
     nutation = -0.00478 * math.sin(omega) - 0.000367 * math.sin(2.0 * l0 * _RAD)  # dpsi
     app_long = (l0 + centre - 0.00569 + nutation) * _RAD  # aberration and nutation
@@ -168,8 +178,11 @@ def sun_position(when: datetime, lat: float, lon: float, *, pressure_hpa: float 
     true_el = math.asin(max(-1.0, min(1.0, cos_zen))) * _DEG
     true_el -= _PARALLAX * math.cos(true_el * _RAD)  # topocentric, as SPA
     # Azimuth from south westward (Meeus 13.5), turned to clockwise from north.
-    az = math.atan2(math.sin(hour_angle) * cos_dec,
-                    cos_ha * cos_dec * sin_lat - sin_dec * cos_lat) * _DEG + 180.0
+    az = (
+        math.atan2(math.sin(hour_angle) * cos_dec, cos_ha * cos_dec * sin_lat - sin_dec * cos_lat)
+        * _DEG
+        + 180.0
+    )
     az %= 360.0
     app_el = min(90.0, true_el + refraction(true_el, pressure_hpa, temperature_c))
     return SunPosition(azimuth=az, elevation=app_el, true_elevation=true_el)
@@ -191,4 +204,5 @@ def sun_vector(azimuth_deg: float, elevation_deg: float) -> np.ndarray:
     el = elevation_deg * _RAD
     cos_el = math.cos(el)
     v = np.array([math.sin(az) * cos_el, math.cos(az) * cos_el, math.sin(el)])
-    return v / np.linalg.norm(v)
+    unit: np.ndarray = v / np.linalg.norm(v)
+    return unit

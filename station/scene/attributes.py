@@ -30,8 +30,11 @@ class SceneAttributes:
         self.depth = np.asarray(self.depth, dtype=np.float64)
         self.mask = np.asarray(self.mask, dtype=bool)
         h, w = self.depth.shape if self.depth.ndim == 2 else (-1, -1)
-        if h < 1 or self.normals.shape != (h, w, 3) or self.albedo.shape != (h, w, 3) or (
-            self.mask.shape != (h, w)
+        if (
+            h < 1
+            or self.normals.shape != (h, w, 3)
+            or self.albedo.shape != (h, w, 3)
+            or (self.mask.shape != (h, w))
         ):
             raise ValueError(
                 "inconsistent attribute shapes: normals "

@@ -1,11 +1,20 @@
 """The scene bundle: banks, their codings and the float attributes in one file.
 
-A bundle is one ``np.savez_compressed`` archive: ``bank_<name>`` uint8 (H, W) arrays, the
-float64 attributes (``attr_normals``, ``attr_albedo``, ``attr_depth``, ``attr_mask``) and
-``manifest``, a JSON document (as uint8 bytes) with ``format: "aspect-scene"``,
-``version: 1``, the per-bank codings, the geometry (cell size, view parameters) and the
-provenance (source, sample, photo, date built, software version). ``SceneBundle.load``
-validates all of it, so a wrong or truncated file is a :class:`SceneError`, not a crash.
+A bundle is one ``.npz`` archive (as ``np.savez_compressed`` writes it): ``bank_<name>``
+uint8 (H, W) arrays, the float64 attributes (``attr_normals``, ``attr_albedo``,
+``attr_depth``, ``attr_mask``) and ``manifest``, a JSON document (as uint8 bytes) with
+``format: "aspect-scene"``, ``version: 1``, the per-bank codings, the geometry (cell size,
+view parameters) and the provenance (source, sample, photo, date built, software version).
+
+``SceneBundle.load`` validates all of it, so a wrong or truncated file is a
+:class:`SceneError`, not a crash, and it trusts none of the sizes the file declares: the
+manifest's picture size is checked against a limit, and every array's header against the
+shape and dtype the manifest implies, before anything is decompressed or allocated
+(``station.files.arrays``). A file is written whole or not at all
+(``station.files.atomic``).
+
+``build_scene`` times its own stages and returns them with the bundle
+(``SceneBundle.timings``, see :data:`BUILD_STAGES`).
 """
 
 from __future__ import annotations
@@ -15,15 +24,19 @@ import datetime as _dt
 import json
 import os
 import threading
+import time
 import zipfile
 import zlib
 from dataclasses import dataclass, field
+from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from station.errors import SceneError
+from station.files.arrays import ArrayFileError, NpzArchive
+from station.files.atomic import atomic_write
 from station.scene.attributes import SceneAttributes
 from station.scene.codings import (
     AlbedoCoding,
@@ -33,23 +46,88 @@ from station.scene.codings import (
     fit_orientation,
 )
 from station.scene.dem import Dem, load_dem
+from station.scene.grid import MAX_CELLS
 from station.scene.orientation import horn_normals
+from station.scene.photo import albedo_from_photo, read_photo, sample_photo
 from station.scene.views import Camera, default_camera, perspective_view, plan_view
 
-__all__ = ["FORMAT", "VERSION", "SceneBundle", "build_scene", "load_scene"]
+__all__ = [
+    "BUILD_STAGES",
+    "FORMAT",
+    "MAX_MANIFEST_BYTES",
+    "VERSION",
+    "BuildTimings",
+    "SceneBundle",
+    "build_scene",
+    "load_scene",
+]
 
 FORMAT = "aspect-scene"
 VERSION = 1
+#: Largest manifest accepted, bytes (a palette coding makes it about 20 kB).
+MAX_MANIFEST_BYTES = 1 << 24
 _ATTRS = ("normals", "albedo", "depth", "mask")
+
+#: The stages of :func:`build_scene`, in order; a build records those it runs:
+#: ``read_dem`` (reading or synthesising the DEM; ~0 for a :class:`Dem` passed in),
+#: ``orientation`` (Horn's normals), ``constant_albedo`` or ``photo_albedo`` (reading,
+#: registering and deshading the photograph), ``view`` (plan or perspective attributes),
+#: ``coding_fit`` and ``coding_encode`` (the orientation coding and its banks),
+#: ``albedo_banks`` (photo albedo only), ``depth_coding`` (fit and bank), ``manifest``
+#: (metadata and provenance) and ``write`` (only with ``out``: the bundle file).
+BUILD_STAGES = (
+    "read_dem",
+    "orientation",
+    "constant_albedo",
+    "photo_albedo",
+    "view",
+    "coding_fit",
+    "coding_encode",
+    "albedo_banks",
+    "depth_coding",
+    "manifest",
+    "write",
+)
 
 
 def _software_version() -> str:
     try:
-        from importlib.metadata import version
-
         return version("aspect-station")
-    except Exception:  # not installed as a distribution (running from a source tree)
+    except PackageNotFoundError:  # not installed as a distribution (running from a source tree)
         return "unknown"
+
+
+@dataclass(frozen=True)
+class BuildTimings:
+    """Where the time of one :func:`build_scene` call went.
+
+    Attributes
+    ----------
+    stages : dict of str to float
+        Wall-clock seconds per stage (names from :data:`BUILD_STAGES`), in pipeline order.
+        The stages follow one another with no gap, so they add up to ``total``.
+    total : float
+        Wall-clock seconds of the whole build.
+    """
+
+    stages: dict[str, float]
+    total: float
+
+
+class _Laps:
+    """A lap timer: each ``lap(name)`` charges the time since the previous lap to ``name``."""
+
+    def __init__(self) -> None:
+        self._start = self._last = time.perf_counter()
+        self._stages: dict[str, float] = {}
+
+    def lap(self, name: str) -> None:
+        now = time.perf_counter()
+        self._stages[name] = self._stages.get(name, 0.0) + (now - self._last)
+        self._last = now
+
+    def result(self) -> BuildTimings:
+        return BuildTimings(stages=dict(self._stages), total=self._last - self._start)
 
 
 @dataclass
@@ -59,12 +137,15 @@ class SceneBundle:
     ``meta`` keys: ``format``, ``version``, ``orientation`` (the coding's name), ``albedo``
     (``{"mode": "constant"|"photo", ...}``), ``geometry`` (view, cell size, observer or
     camera), ``dem`` (what was read), ``provenance`` (source, sample, photo, built, software).
+    ``timings`` are the stage times of the build that made it (None for a loaded bundle);
+    they are not stored in the file.
     """
 
     attributes: SceneAttributes
     banks: dict[str, np.ndarray]
     codings: dict[str, BankCoding]
     meta: dict[str, Any] = field(default_factory=dict)
+    timings: BuildTimings | None = field(default=None, compare=False, repr=False)
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -81,111 +162,190 @@ class SceneBundle:
         return m
 
     def save(self, path: str | os.PathLike[str]) -> Path:
-        """Write the bundle as one compressed archive (exactly at ``path``)."""
-        arrays: dict[str, np.ndarray] = {f"bank_{k}": np.ascontiguousarray(v, dtype=np.uint8)
-                                         for k, v in self.banks.items()}
+        """Write the bundle as one compressed archive at ``path``, atomically."""
+        arrays: dict[str, np.ndarray] = {
+            f"bank_{k}": np.ascontiguousarray(v, dtype=np.uint8) for k, v in self.banks.items()
+        }
         for name in _ATTRS:
             arrays[f"attr_{name}"] = getattr(self.attributes, name)
         text = json.dumps(self.manifest(), indent=1, sort_keys=True)
         arrays["manifest"] = np.frombuffer(text.encode("utf-8"), dtype=np.uint8)
         out = Path(path)
-        tmp = out.with_name(out.name + ".tmp")
-        with open(tmp, "wb") as f:
-            np.savez_compressed(f, **arrays)
-        os.replace(tmp, out)
+        # What np.savez_compressed writes: one deflated .npy member per array.
+        with atomic_write(out) as f, zipfile.ZipFile(f, "w", zipfile.ZIP_DEFLATED) as zf:
+            for name, array in arrays.items():
+                with zf.open(f"{name}.npy", "w", force_zip64=True) as member:
+                    np.lib.format.write_array(member, np.asanyarray(array), allow_pickle=False)
         return out
 
     @classmethod
-    def load(cls, path: str | os.PathLike[str]) -> SceneBundle:
-        """Read and validate a bundle; any problem is a :class:`SceneError` naming it."""
+    def load(cls, path: str | os.PathLike[str], *, max_cells: int = MAX_CELLS) -> SceneBundle:
+        """Read and validate a bundle; any problem is a :class:`SceneError` naming it.
+
+        Parameters
+        ----------
+        path : str or path
+            The ``.scene`` file.
+        max_cells : int
+            Largest picture (pixels) accepted, checked from the manifest before any array
+            is read.
+        """
         p = Path(path)
+        where = repr(str(p))
         if not p.is_file():
-            raise SceneError(f"scene {str(p)!r}: no such file")
+            raise SceneError(f"scene {where}: no such file")
         if not zipfile.is_zipfile(p):
-            raise SceneError(f"scene {str(p)!r}: not a scene bundle (not an .npz archive), "
-                             "or truncated")
+            raise SceneError(
+                f"scene {where}: not a scene bundle (not an .npz archive), or truncated"
+            )
         try:
-            with np.load(p, allow_pickle=False) as data:
-                files = set(data.files)
-                if "manifest" not in files:
-                    raise SceneError(f"scene {str(p)!r}: not a scene bundle (no manifest)")
-                manifest = json.loads(bytes(data["manifest"]).decode("utf-8"))
-                _check_manifest(manifest, str(p))
-                banks = {}
-                for name in manifest["banks"]:
-                    if f"bank_{name}" not in files:
-                        raise SceneError(f"scene {str(p)!r}: bank {name!r} missing")
-                    banks[name] = np.asarray(data[f"bank_{name}"])
-                attrs = {}
-                for name in _ATTRS:
-                    if f"attr_{name}" not in files:
-                        raise SceneError(f"scene {str(p)!r}: attribute {name!r} missing")
-                    attrs[name] = np.asarray(data[f"attr_{name}"])
+            with NpzArchive(p) as npz:
+                if "manifest" not in npz:
+                    raise SceneError(f"scene {where}: not a scene bundle (no manifest)")
+                manifest = _read_manifest(npz, where)
+                h, w = _check_manifest(manifest, where, max_cells)
+                banks = {
+                    name: _read_array(npz, f"bank_{name}", f"bank {name!r}", (h, w), "u", where)
+                    for name in manifest["banks"]
+                }
+                attrs = {
+                    name: _read_array(
+                        npz,
+                        f"attr_{name}",
+                        f"attribute {name!r}",
+                        (h, w, 3) if name in ("normals", "albedo") else (h, w),
+                        "b" if name == "mask" else "f",
+                        where,
+                    )
+                    for name in _ATTRS
+                }
         except SceneError:
             raise
-        except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error,
-                UnicodeDecodeError) as exc:
-            raise SceneError(f"scene {str(p)!r}: unreadable or truncated ({exc})") from exc
+        except (
+            ArrayFileError,
+            OSError,
+            ValueError,
+            EOFError,
+            KeyError,
+            zipfile.BadZipFile,
+            zlib.error,
+            UnicodeDecodeError,
+        ) as exc:
+            raise SceneError(f"scene {where}: unreadable or truncated ({exc})") from exc
         try:
             attributes = SceneAttributes(**attrs)
         except ValueError as exc:
-            raise SceneError(f"scene {str(p)!r}: {exc}") from exc
-        w, h = manifest["size"]
-        for name, bank in banks.items():
-            if bank.dtype != np.uint8 or bank.shape != (h, w):
-                raise SceneError(
-                    f"scene {str(p)!r}: bank {name!r} is {bank.dtype} {bank.shape}, "
-                    f"expected uint8 {(h, w)}"
-                )
-        if attributes.shape != (h, w):
-            raise SceneError(f"scene {str(p)!r}: attributes are {attributes.shape}, not {(h, w)}")
+            raise SceneError(f"scene {where}: {exc}") from exc
         codings = {name: coding_from_json(c) for name, c in manifest["codings"].items()}
         missing = set(banks) - set(codings)
         if missing:
-            raise SceneError(f"scene {str(p)!r}: banks without a coding: {sorted(missing)}")
+            raise SceneError(f"scene {where}: banks without a coding: {sorted(missing)}")
         meta = {k: v for k, v in manifest.items() if k not in ("banks", "codings")}
         return cls(attributes=attributes, banks=banks, codings=codings, meta=meta)
 
 
-def _check_manifest(m: Any, where: str) -> None:
-    if not isinstance(m, dict) or m.get("format") != FORMAT:
-        raise SceneError(f"scene {where!r}: not an {FORMAT!r} manifest")
+def _read_manifest(npz: NpzArchive, where: str) -> dict[str, Any]:
+    header = npz.header("manifest")
+    if header.dtype != np.uint8 or len(header.shape) != 1:
+        raise SceneError(
+            f"scene {where}: the manifest is {header.dtype} {header.shape}, not uint8 bytes"
+        )
+    if header.nbytes > MAX_MANIFEST_BYTES:
+        raise SceneError(
+            f"scene {where}: a manifest of {header.nbytes} bytes exceeds the "
+            f"limit of {MAX_MANIFEST_BYTES}"
+        )
+    raw = npz.read("manifest", max_bytes=MAX_MANIFEST_BYTES)
+    manifest = json.loads(raw.tobytes().decode("utf-8"))
+    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
+        raise SceneError(f"scene {where}: not an {FORMAT!r} manifest")
+    return manifest
+
+
+def _check_manifest(m: dict[str, Any], where: str, max_cells: int) -> tuple[int, int]:
+    """Check the manifest's keys and picture size; returns (H, W)."""
     if "version" not in m:
-        raise SceneError(f"scene {where!r}: manifest has no version")
+        raise SceneError(f"scene {where}: manifest has no version")
     if m["version"] != VERSION:
         raise SceneError(
-            f"scene {where!r}: manifest version {m['version']!r} not supported (expected {VERSION})"
+            f"scene {where}: manifest version {m['version']!r} not supported (expected {VERSION})"
         )
     for key in ("size", "banks", "codings"):
         if key not in m:
-            raise SceneError(f"scene {where!r}: manifest lacks {key!r}")
+            raise SceneError(f"scene {where}: manifest lacks {key!r}")
+    size = m["size"]
+    if not (
+        isinstance(size, list)
+        and len(size) == 2
+        and all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in size)
+    ):
+        raise SceneError(f"scene {where}: manifest size {size!r} is not [width, height]")
+    w, h = size
+    if w * h > max_cells:
+        raise SceneError(
+            f"scene {where}: {w}x{h} = {w * h} pixels exceeds the limit of {max_cells}"
+        )
+    if not (isinstance(m["banks"], list) and all(isinstance(b, str) for b in m["banks"])):
+        raise SceneError(f"scene {where}: manifest banks {m['banks']!r} are not names")
+    if not isinstance(m["codings"], dict):
+        raise SceneError(f"scene {where}: manifest codings are not a mapping")
+    return h, w
+
+
+def _read_array(
+    npz: NpzArchive, member: str, what: str, shape: tuple[int, ...], kind: str, where: str
+) -> np.ndarray:
+    """One array, read only if its header declares ``shape`` and a dtype of ``kind``
+    (``u``: uint8, ``b``: bool, ``f``: float of at most 8 bytes)."""
+    if member not in npz:
+        raise SceneError(f"scene {where}: {what} missing")
+    header = npz.header(member)
+    dtype = header.dtype
+    ok = {
+        "u": dtype == np.uint8,
+        "b": dtype == np.bool_,
+        "f": dtype.kind == "f" and dtype.itemsize <= 8,
+    }[kind]
+    if not ok or header.shape != shape:
+        expected = {"u": "uint8", "b": "bool", "f": "float"}[kind]
+        raise SceneError(
+            f"scene {where}: {what} is {dtype} {header.shape}, expected {expected} {shape}"
+        )
+    return npz.read(member, max_bytes=header.nbytes)
 
 
 # ------------------------------------------------------------------ building
 
 
-def _photo_albedo(dem: Dem, normals: np.ndarray, photo: Any, photo_sun: Any,
-                  source: str) -> tuple[np.ndarray, dict[str, Any]]:
+Photo = str | os.PathLike[str] | np.ndarray
+
+
+def _photo_albedo(
+    dem: Dem,
+    normals: np.ndarray,
+    photo: Photo | None,
+    photo_sun: tuple[float, float] | None,
+    source: str,
+) -> tuple[np.ndarray, dict[str, Any]]:
     """Albedo (H, W, 3) on the DEM grid from an aerial photograph (``photo``), and what the
     manifest records of it."""
-    from station.scene import photo as photo_mod
-
     info: dict[str, Any] = {}
+    sun: tuple[float, float] | None
     if photo is None or (isinstance(photo, str) and photo == "sample"):
-        sample = source[len("sample:"):] if source.startswith("sample:") else None
+        sample = source[len("sample:") :] if source.startswith("sample:") else None
         if sample is None:
             raise SceneError("--albedo photo needs --photo FILE (only sample DEMs have a photo)")
-        sp = photo_mod.sample_photo(sample)
+        sp = sample_photo(sample)
         image, sun = sp.image, (photo_sun if photo_sun is not None else sp.sun)
         info["photo"] = f"sample:{sample}"
     elif isinstance(photo, np.ndarray):
         image, sun = photo, photo_sun
         info["photo"] = "array"
     else:
-        image = _read_photo(str(photo))
+        image = read_photo(photo)
         sun = photo_sun
-        info["photo"] = str(photo)
-    result = photo_mod.albedo_from_photo(image, normals, ~dem.nodata, sun=sun)
+        info["photo"] = os.fspath(photo)
+    result = albedo_from_photo(image, normals, ~dem.nodata, sun=sun)
     info["photo_sun"] = [float(v) for v in result.sun]
     info["photo_sun_estimated"] = bool(result.sun_estimated)
     info["filled_fraction"] = float(np.mean(result.filled))
@@ -194,30 +354,11 @@ def _photo_albedo(dem: Dem, normals: np.ndarray, photo: Any, photo_sun: Any,
     return albedo, info
 
 
-def _read_photo(path: str) -> np.ndarray:
-    if not Path(path).is_file():
-        raise SceneError(f"photo {path!r}: no such file")
-    try:
-        from skimage import io as skio
-
-        img = np.asarray(skio.imread(path))
-    except Exception as exc:  # imageio/PIL raise assorted types on a bad file
-        raise SceneError(f"photo {path!r}: cannot read: {exc}") from exc
-    if img.ndim == 2:
-        img = np.repeat(img[..., None], 3, axis=-1)
-    if img.ndim != 3 or img.shape[-1] < 3:
-        raise SceneError(f"photo {path!r}: expected an RGB image, got shape {img.shape}")
-    img = img[..., :3]
-    if img.dtype != np.uint8:
-        img = np.clip(np.rint(img / max(float(img.max()), 1.0) * 255), 0, 255).astype(np.uint8)
-    return img
-
-
 def build_scene(
     dem_source: str | Dem,
     coding: str = "paper44",
     view: str = "plan",
-    photo: Any = None,
+    photo: Photo | None = None,
     photo_sun: tuple[float, float] | None = None,
     *,
     albedo: str | None = None,
@@ -229,6 +370,7 @@ def build_scene(
     size: tuple[int, int] = (512, 384),
     observer: tuple[float, float, float] | None = None,
     z_factor: float = 1.0,
+    out: str | os.PathLike[str] | None = None,
 ) -> SceneBundle:
     """Build a scene bundle from a DEM (and optionally an aerial photograph).
 
@@ -248,54 +390,77 @@ def build_scene(
         A constant-albedo scene has no albedo banks (``constant_albedo`` in the attributes).
     observer : plan view observer (world metres); default overhead, 3x the relief up.
     z_factor : vertical exaggeration applied to the elevations.
+    out : path, optional
+        Also write the bundle there (:meth:`SceneBundle.save`), timed as stage ``write``.
 
     Returns
     -------
     SceneBundle
+        With ``timings``: the seconds of each stage (:data:`BUILD_STAGES`) and the total.
+
+    Examples
+    --------
+    >>> b = build_scene("synthetic:64x48:1", coding="paper44")
+    >>> list(b.timings.stages)[:4]
+    ['read_dem', 'orientation', 'constant_albedo', 'view']
     """
-    dem = dem_source if isinstance(dem_source, Dem) else load_dem(dem_source)
-    source = dem.meta.get("source", "array") if isinstance(dem_source, Dem) else str(dem_source)
+    laps = _Laps()
     if view not in ("plan", "perspective"):
         raise SceneError(f"unknown view {view!r}; use 'plan' or 'perspective'")
     mode = albedo or ("photo" if photo is not None else "constant")
     if mode not in ("constant", "photo"):
         raise SceneError(f"unknown albedo mode {mode!r}; use 'constant' or 'photo'")
+    dem = dem_source if isinstance(dem_source, Dem) else load_dem(dem_source)
+    source = dem.meta.get("source", "array") if isinstance(dem_source, Dem) else str(dem_source)
+    laps.lap("read_dem")
     elevation = dem.elevation * z_factor if z_factor != 1.0 else dem.elevation
     normals = horn_normals(elevation, dem.cell_x, dem.cell_y)
+    laps.lap("orientation")
     albedo_info: dict[str, Any] = {"mode": mode}
     if mode == "photo":
         grid_albedo, photo_info = _photo_albedo(dem, normals, photo, photo_sun, source)
         albedo_info.update(photo_info)
+        laps.lap("photo_albedo")
     else:
         value = np.clip(np.asarray(constant_albedo, dtype=np.float64), 0.0, 1.0)
         grid_albedo = np.broadcast_to(value, normals.shape)
         albedo_info["value"] = value.tolist()
+        laps.lap("constant_albedo")
     if view == "plan":
-        attrs, geometry = plan_view(elevation, dem.cell_x, dem.cell_y, normals,
-                                    grid_albedo, dem.nodata, observer)
+        attrs, geometry = plan_view(
+            elevation, dem.cell_x, dem.cell_y, normals, grid_albedo, dem.nodata, observer
+        )
     else:
         if camera is None:
             try:
                 base = default_camera(elevation, dem.cell_x, dem.cell_y, size[0], size[1], fov)
                 az, pitch = look if look is not None else (base.azimuth, base.pitch)
-                camera = Camera(eye=tuple(eye) if eye is not None else base.eye, azimuth=az,
-                                pitch=pitch, fov=fov, width=size[0], height=size[1])
+                at = base.eye if eye is None else (float(eye[0]), float(eye[1]), float(eye[2]))
+                camera = Camera(
+                    eye=at, azimuth=az, pitch=pitch, fov=fov, width=size[0], height=size[1]
+                )
             except ValueError as exc:
                 raise SceneError(f"bad camera: {exc}") from exc
-        attrs, geometry = perspective_view(elevation, dem.cell_x, dem.cell_y, normals,
-                                           grid_albedo, dem.nodata, camera)
+        attrs, geometry = perspective_view(
+            elevation, dem.cell_x, dem.cell_y, normals, grid_albedo, dem.nodata, camera
+        )
     geometry.update(cell=[dem.cell_x, dem.cell_y], z_factor=z_factor)
+    laps.lap("view")
     orient = fit_orientation(coding, attrs.normals, attrs.mask)
+    laps.lap("coding_fit")
     banks = dict(orient.encode(attrs.normals))
     codings: dict[str, BankCoding] = dict(orient.bank_codings())
+    laps.lap("coding_encode")
     if mode == "photo":
         for k, ch in enumerate("rgb"):
             ac = AlbedoCoding(ch)
             banks[f"albedo_{ch}"] = ac.encode(attrs.albedo[..., k])
             codings[f"albedo_{ch}"] = ac
+        laps.lap("albedo_banks")
     dc = DepthCoding.fit(attrs.depth, attrs.mask)
     banks["depth"] = dc.encode(attrs.depth, attrs.mask)
     codings["depth"] = dc
+    laps.lap("depth_coding")
     meta = {
         "orientation": orient.name,
         "albedo": albedo_info,
@@ -311,10 +476,16 @@ def build_scene(
         "format": FORMAT,
         "version": VERSION,
     }
-    return SceneBundle(attributes=attrs, banks=banks, codings=codings, meta=meta)
+    bundle = SceneBundle(attributes=attrs, banks=banks, codings=codings, meta=meta)
+    laps.lap("manifest")
+    if out is not None:
+        bundle.save(out)
+        laps.lap("write")
+    bundle.timings = laps.result()
+    return bundle
 
 
-def _plain(v: Any) -> Any:
+def _plain(v: object) -> Any:
     """A JSON-friendly copy of a dataclass / numpy value (for the manifest)."""
     if dataclasses.is_dataclass(v) and not isinstance(v, type):
         return {f.name: _plain(getattr(v, f.name)) for f in dataclasses.fields(v)}
@@ -329,7 +500,7 @@ def _plain(v: Any) -> Any:
     return v if _jsonable(v) else str(v)
 
 
-def _jsonable(v: Any) -> bool:
+def _jsonable(v: object) -> bool:
     try:
         json.dumps(v)
     except (TypeError, ValueError):
@@ -341,8 +512,9 @@ _CACHE: dict[tuple[str, str, str, str], SceneBundle] = {}
 _CACHE_LOCK = threading.Lock()
 
 
-def load_scene(spec: str, coding: str = "paper44", view: str = "plan",
-               albedo: str = "constant") -> SceneBundle:
+def load_scene(
+    spec: str, coding: str = "paper44", view: str = "plan", albedo: str = "constant"
+) -> SceneBundle:
     """A bundle file, or ``sample:NAME`` built on the fly and cached in-process.
 
     The cache key is (spec, coding, view, albedo); cached bundles are shared, so callers
@@ -356,10 +528,16 @@ def load_scene(spec: str, coding: str = "paper44", view: str = "plan",
         hit = _CACHE.get(key)
     if hit is not None:
         return hit
-    bundle = build_scene(spec, coding=coding, view=view,
-                         photo="sample" if albedo == "photo" else None, albedo=albedo)
-    for arr in (*bundle.banks.values(), bundle.attributes.normals, bundle.attributes.albedo,
-                bundle.attributes.depth, bundle.attributes.mask):
+    bundle = build_scene(
+        spec, coding=coding, view=view, photo="sample" if albedo == "photo" else None, albedo=albedo
+    )
+    for arr in (
+        *bundle.banks.values(),
+        bundle.attributes.normals,
+        bundle.attributes.albedo,
+        bundle.attributes.depth,
+        bundle.attributes.mask,
+    ):
         arr.setflags(write=False)
     with _CACHE_LOCK:
         _CACHE.setdefault(key, bundle)

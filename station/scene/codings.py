@@ -24,6 +24,8 @@ from typing import Any, ClassVar
 import numpy as np
 
 from station.errors import SceneError
+from station.scene.palette import assign, fit_codebook, normal_histogram
+from station.scene.quantise import padded_range, uniform_centres, uniform_codes
 
 __all__ = [
     "BankCoding",
@@ -43,55 +45,43 @@ __all__ = [
 _FIT_SAMPLES = 1 << 21  # the palette is fitted on at most this many normals
 
 
-def padded_range(values: np.ndarray) -> tuple[float, float]:
-    """(min, max) of ``values`` with a strictly positive width (a flat scene gets a tiny one)."""
-    if values.size == 0:
-        return (-1.0, 1.0)
-    lo, hi = float(values.min()), float(values.max())
-    pad = 1e-9 * max(1.0, abs(lo), abs(hi))
-    if hi - lo < pad:
-        lo, hi = lo - pad, hi + pad
-    return lo, hi
-
-
-def _uniform_codes(v: np.ndarray, lo: float, hi: float, levels: int) -> np.ndarray:
-    k = np.subtract(v, lo)
-    k *= levels / (hi - lo)
-    np.clip(k, 0, levels - 1, out=k)  # before the cast: truncation = floor for k >= 0
-    return k.astype(np.uint8 if levels <= 256 else np.uint16)
-
-
 def _masked(values: np.ndarray, mask: np.ndarray) -> np.ndarray:
     """values[mask] as (N, ...) without a copy when every pixel is terrain."""
-    if mask.all():
-        return values.reshape((-1,) + values.shape[mask.ndim :])
-    return values[mask]
-
-
-def _uniform_centres(lo: float, hi: float, levels: int) -> np.ndarray:
-    return lo + (np.arange(levels) + 0.5) * ((hi - lo) / levels)
+    out: np.ndarray = (
+        values.reshape((-1,) + values.shape[mask.ndim :]) if mask.all() else values[mask]
+    )
+    return out
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
-    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+    out: np.ndarray = v / np.linalg.norm(v, axis=-1, keepdims=True)
+    return out
 
 
 def _slopes(normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(p, q) = (nx/nz, ny/nz) = (-dz/dx, -dz/dy): the paper's N1, N2."""
     nz = np.maximum(normals[..., 2], 1e-12)
-    return normals[..., 0] / nz, normals[..., 1] / nz
+    p: np.ndarray = normals[..., 0] / nz
+    q: np.ndarray = normals[..., 1] / nz
+    return p, q
+
+
+def _pair(value: Any) -> tuple[float, float]:
+    """Two floats from a JSON list (ValueError otherwise)."""
+    lo, hi = (float(v) for v in value)
+    return (lo, hi)
 
 
 class BankCoding(ABC):
     """The quantisation of one bank (or of a bank pair), with its decoded values."""
 
-    type: ClassVar[str]
+    kind: ClassVar[str]  # the manifest's "type" of this coding
     _registry: ClassVar[dict[str, type[BankCoding]]] = {}
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
-        if "type" in cls.__dict__:
-            BankCoding._registry[cls.type] = cls
+        if "kind" in cls.__dict__:
+            BankCoding._registry[cls.kind] = cls
 
     @abstractmethod
     def to_json(self) -> dict[str, Any]:
@@ -157,24 +147,30 @@ class SlopeGridCoding(OrientationCoding):
 
     def _codes(self, normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         p, q = _slopes(normals)
-        return (_uniform_codes(p, *self.p_range, self.levels),
-                _uniform_codes(q, *self.q_range, self.levels))
+        return (
+            uniform_codes(p, *self.p_range, self.levels),
+            uniform_codes(q, *self.q_range, self.levels),
+        )
 
     def normals(self) -> np.ndarray:
         """(levels**2, 3) unit normal of each grid address ``levels * i(p) + i(q)``."""
         n = self.levels
-        pc = _uniform_centres(*self.p_range, n)
-        qc = _uniform_centres(*self.q_range, n)
+        pc = uniform_centres(*self.p_range, n)
+        qc = uniform_centres(*self.q_range, n)
         p, q = np.repeat(pc, n), np.tile(qc, n)
         return _unit(np.stack([p, q, np.ones(n * n)], axis=-1))
 
     def _json(self, layout: str) -> dict[str, Any]:
-        return {"type": self.type, "p_range": list(self.p_range), "q_range": list(self.q_range),
-                "layout": layout}
+        return {
+            "type": self.kind,
+            "p_range": list(self.p_range),
+            "q_range": list(self.q_range),
+            "layout": layout,
+        }
 
     @classmethod
     def from_json(cls, data: dict[str, Any]) -> SlopeGridCoding:
-        return cls(tuple(map(float, data["p_range"])), tuple(map(float, data["q_range"])))
+        return cls(_pair(data["p_range"]), _pair(data["q_range"]))
 
 
 @dataclass(frozen=True)
@@ -182,7 +178,7 @@ class Paper44Coding(SlopeGridCoding):
     """The paper's coding (Figure 4): N1 = p and N2 = q on 4 bits each, one bank ``orient``
     holding ``16 i1 + i2``."""
 
-    type: ClassVar[str] = "paper44"
+    kind: ClassVar[str] = "paper44"
     name: ClassVar[str] = "paper44"
     levels: ClassVar[int] = 16
 
@@ -191,7 +187,8 @@ class Paper44Coding(SlopeGridCoding):
         return {"orient": (i1 * 16 + i2).astype(np.uint8)}
 
     def decode(self, banks: dict[str, np.ndarray]) -> np.ndarray:
-        return self.normals()[banks["orient"]]
+        out: np.ndarray = self.normals()[banks["orient"]]
+        return out
 
     def bank_codings(self) -> dict[str, BankCoding]:
         return {"orient": self}
@@ -205,7 +202,7 @@ class Pair88Coding(SlopeGridCoding):
     """The normal on a bank pair for the extended profile: ``n_hi`` holds the 8-bit code of
     p, ``n_lo`` that of q; the pair addresses ``256 hi + lo``."""
 
-    type: ClassVar[str] = "pair88"
+    kind: ClassVar[str] = "pair88"
     name: ClassVar[str] = "pair88"
     levels: ClassVar[int] = 256
 
@@ -215,7 +212,8 @@ class Pair88Coding(SlopeGridCoding):
 
     def decode(self, banks: dict[str, np.ndarray]) -> np.ndarray:
         idx = banks["n_hi"].astype(np.intp) * 256 + banks["n_lo"]
-        return self.normals()[idx]
+        out: np.ndarray = self.normals()[idx]
+        return out
 
     def bank_codings(self) -> dict[str, BankCoding]:
         return {"n_hi": self, "n_lo": self}
@@ -242,7 +240,7 @@ class PaletteCoding(OrientationCoding):
     """
 
     codebook: np.ndarray  # (256, 3) unit normals
-    type: ClassVar[str] = "palette"
+    kind: ClassVar[str] = "palette"
     name: ClassVar[str] = "palette"
 
     @classmethod
@@ -261,8 +259,6 @@ class PaletteCoding(OrientationCoding):
         coding's maximum on the same scene's normal bins, so the palette is no worse than
         the paper's coding at its worst; the 10% margin covers the bins' own spread).
         """
-        from station.scene.palette import fit_codebook, normal_histogram
-
         n = _masked(normals, mask)
         if len(n) == 0:
             return cls(np.tile([0.0, 0.0, 1.0], (256, 1)))
@@ -280,8 +276,6 @@ class PaletteCoding(OrientationCoding):
         return cls(np.ascontiguousarray(codebook))
 
     def encode(self, normals: np.ndarray) -> dict[str, np.ndarray]:
-        from station.scene.palette import assign
-
         flat = normals.reshape(-1, 3)
         codes = assign(flat, self.codebook).astype(np.uint8)
         return {"orient": codes.reshape(normals.shape[:-1])}
@@ -291,13 +285,14 @@ class PaletteCoding(OrientationCoding):
         return self.codebook.copy()
 
     def decode(self, banks: dict[str, np.ndarray]) -> np.ndarray:
-        return self.codebook[banks["orient"]]
+        out: np.ndarray = self.codebook[banks["orient"]]
+        return out
 
     def bank_codings(self) -> dict[str, BankCoding]:
         return {"orient": self}
 
     def to_json(self) -> dict[str, Any]:
-        return {"type": self.type, "codebook": self.codebook.tolist()}
+        return {"type": self.kind, "codebook": self.codebook.tolist()}
 
     @classmethod
     def from_json(cls, data: dict[str, Any]) -> PaletteCoding:
@@ -317,17 +312,17 @@ class ComponentCoding(BankCoding):
     component: str  # "x", "y" or "z"
     lo: float
     hi: float
-    type: ClassVar[str] = "component"
+    kind: ClassVar[str] = "component"
 
     def encode(self, v: np.ndarray) -> np.ndarray:
-        return _uniform_codes(v, self.lo, self.hi, 256)
+        return uniform_codes(v, self.lo, self.hi, 256)
 
     def values(self) -> np.ndarray:
         """(256,) the component value of each code (cell centre = nearest level)."""
-        return _uniform_centres(self.lo, self.hi, 256)
+        return uniform_centres(self.lo, self.hi, 256)
 
     def to_json(self) -> dict[str, Any]:
-        return {"type": self.type, "component": self.component, "lo": self.lo, "hi": self.hi}
+        return {"type": self.kind, "component": self.component, "lo": self.lo, "hi": self.hi}
 
     @classmethod
     def from_json(cls, data: dict[str, Any]) -> ComponentCoding:
@@ -347,7 +342,7 @@ class Linear3Coding(OrientationCoding):
     x: ComponentCoding
     y: ComponentCoding
     z: ComponentCoding
-    type: ClassVar[str] = "linear3"
+    kind: ClassVar[str] = "linear3"
     name: ClassVar[str] = "linear3"
 
     @classmethod
@@ -357,19 +352,26 @@ class Linear3Coding(OrientationCoding):
         return cls(*parts)
 
     def encode(self, normals: np.ndarray) -> dict[str, np.ndarray]:
-        return {f"n{c.component}": c.encode(normals[..., i])
-                for i, c in enumerate((self.x, self.y, self.z))}
+        return {
+            f"n{c.component}": c.encode(normals[..., i])
+            for i, c in enumerate((self.x, self.y, self.z))
+        }
 
     def decode(self, banks: dict[str, np.ndarray]) -> np.ndarray:
-        return np.stack([c.values()[banks[f"n{c.component}"]]
-                         for c in (self.x, self.y, self.z)], axis=-1)
+        return np.stack(
+            [c.values()[banks[f"n{c.component}"]] for c in (self.x, self.y, self.z)], axis=-1
+        )
 
     def bank_codings(self) -> dict[str, BankCoding]:
         return {"nx": self.x, "ny": self.y, "nz": self.z}
 
     def to_json(self) -> dict[str, Any]:
-        return {"type": self.type, "nx": self.x.to_json(), "ny": self.y.to_json(),
-                "nz": self.z.to_json()}
+        return {
+            "type": self.kind,
+            "nx": self.x.to_json(),
+            "ny": self.y.to_json(),
+            "nz": self.z.to_json(),
+        }
 
     @classmethod
     def from_json(cls, data: dict[str, Any]) -> Linear3Coding:
@@ -403,17 +405,18 @@ class AlbedoCoding(BankCoding):
     """One albedo channel on 8 bits: code ``k`` is albedo ``k / 255`` (as photographs are)."""
 
     channel: str  # "r", "g" or "b"
-    type: ClassVar[str] = "albedo"
+    kind: ClassVar[str] = "albedo"
 
     def encode(self, albedo: np.ndarray) -> np.ndarray:
-        return np.rint(np.clip(albedo, 0.0, 1.0) * 255.0).astype(np.uint8)
+        codes: np.ndarray = np.rint(np.clip(albedo, 0.0, 1.0) * 255.0).astype(np.uint8)
+        return codes
 
     def values(self) -> np.ndarray:
         """(256,) albedo of each code, 0..1."""
         return np.arange(256) / 255.0
 
     def to_json(self) -> dict[str, Any]:
-        return {"type": self.type, "channel": self.channel, "scale": "code/255"}
+        return {"type": self.kind, "channel": self.channel, "scale": "code/255"}
 
     @classmethod
     def from_json(cls, data: dict[str, Any]) -> AlbedoCoding:
@@ -440,7 +443,7 @@ class DepthCoding(BankCoding):
     hi: float
     sky_code: int | None = None
     sky_depth: float = 1e9
-    type: ClassVar[str] = "depth"
+    kind: ClassVar[str] = "depth"
 
     @classmethod
     def fit(cls, depth: np.ndarray, mask: np.ndarray) -> DepthCoding:
@@ -454,7 +457,7 @@ class DepthCoding(BankCoding):
 
     def encode(self, depth: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
         logd = np.log(np.maximum(depth, 1e-3))
-        codes = _uniform_codes(logd, math.log(self.lo), math.log(self.hi), self.levels)
+        codes = uniform_codes(logd, math.log(self.lo), math.log(self.hi), self.levels)
         if self.sky_code is not None and mask is not None:
             codes[~mask] = self.sky_code
         return codes
@@ -462,18 +465,29 @@ class DepthCoding(BankCoding):
     def values(self) -> np.ndarray:
         """(256,) metres per code: geometric cell centre; the sky code gives ``sky_depth``."""
         v = np.full(256, self.hi)
-        v[: self.levels] = np.exp(_uniform_centres(math.log(self.lo), math.log(self.hi),
-                                                   self.levels))
+        v[: self.levels] = np.exp(
+            uniform_centres(math.log(self.lo), math.log(self.hi), self.levels)
+        )
         if self.sky_code is not None:
             v[self.sky_code] = self.sky_depth
         return v
 
     def to_json(self) -> dict[str, Any]:
-        return {"type": self.type, "scale": "log", "lo": self.lo, "hi": self.hi,
-                "sky_code": self.sky_code, "sky_depth": self.sky_depth}
+        return {
+            "type": self.kind,
+            "scale": "log",
+            "lo": self.lo,
+            "hi": self.hi,
+            "sky_code": self.sky_code,
+            "sky_depth": self.sky_depth,
+        }
 
     @classmethod
     def from_json(cls, data: dict[str, Any]) -> DepthCoding:
         sky = data.get("sky_code")
-        return cls(float(data["lo"]), float(data["hi"]),
-                   None if sky is None else int(sky), float(data.get("sky_depth", 1e9)))
+        return cls(
+            float(data["lo"]),
+            float(data["hi"]),
+            None if sky is None else int(sky),
+            float(data.get("sky_depth", 1e9)),
+        )

@@ -15,27 +15,27 @@ import math
 import os
 import zipfile
 import zlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 
 from station.errors import SceneError
+from station.files.arrays import ArrayFileError, ArrayHeader, NpzArchive, read_npy, read_npy_header
+from station.scene.grid import MAX_CELLS, MIN_SIDE, Dem, check_shape
+from station.scene.synthetic import synthetic_dem
 
 __all__ = [
     "Dem",
     "MAX_CELLS",
+    "MIN_SIDE",
     "SAMPLES",
     "load_dem",
     "fill_holes",
     "geographic_cell_size",
 ]
 
-#: Largest DEM accepted (cells). 8192^2 float64 is 512 MB before any attribute is derived.
-MAX_CELLS = 8192 * 8192
-#: Smallest side accepted: Horn's 3x3 operator needs a 3x3 neighbourhood.
-MIN_SIDE = 3
 #: Holes of at most this many cells are inpainted (biharmonic); larger ones take the
 #: nearest valid value (biharmonic inpainting of a large hole is slow and no better).
 SMALL_HOLE = 1024
@@ -45,26 +45,11 @@ SAMPLES = ("jacksboro", "topobathy")
 
 _WGS84_A = 6378137.0
 _WGS84_E2 = 6.69437999014e-3
-
-
-@dataclass
-class Dem:
-    """A north-up elevation grid in metres with its cell size and provenance.
-
-    ``elevation`` (H, W) float64, holes filled; ``nodata`` (H, W) bool, True where the source
-    had no value; ``cell_x``/``cell_y`` the east-west and north-south spacing in metres;
-    ``meta`` what was read (source, coordinate system, latitude, original cell size...).
-    """
-
-    elevation: np.ndarray
-    nodata: np.ndarray
-    cell_x: float
-    cell_y: float
-    meta: dict[str, Any] = field(default_factory=dict)
-
-    @property
-    def shape(self) -> tuple[int, int]:
-        return (int(self.elevation.shape[0]), int(self.elevation.shape[1]))
+#: Largest expansion accepted from a compressed GeoTIFF's strips or tiles (deflate's is
+#: about 1032; LZW's a few thousand): more is a file that declares data it does not hold.
+_TIFF_MAX_RATIO = 4096
+_ASC_BLOCK = 1 << 20  # bytes of an ASCII grid parsed at a time
+_ASC_LINE = 1024  # longest header line or number token accepted, bytes
 
 
 def geographic_cell_size(dlon_deg: float, dlat_deg: float, lat_deg: float) -> tuple[float, float]:
@@ -123,8 +108,6 @@ def load_dem(
     if text.startswith("sample:"):
         raw = _read_sample(text[len("sample:") :], max_cells)
     elif text.startswith("synthetic:"):
-        from station.scene.synthetic import synthetic_dem
-
         return synthetic_dem(text, max_cells=max_cells)
     else:
         path = Path(text)
@@ -147,32 +130,39 @@ def load_dem(
             raw = readers[suffix](path, max_cells)
         except SceneError:
             raise
-        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
+        except (
+            OSError,
+            ValueError,
+            KeyError,
+            EOFError,
+            zipfile.BadZipFile,
+            zlib.error,
+            ArrayFileError,
+        ) as exc:
             raise SceneError(f"DEM {text!r}: cannot read: {exc}") from exc
         except Exception as exc:  # tifffile raises its own exception types on corrupt files
             raise SceneError(f"DEM {text!r}: cannot read: {type(exc).__name__}: {exc}") from exc
-    if raw.get("cell") is None and cell_size is not None:
-        raw["cell"] = (float(cell_size), float(cell_size))
-        raw["meta"]["cell_source"] = "argument"
+    if raw.cell is None and cell_size is not None:
+        raw.cell = (float(cell_size), float(cell_size))
+        raw.meta["cell_source"] = "argument"
     return _finish(text, raw)
 
 
 # --------------------------------------------------------------------------- readers
-# Each reader returns a dict: z (2-D array, north-up), invalid (bool mask or None),
-# cell (cell_x, cell_y) in metres or None, meta (dict).
 
 
-def _check_shape(shape: tuple[int, ...], max_cells: int, what: str) -> None:
-    if len(shape) != 2:
-        raise SceneError(f"DEM {what}: expected a 2-D grid, got shape {tuple(shape)}")
-    h, w = int(shape[0]), int(shape[1])
-    if h < MIN_SIDE or w < MIN_SIDE:
-        raise SceneError(f"DEM {what}: {h}x{w} is too small (at least {MIN_SIDE}x{MIN_SIDE})")
-    if h * w > max_cells:
-        raise SceneError(f"DEM {what}: {h}x{w} = {h * w} cells exceeds the limit of {max_cells}")
+@dataclass
+class _Raw:
+    """What a reader found: the grid north-up, its invalid cells, cell size, metadata."""
+
+    z: np.ndarray
+    invalid: np.ndarray | None
+    cell: tuple[float, float] | None
+    meta: dict[str, Any]
 
 
-def _read_sample(name: str, max_cells: int) -> dict[str, Any]:
+def _read_sample(name: str, max_cells: int) -> _Raw:
+    # matplotlib ships the sample DEMs; imported here for start-up speed (not a cycle).
     from matplotlib import cbook
 
     if name == "jacksboro":
@@ -187,7 +177,7 @@ def _read_sample(name: str, max_cells: int) -> dict[str, Any]:
         if lat0 < lat1:
             z = z[::-1]
         lat = 0.5 * (lat0 + lat1)
-        meta = {
+        meta: dict[str, Any] = {
             "sample": "jacksboro",
             "crs": "geographic",
             "latitude": lat,
@@ -195,43 +185,43 @@ def _read_sample(name: str, max_cells: int) -> dict[str, Any]:
             "cell_deg": [dlon, dlat],
             "bounds": [lon0, min(lat0, lat1), lon1, max(lat0, lat1)],
         }
-        _check_shape(z.shape, max_cells, "sample:jacksboro")
+        check_shape(z.shape, max_cells, "sample:jacksboro")
         cell = geographic_cell_size(dlon, dlat, lat)
-        return {"z": z, "invalid": None, "cell": cell, "meta": meta}
+        return _Raw(z, None, cell, meta)
     if name == "topobathy":
         with np.load(cbook.get_sample_data("topobathy.npz", asfileobj=False)) as data:
             z = np.asarray(data["topo"], dtype=np.float64)
-            lat = np.asarray(data["latitude"], dtype=np.float64)
-            lon = np.asarray(data["longitude"], dtype=np.float64)
-        if lat[0] < lat[-1]:  # stored south-up (latitude increasing with the row)
+            lats = np.asarray(data["latitude"], dtype=np.float64)
+            lons = np.asarray(data["longitude"], dtype=np.float64)
+        if lats[0] < lats[-1]:  # stored south-up (latitude increasing with the row)
             z = z[::-1]
-        dlat = abs(float(lat[-1] - lat[0])) / (len(lat) - 1)
-        dlon = abs(float(lon[-1] - lon[0])) / (len(lon) - 1)
-        clat = float(lat.mean())
+        dlat = abs(float(lats[-1] - lats[0])) / (len(lats) - 1)
+        dlon = abs(float(lons[-1] - lons[0])) / (len(lons) - 1)
+        clat = float(lats.mean())
         meta = {
             "sample": "topobathy",
             "crs": "geographic",
             "latitude": clat,
-            "longitude": float(lon.mean()),
+            "longitude": float(lons.mean()),
             "cell_deg": [dlon, dlat],
-            "bounds": [float(lon.min()), float(lat.min()), float(lon.max()), float(lat.max())],
+            "bounds": [float(lons.min()), float(lats.min()), float(lons.max()), float(lats.max())],
         }
-        _check_shape(z.shape, max_cells, "sample:topobathy")
+        check_shape(z.shape, max_cells, "sample:topobathy")
         cell = geographic_cell_size(dlon, dlat, clat)
-        return {"z": z, "invalid": None, "cell": cell, "meta": meta}
+        return _Raw(z, None, cell, meta)
     raise SceneError(f"unknown sample DEM {name!r}; known: {', '.join(SAMPLES)}")
 
 
 _UNIT_METRES = {9001: 1.0, 9002: 0.3048, 9003: 1200.0 / 3937.0}
 
 
-def _geokeys(raw: Any) -> dict[int, Any]:
+def _geokeys(raw: object) -> dict[int, int]:
     """Parse a GeoKeyDirectoryTag (header + 4-short entries); inline values only."""
     values = [int(v) for v in np.asarray(raw).ravel()]
     if len(values) < 4:
         return {}
     count = values[3]
-    keys: dict[int, Any] = {}
+    keys: dict[int, int] = {}
     for i in range(count):
         entry = values[4 + 4 * i : 8 + 4 * i]
         if len(entry) < 4:
@@ -242,7 +232,28 @@ def _geokeys(raw: Any) -> dict[int, Any]:
     return keys
 
 
-def _read_geotiff(path: Path, max_cells: int) -> dict[str, Any]:
+def _check_tiff_data(page: Any, path: Path, shape: tuple[int, ...]) -> None:
+    """Refuse a page whose strips or tiles cannot hold the data its header declares."""
+    where = repr(str(path))
+    dtype = np.dtype(page.dtype) if page.dtype is not None else None
+    if dtype is None or dtype.kind not in "iuf" or dtype.itemsize > 8:
+        raise SceneError(f"DEM {where}: not a numeric grid ({page.dtype})")
+    declared = math.prod(shape) * dtype.itemsize
+    size = path.stat().st_size
+    offsets = [int(v) for v in page.dataoffsets]
+    counts = [int(v) for v in page.databytecounts]
+    if any(o + c > size for o, c in zip(offsets, counts, strict=False)):
+        raise SceneError(f"DEM {where}: truncated (image data past the end of the file)")
+    stored = sum(counts)
+    ratio = 1 if int(page.compression) == 1 else _TIFF_MAX_RATIO
+    if declared > stored * ratio + 1024:
+        raise SceneError(
+            f"DEM {where}: truncated: declares {declared} bytes of data, holds {stored}"
+        )
+
+
+def _read_geotiff(path: Path, max_cells: int) -> _Raw:
+    # tifffile is imported here for start-up speed (not a cycle).
     import tifffile
 
     with tifffile.TiffFile(path) as tif:
@@ -252,10 +263,11 @@ def _read_geotiff(path: Path, max_cells: int) -> dict[str, Any]:
         shape = tuple(int(s) for s in page.shape)
         if len(shape) == 3 and 1 in (shape[0], shape[-1]):
             shape = tuple(s for s in shape if s != 1) if shape.count(1) < 2 else shape
-        _check_shape(shape, max_cells, repr(str(path)))
+        check_shape(shape, max_cells, repr(str(path)))
+        _check_tiff_data(page, path, shape)
         tags = page.tags
 
-        def tag(name: str) -> Any:
+        def tag(name: str) -> Any:  # tifffile is untyped: a tag's value is any TIFF type
             t = tags.get(name)
             return None if t is None else t.value
 
@@ -294,15 +306,18 @@ def _read_geotiff(path: Path, max_cells: int) -> dict[str, Any]:
         except ValueError:
             raise SceneError(f"DEM {str(path)!r}: bad GDAL_NODATA value {text!r}") from None
         meta["nodata_value"] = nodata
-        invalid = np.isclose(z, nodata, rtol=0, atol=abs(nodata) * 1e-6) if math.isfinite(
-            nodata
-        ) else ~np.isfinite(z)
-    cell = None
+        invalid = (
+            np.isclose(z, nodata, rtol=0, atol=abs(nodata) * 1e-6)
+            if math.isfinite(nodata)
+            else ~np.isfinite(z)
+        )
+    cell: tuple[float, float] | None = None
     if sx is not None and sy is not None:
         if sx <= 0 or sy <= 0:
             raise SceneError(f"DEM {str(path)!r}: invalid pixel scale {sx}, {sy}")
-        geographic = model == 2 or (model is None and abs(sx) < 1 and y_top is not None
-                                    and abs(y_top) <= 90)
+        geographic = model == 2 or (
+            model is None and abs(sx) < 1 and y_top is not None and abs(y_top) <= 90
+        )
         if geographic:
             lat = (y_top - 0.5 * sy * z.shape[0]) if y_top is not None else 0.0
             meta.update(crs="geographic", latitude=lat, cell_deg=[sx, sy])
@@ -311,15 +326,16 @@ def _read_geotiff(path: Path, max_cells: int) -> dict[str, Any]:
             unit = _UNIT_METRES.get(int(keys.get(3076, 9001)), 1.0)
             meta.update(crs="projected", cell_native=[sx, sy], unit_metres=unit)
             cell = (sx * unit, sy * unit)
-    return {"z": z, "invalid": invalid, "cell": cell, "meta": meta}
+    return _Raw(z, invalid, cell, meta)
 
 
-def _read_ascii_grid(path: Path, max_cells: int) -> dict[str, Any]:
+def _read_ascii_grid(path: Path, max_cells: int) -> _Raw:
     header: dict[str, str] = {}
-    with path.open("r", encoding="ascii", errors="replace") as f:
+    where = repr(str(path))
+    with path.open("rb") as f:
         while True:
             pos = f.tell()
-            line = f.readline()
+            line = f.readline(_ASC_LINE).decode("ascii", errors="replace")
             if not line:
                 break
             parts = line.split()
@@ -331,14 +347,19 @@ def _read_ascii_grid(path: Path, max_cells: int) -> dict[str, Any]:
         try:
             ncols, nrows = int(header["ncols"]), int(header["nrows"])
         except (KeyError, ValueError):
+            raise SceneError(f"DEM {where}: not an ESRI ASCII grid (no ncols/nrows)") from None
+        check_shape((nrows, ncols), max_cells, where)
+        count = nrows * ncols
+        available = path.stat().st_size - f.tell()
+        if available < 2 * count - 1:  # a digit and a separator per value, at the least
             raise SceneError(
-                f"DEM {str(path)!r}: not an ESRI ASCII grid (no ncols/nrows)"
-            ) from None
-        _check_shape((nrows, ncols), max_cells, repr(str(path)))
-        values = np.array(f.read().split(), dtype=np.float64)
-    if values.size != nrows * ncols:
+                f"DEM {where}: expected {nrows}x{ncols} = {count} values in "
+                f"{available} bytes (truncated?)"
+            )
+        values = _read_values(f, count, where)
+    if values.size != count:
         raise SceneError(
-            f"DEM {str(path)!r}: expected {nrows}x{ncols} = {nrows * ncols} values, "
+            f"DEM {where}: expected {nrows}x{ncols} = {count} values, "
             f"found {values.size} (truncated?)"
         )
     z = values.reshape(nrows, ncols)  # ESRI grids are written north row first
@@ -353,7 +374,7 @@ def _read_ascii_grid(path: Path, max_cells: int) -> dict[str, Any]:
     else:
         sx, sy = float(header.get("dx", "nan")), float(header.get("dy", "nan"))
     if not (sx > 0 and sy > 0):
-        raise SceneError(f"DEM {str(path)!r}: missing or invalid cellsize")
+        raise SceneError(f"DEM {where}: missing or invalid cellsize")
     prj = path.with_suffix(".prj")
     yll = float(header.get("yllcorner", header.get("yllcenter", "0")))
     xll = float(header.get("xllcorner", header.get("xllcenter", "0")))
@@ -374,49 +395,87 @@ def _read_ascii_grid(path: Path, max_cells: int) -> dict[str, Any]:
     else:
         meta.update(crs="projected", cell_native=[sx, sy])
         cell = (sx, sy)
-    return {"z": z, "invalid": invalid, "cell": cell, "meta": meta}
+    return _Raw(z, invalid, cell, meta)
 
 
-def _read_npy(path: Path, max_cells: int) -> dict[str, Any]:
+def _read_values(f: IO[bytes], count: int, where: str) -> np.ndarray:
+    """At most ``count`` blank-separated numbers from ``f``, read a block at a time (so a
+    file holding more than its header declares is refused without being read whole)."""
+    out = np.empty(count, dtype=np.float64)
+    n = 0
+    tail = b""
+    while True:
+        block = f.read(_ASC_BLOCK)
+        data = tail + block
+        if block:
+            cut = max(data.rfind(c) for c in (b" ", b"\n", b"\t", b"\r"))
+            if cut < 0:
+                if len(data) > _ASC_LINE:
+                    raise SceneError(
+                        f"DEM {where}: not a grid of numbers (a token of more "
+                        f"than {_ASC_LINE} bytes)"
+                    )
+                tail = data
+                continue
+            data, tail = data[:cut], data[cut:]
+        tokens = data.split()
+        if n + len(tokens) > count:
+            raise SceneError(f"DEM {where}: holds more than the {count} values its header declares")
+        if tokens:
+            out[n : n + len(tokens)] = np.array(tokens, dtype=np.float64)
+            n += len(tokens)
+        if not block:
+            return out[:n]
+
+
+def _numeric(header: ArrayHeader, where: str) -> None:
+    if header.dtype.kind not in "iuf" or header.dtype.itemsize > 8:
+        raise SceneError(f"DEM {where}: not a numeric array ({header.dtype})")
+
+
+def _read_npy(path: Path, max_cells: int) -> _Raw:
+    where = repr(str(path))
     with path.open("rb") as f:
-        shape, dtype = _npy_header(f)  # header only: the size is checked before reading
-    _check_shape(shape, max_cells, repr(str(path)))
-    if not np.issubdtype(dtype, np.number):
-        raise SceneError(f"DEM {str(path)!r}: not a numeric array ({dtype})")
-    z = np.load(path, allow_pickle=False)
-    return {"z": np.asarray(z, dtype=np.float64), "invalid": None, "cell": None,
-            "meta": {"format": "npy"}}
-
-
-def _npy_header(f: Any) -> tuple[tuple[int, ...], np.dtype[Any]]:
-    version = np.lib.format.read_magic(f)
-    if version == (1, 0):
-        shape, _fortran, dtype = np.lib.format.read_array_header_1_0(f)
-    else:
-        shape, _fortran, dtype = np.lib.format.read_array_header_2_0(f)
-    return tuple(int(s) for s in shape), dtype
+        header = read_npy_header(f, str(path))  # header only: the size is checked first
+    check_shape(header.shape, max_cells, where)
+    _numeric(header, where)
+    z = read_npy(path, max_bytes=8 * max_cells, header=header)
+    return _Raw(np.asarray(z, dtype=np.float64), None, None, {"format": "npy"})
 
 
 _NPZ_ELEVATION_KEYS = ("elevation", "dem", "z", "topo", "height")
+_NPZ_SCALAR_BYTES = 64
 
 
-def _read_npz(path: Path, max_cells: int) -> dict[str, Any]:
-    with np.load(path, allow_pickle=False) as data:
-        names = list(data.files)
+def _read_npz(path: Path, max_cells: int) -> _Raw:
+    where = repr(str(path))
+    with NpzArchive(path) as npz:
+        names = npz.names
         key = next((k for k in _NPZ_ELEVATION_KEYS if k in names), None)
         if key is None:
             arrays = [k for k in names if k not in ("dx", "dy", "cell_x", "cell_y", "nodata")]
             if len(arrays) != 1:
                 raise SceneError(
-                    f"DEM {str(path)!r}: no elevation array (keys {names}); name it 'elevation'"
+                    f"DEM {where}: no elevation array (keys {names}); name it 'elevation'"
                 )
             key = arrays[0]
-        with zipfile.ZipFile(path) as zf, zf.open(key + ".npy") as member:
-            shape, _dtype = _npy_header(member)
-        _check_shape(shape, max_cells, repr(str(path)))
-        z = np.asarray(data[key], dtype=np.float64)
-        scalars = {k: float(data[k]) for k in names if k != key and data[k].size == 1}
-        lat_arr = np.asarray(data["latitude"], dtype=np.float64) if "latitude" in names else None
+        header = npz.header(key)
+        check_shape(header.shape, max_cells, where)
+        _numeric(header, where)
+        z = np.asarray(npz.read(key, max_bytes=8 * max_cells), dtype=np.float64)
+        # Only scalars and a latitude vector are read of the other members (all bounded).
+        scalars: dict[str, float] = {}
+        lat_arr = None
+        for k in names:
+            if k == key:
+                continue
+            h = npz.header(k)
+            if h.dtype.kind not in "biuf":
+                continue
+            if h.size == 1:
+                scalars[k] = float(npz.read(k, max_bytes=_NPZ_SCALAR_BYTES).reshape(-1)[0])
+            if k == "latitude":
+                lat_arr = np.asarray(npz.read(k, max_bytes=8 * z.size), dtype=np.float64)
     meta: dict[str, Any] = {"format": "npz", "key": key}
     invalid = None
     if "nodata" in scalars:
@@ -428,7 +487,7 @@ def _read_npz(path: Path, max_cells: int) -> dict[str, Any]:
         meta["crs"] = "projected"
     elif "dx" in scalars and "dy" in scalars:
         lats = [scalars[k] for k in ("ymin", "ymax") if k in scalars]
-        if lat_arr is not None:
+        if lat_arr is not None and lat_arr.size:
             lats = [float(lat_arr.min()), float(lat_arr.max())]
         geographic = bool(lats) and all(abs(v) <= 90 for v in lats) and scalars["dx"] < 1
         if geographic:
@@ -441,7 +500,7 @@ def _read_npz(path: Path, max_cells: int) -> dict[str, Any]:
     if lat_arr is not None and lat_arr.size == z.shape[0] and lat_arr[0] < lat_arr[-1]:
         z = z[::-1]
         invalid = invalid[::-1] if invalid is not None else None
-    return {"z": z, "invalid": invalid, "cell": cell, "meta": meta}
+    return _Raw(z, invalid, cell, meta)
 
 
 # --------------------------------------------------------------------------- holes
@@ -458,6 +517,7 @@ def fill_holes(elevation: np.ndarray, holes: np.ndarray) -> np.ndarray:
     out = np.array(elevation, dtype=np.float64, copy=True)
     if not holes.any():
         return out
+    # SciPy and scikit-image are imported here for start-up speed (not a cycle).
     from scipy import ndimage
 
     labels, count = ndimage.label(holes)
@@ -469,7 +529,7 @@ def fill_holes(elevation: np.ndarray, holes: np.ndarray) -> np.ndarray:
     _, (ri, ci) = ndimage.distance_transform_edt(holes, return_indices=True)
     out[holes] = out[ri[holes], ci[holes]]
     if small.any():
-        from skimage.restoration import inpaint_biharmonic
+        from skimage.restoration import inpaint_biharmonic  # as SciPy above
 
         # Inpaint each small hole in a window around it; the window's other cells are
         # known (valid or already nearest-filled), so windows are independent.
@@ -486,15 +546,15 @@ def fill_holes(elevation: np.ndarray, holes: np.ndarray) -> np.ndarray:
     return out
 
 
-def _finish(source: str, raw: dict[str, Any]) -> Dem:
-    z = np.asarray(raw["z"], dtype=np.float64)
+def _finish(source: str, raw: _Raw) -> Dem:
+    z = np.asarray(raw.z, dtype=np.float64)
     holes = ~np.isfinite(z)
-    if raw.get("invalid") is not None:
-        holes |= np.asarray(raw["invalid"], dtype=bool)
+    if raw.invalid is not None:
+        holes |= np.asarray(raw.invalid, dtype=bool)
     if holes.all():
         raise SceneError(f"DEM {source!r}: every cell is nodata")
-    cell = raw.get("cell")
-    meta = dict(raw["meta"])
+    cell = raw.cell
+    meta = dict(raw.meta)
     if cell is None:
         cell = (1.0, 1.0)
         meta["cell_source"] = "default (no georeferencing; pass a cell size)"
@@ -502,7 +562,16 @@ def _finish(source: str, raw: dict[str, Any]) -> Dem:
     if not (cell_x > 0 and cell_y > 0 and math.isfinite(cell_x) and math.isfinite(cell_y)):
         raise SceneError(f"DEM {source!r}: invalid cell size {cell_x} x {cell_y}")
     filled = fill_holes(z, holes)
-    meta.update(source=source, shape=[int(z.shape[0]), int(z.shape[1])],
-                nodata_cells=int(holes.sum()), cell_m=[cell_x, cell_y])
-    return Dem(elevation=np.ascontiguousarray(filled), nodata=np.ascontiguousarray(holes),
-               cell_x=cell_x, cell_y=cell_y, meta=meta)
+    meta.update(
+        source=source,
+        shape=[int(z.shape[0]), int(z.shape[1])],
+        nodata_cells=int(holes.sum()),
+        cell_m=[cell_x, cell_y],
+    )
+    return Dem(
+        elevation=np.ascontiguousarray(filled),
+        nodata=np.ascontiguousarray(holes),
+        cell_x=cell_x,
+        cell_y=cell_y,
+        meta=meta,
+    )

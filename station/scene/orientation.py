@@ -133,7 +133,7 @@ def hillshade(
     """
     n = horn_normals(elevation, cell_x, cell_y, z_factor, edges="extrapolate")
     s = sun_vector(azimuth_deg, altitude_deg)
-    out = 1.0 + 254.0 * np.maximum(0.0, n @ s)
+    out: np.ndarray = 1.0 + 254.0 * np.maximum(0.0, n @ s)
     if not compute_edges:
         out[0, :] = out[-1, :] = 0.0
         out[:, 0] = out[:, -1] = 0.0

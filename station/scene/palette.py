@@ -18,15 +18,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from station.scene.codings import padded_range
+from station.scene.quantise import padded_range
 
 __all__ = ["normal_histogram", "fit_codebook", "assign"]
 
 _CHUNK = 1 << 19
 
 
-def _grid(normals: np.ndarray, bins: int) -> tuple[np.ndarray, np.ndarray, np.ndarray,
-                                                  np.ndarray, tuple[float, float, float, float]]:
+def _grid(
+    normals: np.ndarray, bins: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, tuple[float, float, float, float]]:
     """The bins x bins (nx, ny) grid over the normals' range: each normal's flat bin, the
     count per bin, the occupied bins, their compact index per bin, and (xl, yl, sx, sy)."""
     x, y = normals[:, 0], normals[:, 1]
@@ -49,8 +50,13 @@ def normal_histogram(normals: np.ndarray, bins: int) -> tuple[np.ndarray, np.nda
     pixel count and ``index`` (M,) the occupied-bin index of every normal.
     """
     flat, counts, occupied, compact, _ = _grid(normals, bins)
-    sums = np.stack([np.bincount(flat, weights=normals[:, c], minlength=bins * bins)[occupied]
-                     for c in range(3)], axis=1)
+    sums = np.stack(
+        [
+            np.bincount(flat, weights=normals[:, c], minlength=bins * bins)[occupied]
+            for c in range(3)
+        ],
+        axis=1,
+    )
     reps = sums / np.linalg.norm(sums, axis=1, keepdims=True)
     return reps, counts[occupied].astype(np.float64), compact[flat]
 
@@ -58,7 +64,8 @@ def normal_histogram(normals: np.ndarray, bins: int) -> tuple[np.ndarray, np.nda
 def _unit_from_xy(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     z = np.sqrt(np.maximum(1.0 - x * x - y * y, 0.0))
     v = np.stack([x, y, z], axis=-1)
-    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+    unit: np.ndarray = v / np.linalg.norm(v, axis=-1, keepdims=True)
+    return unit
 
 
 def _bin_centres(normals: np.ndarray, bins: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -81,8 +88,9 @@ def _bin_centres(normals: np.ndarray, bins: int) -> tuple[np.ndarray, np.ndarray
     return reps, radius, compact[flat]
 
 
-def _kmeans_pp(points: np.ndarray, weights: np.ndarray, k: int,
-               rng: np.random.Generator) -> np.ndarray:
+def _kmeans_pp(
+    points: np.ndarray, weights: np.ndarray, k: int, rng: np.random.Generator
+) -> np.ndarray:
     n = len(points)
     centres = np.empty((k, 3))
     centres[0] = points[int(np.argmax(weights))]
@@ -96,8 +104,9 @@ def _kmeans_pp(points: np.ndarray, weights: np.ndarray, k: int,
     return centres
 
 
-def _lloyd(points: np.ndarray, weights: np.ndarray, centres: np.ndarray, fixed: np.ndarray,
-           iterations: int) -> np.ndarray:
+def _lloyd(
+    points: np.ndarray, weights: np.ndarray, centres: np.ndarray, fixed: np.ndarray, iterations: int
+) -> np.ndarray:
     """Weighted spherical Lloyd iterations; ``fixed`` codewords do not move."""
     k = len(centres)
     wp = points * weights[:, None]
@@ -180,7 +189,7 @@ def assign(normals: np.ndarray, codebook: np.ndarray, bins: int = 384) -> np.nda
     theta_best = np.arccos(np.clip(sim[np.arange(len(reps)), best], -1.0, 1.0))
     bound = np.cos(np.minimum(theta_best + 2.0 * radius + 1e-6, np.pi))
     ncand = (sim >= bound[:, None]).sum(axis=1)
-    out = best[index]
+    out: np.ndarray = best[index]
     ambiguous = np.flatnonzero(ncand > 1)
     if ambiguous.size == 0:
         return out
@@ -188,8 +197,11 @@ def assign(normals: np.ndarray, codebook: np.ndarray, bins: int = 384) -> np.nda
     slot = np.full(len(reps), -1, dtype=np.intp)
     slot[ambiguous] = np.arange(ambiguous.size)
     sub = -sim[ambiguous]
-    cand = np.argpartition(sub, kmax - 1, axis=1)[:, :kmax] if kmax < sub.shape[1] else (
-        np.broadcast_to(np.arange(sub.shape[1]), sub.shape))
+    cand = (
+        np.argpartition(sub, kmax - 1, axis=1)[:, :kmax]
+        if kmax < sub.shape[1]
+        else (np.broadcast_to(np.arange(sub.shape[1]), sub.shape))
+    )
     pixels = np.flatnonzero(slot[index] >= 0)
     for start in range(0, pixels.size, _CHUNK):
         px = pixels[start : start + _CHUNK]

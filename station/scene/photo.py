@@ -21,8 +21,11 @@ their neighbours (normalised convolution, widening until every pixel is filled):
 from __future__ import annotations
 
 import math
+import os
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
+from pathlib import Path
 
 import numpy as np
 from scipy import ndimage, optimize
@@ -30,6 +33,9 @@ from skimage import data as skdata
 from skimage.transform import resize, warp
 
 from station.errors import SceneError
+from station.physics.sun import sun_vector
+from station.scene.dem import load_dem
+from station.scene.orientation import horn_normals
 from station.scene.registration import (
     PhotoTransform,
     Registration,
@@ -38,22 +44,44 @@ from station.scene.registration import (
     to_gray,
 )
 
-__all__ = ["PHOTO_AMBIENT", "PHOTO_GAIN", "PhotoAlbedo", "SamplePhoto", "albedo_from_photo",
-           "estimate_sun", "sample_photo", "synthetic_photo", "texture_albedo"]
+__all__ = [
+    "PHOTO_AMBIENT",
+    "PHOTO_GAIN",
+    "PhotoAlbedo",
+    "SamplePhoto",
+    "albedo_from_photo",
+    "estimate_sun",
+    "read_photo",
+    "sample_photo",
+    "synthetic_photo",
+    "texture_albedo",
+]
 
 PHOTO_AMBIENT = 0.15
 PHOTO_GAIN = 2.2
 SHADOW_THRESHOLD = 0.1  # S.N below which a pixel counts as self-shadowed
-_TEXTURES = {"grass": skdata.grass, "gravel": skdata.gravel, "brick": skdata.brick}
+_TEXTURES: dict[str, Callable[[], np.ndarray]] = {
+    "grass": skdata.grass,
+    "gravel": skdata.gravel,
+    "brick": skdata.brick,
+}
 _TINT = ((0.35, 0.45), (0.38, 0.40), (0.30, 0.36))  # per channel (centre, range) of 0..1
 
 
-def synthetic_photo(normals: np.ndarray, albedo: np.ndarray,
-                    sun: tuple[float, float] = (135.0, 40.0),
-                    shift: tuple[float, float] = (0.0, 0.0), rotation_deg: float = 0.0,
-                    scale: float = 1.0, noise: float = 2.0, seed: int = 0, *,
-                    gain: float = PHOTO_GAIN, ambient: float = PHOTO_AMBIENT,
-                    output_shape: tuple[int, int] | None = None) -> np.ndarray:
+def synthetic_photo(
+    normals: np.ndarray,
+    albedo: np.ndarray,
+    sun: tuple[float, float] = (135.0, 40.0),
+    shift: tuple[float, float] = (0.0, 0.0),
+    rotation_deg: float = 0.0,
+    scale: float = 1.0,
+    noise: float = 2.0,
+    seed: int = 0,
+    *,
+    gain: float = PHOTO_GAIN,
+    ambient: float = PHOTO_AMBIENT,
+    output_shape: tuple[int, int] | None = None,
+) -> np.ndarray:
     """Render an aerial photograph of a DEM with a known albedo, pose and noise.
 
     Parameters
@@ -83,27 +111,37 @@ def synthetic_photo(normals: np.ndarray, albedo: np.ndarray,
     normals = np.asarray(normals, dtype=np.float64)
     albedo = np.asarray(albedo, dtype=np.float64)
     if normals.shape != albedo.shape or normals.ndim != 3 or normals.shape[2] != 3:
-        raise ValueError(f"normals and albedo must both be (H, W, 3), not {normals.shape}, "
-                         f"{albedo.shape}")
+        raise ValueError(
+            f"normals and albedo must both be (H, W, 3), not {normals.shape}, {albedo.shape}"
+        )
     dem_shape = (int(normals.shape[0]), int(normals.shape[1]))
-    out_shape = dem_shape if output_shape is None else (int(output_shape[0]),
-                                                        int(output_shape[1]))
+    out_shape = dem_shape if output_shape is None else (int(output_shape[0]), int(output_shape[1]))
     ortho = 255.0 * gain * albedo * shaded_relief(normals, sun, ambient)[..., None]
     tf = PhotoTransform(shift, rotation_deg, scale).to_skimage(dem_shape, out_shape)
     # warp() wants the output-to-input map: photo -> DEM is the inverse of T.
-    img = warp(ortho, tf.inverse, output_shape=out_shape, order=3, mode="edge",
-               preserve_range=True)
-    outside = warp(np.ones(dem_shape), tf.inverse, output_shape=out_shape, order=0,
-                   mode="constant", cval=0.0) < 0.5
+    img = warp(ortho, tf.inverse, output_shape=out_shape, order=3, mode="edge", preserve_range=True)
+    outside = (
+        warp(
+            np.ones(dem_shape),
+            tf.inverse,
+            output_shape=out_shape,
+            order=0,
+            mode="constant",
+            cval=0.0,
+        )
+        < 0.5
+    )
     rng = np.random.default_rng(seed)
     img = img + rng.normal(0.0, noise, img.shape)
     img = np.clip(np.rint(img), 1, 255)  # 0 is reserved for "outside the photo"
     img[outside] = 0
-    return img.astype(np.uint8)
+    photo: np.ndarray = img.astype(np.uint8)
+    return photo
 
 
-def texture_albedo(shape: tuple[int, int], texture: str = "grass",
-                   smooth: float = 1.0) -> np.ndarray:
+def texture_albedo(
+    shape: tuple[int, int], texture: str = "grass", smooth: float = 1.0
+) -> np.ndarray:
     """A plausible colour albedo (H, W, 3) in about 0.1..0.6 from a scikit-image photograph.
 
     The grey texture is resized to ``shape``, lightly smoothed (a photo has about the DEM's
@@ -122,9 +160,34 @@ def texture_albedo(shape: tuple[int, int], texture: str = "grass",
     alt = ndimage.gaussian_filter(alt, 4.0)
     alt = (alt - alt.min()) / max(np.ptp(alt), 1e-9)
     channels = [base, 0.7 * base + 0.3 * alt, 0.5 * base + 0.5 * alt]
-    out = np.stack([off - rng / 2 + rng * c for (off, rng), c in zip(_TINT, channels,
-                                                                         strict=True)], axis=2)
-    return np.clip(out, 0.0, 1.0)
+    out = np.stack(
+        [off - rng / 2 + rng * c for (off, rng), c in zip(_TINT, channels, strict=True)], axis=2
+    )
+    albedo: np.ndarray = np.clip(out, 0.0, 1.0)
+    return albedo
+
+
+def read_photo(path: str | os.PathLike[str]) -> np.ndarray:
+    """An aerial photograph file as (h, w, 3) uint8 (grey is repeated, alpha dropped, other
+    depths scaled to 0..255); any problem is a :class:`SceneError`."""
+    where = repr(os.fspath(path))
+    if not Path(path).is_file():
+        raise SceneError(f"photo {where}: no such file")
+    try:
+        # scikit-image's image readers are imported here for start-up speed (not a cycle).
+        from skimage import io as skio
+
+        img = np.asarray(skio.imread(os.fspath(path)))
+    except Exception as exc:  # imageio/PIL raise assorted types on a bad file
+        raise SceneError(f"photo {where}: cannot read: {exc}") from exc
+    if img.ndim == 2:
+        img = np.repeat(img[..., None], 3, axis=-1)
+    if img.ndim != 3 or img.shape[-1] < 3:
+        raise SceneError(f"photo {where}: expected an RGB image, got shape {img.shape}")
+    img = img[..., :3]
+    if img.dtype != np.uint8:
+        img = np.clip(np.rint(img / max(float(img.max()), 1.0) * 255), 0, 255).astype(np.uint8)
+    return img
 
 
 @dataclass(frozen=True)
@@ -147,9 +210,16 @@ class _SampleSpec:
     seed: int
 
 
-_SAMPLES = {"jacksboro": _SampleSpec(dem="sample:jacksboro", texture="grass", sun=(135.0, 40.0),
-                                     transform=PhotoTransform((3.6, -5.3), 2.5, 1.02),
-                                     noise=2.0, seed=1982)}
+_SAMPLES = {
+    "jacksboro": _SampleSpec(
+        dem="sample:jacksboro",
+        texture="grass",
+        sun=(135.0, 40.0),
+        transform=PhotoTransform((3.6, -5.3), 2.5, 1.02),
+        noise=2.0,
+        seed=1982,
+    )
+}
 
 
 def sample_photo(name: str = "jacksboro") -> SamplePhoto:
@@ -164,16 +234,14 @@ def sample_photo(name: str = "jacksboro") -> SamplePhoto:
 
 @lru_cache(maxsize=4)
 def _sample_photo(name: str) -> SamplePhoto:
-    from station.scene.dem import load_dem
-    from station.scene.orientation import horn_normals
-
     spec = _SAMPLES[name]
     dem = load_dem(spec.dem)
     normals = horn_normals(dem.elevation, dem.cell_x, dem.cell_y)
     truth = texture_albedo(dem.elevation.shape, spec.texture)
     t = spec.transform
-    image = synthetic_photo(normals, truth, spec.sun, t.shift, t.rotation_deg, t.scale,
-                            spec.noise, spec.seed)
+    image = synthetic_photo(
+        normals, truth, spec.sun, t.shift, t.rotation_deg, t.scale, spec.noise, spec.seed
+    )
     for a in (image, truth):
         a.setflags(write=False)
     return SamplePhoto(image=image, sun=spec.sun, truth_albedo=truth, transform=t)
@@ -210,14 +278,16 @@ class PhotoAlbedo:
     @property
     def filled(self) -> np.ndarray:
         """Every cell whose albedo came from its neighbours rather than the photo."""
-        return self.shadowed | self.saturated | self.uncovered
+        filled: np.ndarray = self.shadowed | self.saturated | self.uncovered
+        return filled
 
 
 _FILL = "normalised convolution of the reliable cells (Gaussian, sigma 2, 4, 8, ... px)"
 
 
-def resample_to_dem(photo: np.ndarray, transform: PhotoTransform,
-                    dem_shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def resample_to_dem(
+    photo: np.ndarray, transform: PhotoTransform, dem_shape: tuple[int, int]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The photo on the DEM grid (H, W, C) float64, its coverage and its saturation masks.
 
     Cubic-spline interpolation (it blurs the texture least); a cell is covered when all its
@@ -232,21 +302,31 @@ def resample_to_dem(photo: np.ndarray, transform: PhotoTransform,
     coords = [q[:, 1], q[:, 0]]
 
     def sample(a: np.ndarray, order: int) -> np.ndarray:
-        return ndimage.map_coordinates(a, coords, order=order, mode="constant",
-                                       cval=0.0).reshape(dem_shape)
+        values: np.ndarray = ndimage.map_coordinates(
+            a, coords, order=order, mode="constant", cval=0.0
+        )
+        return values.reshape(dem_shape)
 
-    channels = np.stack([sample(img3[..., k].astype(np.float64), 3)
-                         for k in range(img3.shape[2])], axis=2)
+    channels = np.stack(
+        [sample(img3[..., k].astype(np.float64), 3) for k in range(img3.shape[2])], axis=2
+    )
     valid = (img3 > 0).any(axis=2).astype(np.float64)
     support = ndimage.minimum_filter(valid, size=3)  # the cubic's neighbourhood
     covered = sample(support, 1) > 0.999
-    saturated = sample(ndimage.maximum_filter((img3 >= 255).any(axis=2).astype(np.float64),
-                                              size=3), 1) > 0.0
+    saturated = (
+        sample(ndimage.maximum_filter((img3 >= 255).any(axis=2).astype(np.float64), size=3), 1)
+        > 0.0
+    )
     return channels, covered, saturated & covered
 
 
-def estimate_sun(photo_on_dem: np.ndarray, normals: np.ndarray, reliable: np.ndarray, *,
-                 ambient: float = PHOTO_AMBIENT) -> tuple[float, float]:
+def estimate_sun(
+    photo_on_dem: np.ndarray,
+    normals: np.ndarray,
+    reliable: np.ndarray,
+    *,
+    ambient: float = PHOTO_AMBIENT,
+) -> tuple[float, float]:
     """The sun of a registered photograph, fitted to its brightness.
 
     With the photo model, ``log photo = log(gain albedo) + log(shading(S))``; for an albedo
@@ -282,13 +362,22 @@ def estimate_sun(photo_on_dem: np.ndarray, normals: np.ndarray, reliable: np.nda
     def cost(az: float, el: float) -> float:
         return float(np.var(log_photo - np.log(shaded_relief(n, (az, el), ambient))))
 
-    grid = [(cost(az, el), az, el) for az in np.arange(0.0, 360.0, 15.0)
-            for el in np.arange(5.0, 90.0, 10.0)]
+    grid = [
+        (cost(az, el), az, el)
+        for az in np.arange(0.0, 360.0, 15.0)
+        for el in np.arange(5.0, 90.0, 10.0)
+    ]
     _, az0, el0 = min(grid)
-    res = optimize.minimize(lambda v: cost(v[0], min(90.0, max(0.5, v[1]))), [az0, el0],
-                            method="Nelder-Mead",
-                            options={"xatol": 0.02, "fatol": 1e-10, "initial_simplex":
-                                     [[az0, el0], [az0 + 10.0, el0], [az0, el0 + 7.0]]})
+    res = optimize.minimize(
+        lambda v: cost(v[0], min(90.0, max(0.5, v[1]))),
+        [az0, el0],
+        method="Nelder-Mead",
+        options={
+            "xatol": 0.02,
+            "fatol": 1e-10,
+            "initial_simplex": [[az0, el0], [az0 + 10.0, el0], [az0, el0 + 7.0]],
+        },
+    )
     return float(res.x[0] % 360.0), float(min(90.0, max(0.5, res.x[1])))
 
 
@@ -313,10 +402,16 @@ def fill_from_neighbours(values: np.ndarray, known: np.ndarray) -> np.ndarray:
     return out
 
 
-def albedo_from_photo(photo: np.ndarray, normals: np.ndarray, mask: np.ndarray | None = None,
-                      sun: tuple[float, float] | None = None, *, gain: float = PHOTO_GAIN,
-                      ambient: float = PHOTO_AMBIENT,
-                      shadow_threshold: float = SHADOW_THRESHOLD) -> PhotoAlbedo:
+def albedo_from_photo(
+    photo: np.ndarray,
+    normals: np.ndarray,
+    mask: np.ndarray | None = None,
+    sun: tuple[float, float] | None = None,
+    *,
+    gain: float = PHOTO_GAIN,
+    ambient: float = PHOTO_AMBIENT,
+    shadow_threshold: float = SHADOW_THRESHOLD,
+) -> PhotoAlbedo:
     """Register a photograph to the DEM and deshade it into albedo on the DEM grid.
 
     Parameters
@@ -360,14 +455,19 @@ def albedo_from_photo(photo: np.ndarray, normals: np.ndarray, mask: np.ndarray |
         reg = register_photo(img, normals, mask, sun, ambient=ambient, initial=reg.transform)
         on_dem, covered, saturated = resample_to_dem(img, reg.transform, dem_shape)
     assert sun is not None
-    from station.physics.sun import sun_vector
-
     cos_i = normals @ sun_vector(*sun)
     shadowed = (cos_i < shadow_threshold) & covered & mask
     shading = ambient + (1.0 - ambient) * np.clip(cos_i, 0.0, 1.0)
     albedo = np.clip(on_dem / (255.0 * gain * shading[..., None]), 0.0, 1.0)
     known = covered & mask & ~shadowed & ~saturated
     albedo = np.clip(fill_from_neighbours(albedo, known), 0.0, 1.0)
-    return PhotoAlbedo(albedo=albedo, registration=reg, sun=(float(sun[0]), float(sun[1])),
-                       sun_estimated=estimated, shadowed=shadowed, saturated=saturated,
-                       uncovered=~covered, fill=_FILL)
+    return PhotoAlbedo(
+        albedo=albedo,
+        registration=reg,
+        sun=(float(sun[0]), float(sun[1])),
+        sun_estimated=estimated,
+        shadowed=shadowed,
+        saturated=saturated,
+        uncovered=~covered,
+        fill=_FILL,
+    )

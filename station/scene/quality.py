@@ -14,6 +14,8 @@ import numpy as np
 
 from station.physics.sun import sun_vector
 from station.scene.codings import ORIENTATION_CODINGS, OrientationCoding, fit_orientation
+from station.scene.dem import load_dem
+from station.scene.orientation import horn_normals
 
 __all__ = ["DEFAULT_SUNS", "coding_error", "coding_error_table", "format_table"]
 
@@ -70,9 +72,6 @@ def coding_error_table(
     suns: Sequence[tuple[float, float]] = DEFAULT_SUNS,
 ) -> list[dict[str, Any]]:
     """:func:`coding_error` of every coding on a DEM's plan view (default: Jacksboro)."""
-    from station.scene.dem import load_dem
-    from station.scene.orientation import horn_normals
-
     dem = load_dem(source)
     normals = horn_normals(dem.elevation, dem.cell_x, dem.cell_y)
     mask = ~dem.nodata

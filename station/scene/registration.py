@@ -27,7 +27,7 @@ The residual is the RMS difference of the two standardised images after alignmen
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy import ndimage
@@ -35,6 +35,7 @@ from skimage.registration import phase_cross_correlation
 from skimage.transform import SimilarityTransform, warp_polar
 
 from station.errors import SceneError
+from station.physics.sun import sun_vector
 
 __all__ = ["PhotoTransform", "Registration", "register_photo", "shaded_relief", "to_gray"]
 
@@ -58,8 +59,9 @@ class PhotoTransform:
         if not self.scale > 0.0:
             raise ValueError(f"photo scale must be > 0, not {self.scale}")
 
-    def to_skimage(self, dem_shape: tuple[int, int],
-                   photo_shape: tuple[int, int] | None = None) -> SimilarityTransform:
+    def to_skimage(
+        self, dem_shape: tuple[int, int], photo_shape: tuple[int, int] | None = None
+    ) -> SimilarityTransform:
         """The map DEM (x, y) -> photo (x, y) as a scikit-image transform."""
         photo_shape = dem_shape if photo_shape is None else photo_shape
         c_dem = np.array([(dem_shape[1] - 1) / 2.0, (dem_shape[0] - 1) / 2.0])
@@ -108,10 +110,9 @@ def to_gray(photo: np.ndarray) -> np.ndarray:
 
 def shaded_relief(normals: np.ndarray, sun: tuple[float, float], ambient: float) -> np.ndarray:
     """``ambient + (1 - ambient) max(0, S.N)``: the photo model's shading, (H, W)."""
-    from station.physics.sun import sun_vector
-
     s = sun_vector(*sun)
-    return ambient + (1.0 - ambient) * np.clip(np.asarray(normals) @ s, 0.0, 1.0)
+    shading: np.ndarray = ambient + (1.0 - ambient) * np.clip(np.asarray(normals) @ s, 0.0, 1.0)
+    return shading
 
 
 def _standardise(img: np.ndarray, weight: np.ndarray) -> np.ndarray:
@@ -130,8 +131,10 @@ def _logpolar_magnitude(img: np.ndarray, radius: int) -> np.ndarray:
     radial = np.hypot(fy, fx)
     spectrum *= 1.0 - np.cos(np.pi * np.clip(radial / 0.5, 0.0, 1.0)) ** 2
     square = _centre_square(spectrum, 2 * radius + 1)
-    return warp_polar(np.log1p(square), radius=radius, output_shape=(360, radius),
-                      scaling="log", order=1)
+    polar: np.ndarray = warp_polar(
+        np.log1p(square), radius=radius, output_shape=(360, radius), scaling="log", order=1
+    )
+    return polar
 
 
 def _centre_square(img: np.ndarray, size: int) -> np.ndarray:
@@ -141,7 +144,24 @@ def _centre_square(img: np.ndarray, size: int) -> np.ndarray:
     h = size // 2
     ys = slice(max(cy - h, 0), min(cy + h + 1, img.shape[0]))
     xs = slice(max(cx - h, 0), min(cx + h + 1, img.shape[1]))
-    out[ys.start - cy + h:ys.stop - cy + h, xs.start - cx + h:xs.stop - cx + h] = img[ys, xs]
+    out[ys.start - cy + h : ys.stop - cy + h, xs.start - cx + h : xs.stop - cx + h] = img[ys, xs]
+    return out
+
+
+@dataclass
+class _PhotoCache:
+    """Photo-side work shared between the suns tried: per smoothing sigma, the smoothed log
+    photo with its gradients (d/drow, d/dcol), and its log-polar Fourier magnitude."""
+
+    levels: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray]] = field(default_factory=dict)
+    logpolar: dict[float, np.ndarray] = field(default_factory=dict)
+
+
+def _smooth(image: np.ndarray, sigma: float) -> np.ndarray:
+    """Gaussian smoothing by ``sigma`` pixels (none for 0)."""
+    if sigma <= 0:
+        return image
+    out: np.ndarray = ndimage.gaussian_filter(image, sigma)
     return out
 
 
@@ -160,36 +180,47 @@ class _Problem:
     stride: int
     sigma: float
 
-    def __init__(self, photo_gray: np.ndarray, normals: np.ndarray, mask: np.ndarray,
-                 sun: tuple[float, float], ambient: float, sigma: float,
-                 cache: dict[tuple[str, float], object] | None = None) -> None:
-        self.cache = {} if cache is None else cache  # photo-side work shared between suns
+    def __init__(
+        self,
+        photo_gray: np.ndarray,
+        normals: np.ndarray,
+        mask: np.ndarray,
+        sun: tuple[float, float],
+        ambient: float,
+        sigma: float,
+        cache: _PhotoCache | None = None,
+    ) -> None:
+        self.cache = _PhotoCache() if cache is None else cache
         self.dem_shape = mask.shape
         self.photo_shape = photo_gray.shape
         self.valid = photo_gray > 0  # 0 DN everywhere = outside the photo
-        self.raw_photo = np.log(np.where(self.valid, np.maximum(photo_gray, 1.0),
-                                         np.median(photo_gray[self.valid])))
+        self.raw_photo = np.log(
+            np.where(self.valid, np.maximum(photo_gray, 1.0), np.median(photo_gray[self.valid]))
+        )
         self.raw_ref = np.log(shaded_relief(normals, sun, ambient))
         self.mask = mask
         self.sun = sun
         self.ref_cache: dict[float, np.ndarray] = {}
-        self.c_photo = np.array([(self.photo_shape[1] - 1) / 2.0,
-                                 (self.photo_shape[0] - 1) / 2.0])
+        self.c_photo = np.array([(self.photo_shape[1] - 1) / 2.0, (self.photo_shape[0] - 1) / 2.0])
         self.set_level(sigma, 1)
 
     def set_level(self, sigma: float, stride: int) -> None:
         """Smooth both images by ``sigma`` and match on every ``stride``-th row and column."""
-        smooth = (lambda a: ndimage.gaussian_filter(a, sigma)) if sigma > 0 else (lambda a: a)
-        if ("photo", sigma) not in self.cache:
-            photo = smooth(self.raw_photo)
-            self.cache["photo", sigma] = (photo, *np.gradient(photo))
-        self.photo, self.grad_y, self.grad_x = self.cache["photo", sigma]  # type: ignore[misc]
+        if sigma not in self.cache.levels:
+            photo = _smooth(self.raw_photo, sigma)
+            grad_y, grad_x = np.gradient(photo)
+            self.cache.levels[sigma] = (photo, grad_y, grad_x)
+        self.photo, self.grad_y, self.grad_x = self.cache.levels[sigma]
         if sigma not in self.ref_cache:
-            self.ref_cache[sigma] = smooth(self.raw_ref)
+            self.ref_cache[sigma] = _smooth(self.raw_ref, sigma)
         self.ref_image = self.ref_cache[sigma]
-        rows, cols = np.mgrid[0:self.dem_shape[0]:stride, 0:self.dem_shape[1]:stride]
-        self.u = np.stack([cols.ravel() - (self.dem_shape[1] - 1) / 2.0,
-                           rows.ravel() - (self.dem_shape[0] - 1) / 2.0]).astype(np.float64)
+        rows, cols = np.mgrid[0 : self.dem_shape[0] : stride, 0 : self.dem_shape[1] : stride]
+        self.u = np.stack(
+            [
+                cols.ravel() - (self.dem_shape[1] - 1) / 2.0,
+                rows.ravel() - (self.dem_shape[0] - 1) / 2.0,
+            ]
+        ).astype(np.float64)
         self.ref = self.ref_image[rows, cols].ravel()
         self.sample_mask = self.mask[rows, cols].ravel()
         self.grid_shape = rows.shape
@@ -198,13 +229,13 @@ class _Problem:
 
     def _coords(self, t: PhotoTransform) -> np.ndarray:
         phi = math.radians(t.rotation_deg)
-        rot = t.scale * np.array([[math.cos(phi), -math.sin(phi)],
-                                  [math.sin(phi), math.cos(phi)]])
-        q = rot @ self.u + (self.c_photo + np.array([t.shift[1], t.shift[0]]))[:, None]
+        rot = t.scale * np.array([[math.cos(phi), -math.sin(phi)], [math.sin(phi), math.cos(phi)]])
+        q: np.ndarray = rot @ self.u + (self.c_photo + np.array([t.shift[1], t.shift[0]]))[:, None]
         return q  # (2, N): photo x, y of every DEM cell
 
     def _sample(self, img: np.ndarray, q: np.ndarray, order: int = 1) -> np.ndarray:
-        return ndimage.map_coordinates(img, [q[1], q[0]], order=order, mode="nearest")
+        values: np.ndarray = ndimage.map_coordinates(img, [q[1], q[0]], order=order, mode="nearest")
+        return values
 
     def aligned(self, t: PhotoTransform) -> tuple[np.ndarray, np.ndarray]:
         """Log photo resampled onto the DEM grid, and its coverage weight (flat arrays)."""
@@ -229,11 +260,12 @@ class _Problem:
         normalised error). Blind to translation, and to the sun's 180-degree ambiguity."""
         radius = min(self.dem_shape + self.photo_shape) // 2 - 1
         lp_ref = _logpolar_magnitude(self.ref_image, radius)
-        if ("logpolar", self.sigma) not in self.cache:
-            self.cache["logpolar", self.sigma] = _logpolar_magnitude(self.photo, radius)
-        lp_photo: np.ndarray = self.cache["logpolar", self.sigma]  # type: ignore[assignment]
+        if self.sigma not in self.cache.logpolar:
+            self.cache.logpolar[self.sigma] = _logpolar_magnitude(self.photo, radius)
+        lp_photo = self.cache.logpolar[self.sigma]
         (d_angle, d_logr), error, _ = phase_cross_correlation(
-            lp_ref[:180], lp_photo[:180], upsample_factor=upsample, normalization=None)
+            lp_ref[:180], lp_photo[:180], upsample_factor=upsample, normalization=None
+        )
         return float(d_angle), float(d_logr), float(error)
 
     def coarse(self) -> PhotoTransform:
@@ -251,8 +283,9 @@ class _Problem:
             guess = PhotoTransform((0.0, 0.0), rot, scale)
             img, weight = self.aligned(guess)
             img = np.where(weight > 0, img, (img * weight).sum() / max(weight.sum(), 1.0))
-            (sy, sx), _, _ = phase_cross_correlation(ref, img.reshape(self.grid_shape),
-                                                     upsample_factor=4)
+            (sy, sx), _, _ = phase_cross_correlation(
+                ref, img.reshape(self.grid_shape), upsample_factor=4
+            )
             # A shift (sy, sx) of the DEM-grid image is a shift -s R (sx, sy) in the photo.
             tf = SimilarityTransform(scale=scale, rotation=math.radians(rot))
             dx, dy = tf.params[:2, :2] @ (-self.stride * np.array([sx, sy]))
@@ -266,8 +299,14 @@ class _Problem:
     def refine(self, start: PhotoTransform, iterations: int = 30) -> PhotoTransform:
         """Gauss-Newton (forward-additive Lucas-Kanade) on (dx, dy, rotation, log scale)
         with a photometric gain and offset, which is least squares on the NCC."""
-        v = np.array([start.shift[1], start.shift[0], math.radians(start.rotation_deg),
-                      math.log(start.scale)])
+        v = np.array(
+            [
+                start.shift[1],
+                start.shift[0],
+                math.radians(start.rotation_deg),
+                math.log(start.scale),
+            ]
+        )
         ref = self.ref
         for _ in range(iterations):
             t = PhotoTransform((v[1], v[0]), math.degrees(v[2]), math.exp(v[3]))
@@ -286,20 +325,35 @@ class _Problem:
             img, r = img[sel], ref[sel]
             alpha, beta = np.polyfit(img, r, 1)
             resid = r - (alpha * img + beta)
-            a_mat = np.stack([gx[sel], gy[sel], gx[sel] * dq_phi[0][sel] + gy[sel] * dq_phi[1][sel],
-                              gx[sel] * dq_sig[0][sel] + gy[sel] * dq_sig[1][sel]], axis=1)
+            a_mat = np.stack(
+                [
+                    gx[sel],
+                    gy[sel],
+                    gx[sel] * dq_phi[0][sel] + gy[sel] * dq_phi[1][sel],
+                    gx[sel] * dq_sig[0][sel] + gy[sel] * dq_sig[1][sel],
+                ],
+                axis=1,
+            )
             a_mat = np.concatenate([alpha * a_mat, img[:, None], np.ones((img.size, 1))], axis=1)
             step = np.linalg.solve(a_mat.T @ a_mat, a_mat.T @ resid)[:4]
             v = v + step
             if abs(step[0]) + abs(step[1]) < 1e-3 and abs(step[2]) + abs(step[3]) < 1e-6:
                 break
-        return PhotoTransform((float(v[1]), float(v[0])), float(math.degrees(v[2])),
-                              float(math.exp(v[3])))
+        return PhotoTransform(
+            (float(v[1]), float(v[0])), float(math.degrees(v[2])), float(math.exp(v[3]))
+        )
 
 
-def register_photo(photo: np.ndarray, normals: np.ndarray, mask: np.ndarray | None = None,
-                   sun: tuple[float, float] | None = None, *, ambient: float = 0.15,
-                   smooth: float = 1.0, initial: PhotoTransform | None = None) -> Registration:
+def register_photo(
+    photo: np.ndarray,
+    normals: np.ndarray,
+    mask: np.ndarray | None = None,
+    sun: tuple[float, float] | None = None,
+    *,
+    ambient: float = 0.15,
+    smooth: float = 1.0,
+    initial: PhotoTransform | None = None,
+) -> Registration:
     """Estimate the similarity that maps the DEM grid onto a photograph.
 
     Parameters
@@ -348,24 +402,26 @@ def register_photo(photo: np.ndarray, normals: np.ndarray, mask: np.ndarray | No
     if mask.shape != normals.shape[:2]:
         raise SceneError(f"mask must be {normals.shape[:2]}, not {mask.shape}")
     if gray.ndim != 2 or min(gray.shape) < 16:
-        raise SceneError(f"photo must be an (h, w[, 3]) image of at least 16x16, not "
-                         f"{np.shape(photo)}")
+        raise SceneError(
+            f"photo must be an (h, w[, 3]) image of at least 16x16, not {np.shape(photo)}"
+        )
     if not (gray > 0).any():
         raise SceneError("the photograph is empty (every pixel is 0)")
-    cache: dict[tuple[str, float], object] = {}
+    cache = _PhotoCache()
     if sun is not None:
         suns = [sun]
     else:
         # The Fourier magnitude of a shaded relief hardly changes when the sun turns by 180
         # degrees: rank the generic suns by it, then let the full match pick one of the pair.
-        errors = [_Problem(gray, normals, mask, s, ambient, smooth, cache).spectrum_match()[2]
-                  for s in GENERIC_SUNS]
+        errors = [
+            _Problem(gray, normals, mask, s, ambient, smooth, cache).spectrum_match()[2]
+            for s in GENERIC_SUNS
+        ]
         first = GENERIC_SUNS[int(np.argmin(errors))]
         suns = [first, ((first[0] + 180.0) % 360.0, first[1])]
     best: tuple[float, PhotoTransform, _Problem] | None = None
     for s in suns:
-        problem = _Problem(gray, normals, mask, (float(s[0]), float(s[1])), ambient, smooth,
-                           cache)
+        problem = _Problem(gray, normals, mask, (float(s[0]), float(s[1])), ambient, smooth, cache)
         guess = problem.coarse() if initial is None else initial
         problem.set_level(smooth, 2)
         score = problem.correlation(guess)
@@ -379,8 +435,15 @@ def register_photo(photo: np.ndarray, normals: np.ndarray, mask: np.ndarray | No
     problem.set_level(smooth, 1)
     ncc = problem.correlation(result)
     if ncc <= 0.0:
-        raise SceneError("the photograph could not be registered to the DEM "
-                         "(no positive correlation with the shaded relief)")
-    return Registration(shift=result.shift, rotation_deg=result.rotation_deg,
-                        scale=result.scale, residual=math.sqrt(max(0.0, 2.0 * (1.0 - ncc))),
-                        correlation=ncc, sun=problem.sun)
+        raise SceneError(
+            "the photograph could not be registered to the DEM "
+            "(no positive correlation with the shaded relief)"
+        )
+    return Registration(
+        shift=result.shift,
+        rotation_deg=result.rotation_deg,
+        scale=result.scale,
+        residual=math.sqrt(max(0.0, 2.0 * (1.0 - ncc))),
+        correlation=ncc,
+        sun=problem.sun,
+    )

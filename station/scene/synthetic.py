@@ -8,11 +8,12 @@ default 3.2 is close to measured real terrain). Deterministic for a seed.
 from __future__ import annotations
 
 import re
+from typing import Any
 
 import numpy as np
 
 from station.errors import SceneError
-from station.scene.dem import MAX_CELLS, Dem
+from station.scene.grid import MAX_CELLS, Dem, check_shape
 
 __all__ = ["fractal_terrain", "synthetic_dem"]
 
@@ -76,12 +77,16 @@ def synthetic_dem(
     else:
         h, w = int(spec[0]), int(spec[1])
         source = f"synthetic:{w}x{h}:{seed}"
-    if h < 3 or w < 3:
-        raise SceneError(f"DEM {source!r}: {h}x{w} is too small (at least 3x3)")
-    if h * w > max_cells:
-        raise SceneError(f"DEM {source!r}: {h}x{w} exceeds the limit of {max_cells} cells")
+    check_shape((h, w), max_cells, repr(source))
     z = fractal_terrain((h, w), seed=seed, relief=relief)
-    meta = {"source": source, "synthetic": {"seed": seed, "beta": 3.2, "relief": relief},
-            "crs": "projected", "shape": [h, w], "nodata_cells": 0, "cell_m": [cell, cell]}
-    return Dem(elevation=z, nodata=np.zeros((h, w), dtype=bool), cell_x=cell, cell_y=cell,
-               meta=meta)
+    meta: dict[str, Any] = {
+        "source": source,
+        "synthetic": {"seed": seed, "beta": 3.2, "relief": relief},
+        "crs": "projected",
+        "shape": [h, w],
+        "nodata_cells": 0,
+        "cell_m": [cell, cell],
+    }
+    return Dem(
+        elevation=z, nodata=np.zeros((h, w), dtype=bool), cell_x=cell, cell_y=cell, meta=meta
+    )

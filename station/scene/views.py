@@ -23,8 +23,14 @@ from scipy import ndimage
 
 from station.scene.attributes import SceneAttributes
 
-__all__ = ["Camera", "default_camera", "default_observer", "plan_view", "perspective_view",
-           "world_points"]
+__all__ = [
+    "Camera",
+    "default_camera",
+    "default_observer",
+    "plan_view",
+    "perspective_view",
+    "world_points",
+]
 
 _NEAR = 1e-2  # metres: the near clipping plane
 _BATCH = 1 << 22  # (triangle, pixel) candidates per batch
@@ -73,8 +79,11 @@ def plan_view(
     depth += dy2[:, None]
     np.sqrt(depth, out=depth)
     attrs = SceneAttributes(normals=normals, albedo=albedo, depth=depth, mask=~nodata)
-    geometry = {"view": "plan", "observer": [float(v) for v in obs],
-                "size": [int(elevation.shape[1]), int(elevation.shape[0])]}
+    geometry = {
+        "view": "plan",
+        "observer": [float(v) for v in obs],
+        "size": [int(elevation.shape[1]), int(elevation.shape[0])],
+    }
     return attrs, geometry
 
 
@@ -117,7 +126,8 @@ class Camera:
         f = self.focal
         u = (np.arange(self.width) + 0.5 - 0.5 * self.width) / f
         v = (0.5 * self.height - (np.arange(self.height) + 0.5)) / f
-        return fwd + u[None, :, None] * right + v[:, None, None] * up
+        rays: np.ndarray = fwd + u[None, :, None] * right + v[:, None, None] * up
+        return rays
 
     def to_json(self) -> dict[str, Any]:
         d = asdict(self)
@@ -125,8 +135,14 @@ class Camera:
         return d
 
 
-def default_camera(elevation: np.ndarray, cell_x: float, cell_y: float,
-                   width: int = 512, height: int = 384, fov: float = 60.0) -> Camera:
+def default_camera(
+    elevation: np.ndarray,
+    cell_x: float,
+    cell_y: float,
+    width: int = 512,
+    height: int = 384,
+    fov: float = 60.0,
+) -> Camera:
     """An oblique aerial view: from south of the scene, looking north at its centre.
 
     The eye is 0.45 scene depths south of the southern edge, about 28 degrees above the
@@ -151,8 +167,12 @@ def _triangles(h: int, w: int, rows: slice) -> tuple[np.ndarray, np.ndarray]:
     tri = np.concatenate([np.stack([i00, i01, i10], 1), np.stack([i11, i10, i01], 1)])
     rr, cc = np.broadcast_arrays(r, c)
     n = rr.size
-    cell = np.concatenate([np.stack([rr.ravel(), cc.ravel(), np.zeros(n, np.intp)], 1),
-                           np.stack([rr.ravel(), cc.ravel(), np.ones(n, np.intp)], 1)])
+    cell = np.concatenate(
+        [
+            np.stack([rr.ravel(), cc.ravel(), np.zeros(n, np.intp)], 1),
+            np.stack([rr.ravel(), cc.ravel(), np.ones(n, np.intp)], 1),
+        ]
+    )
     return tri, cell
 
 
@@ -177,14 +197,20 @@ def _bboxes(cam: np.ndarray, camera: Camera) -> tuple[np.ndarray, ...]:
     u = cx + f * p[..., 0] / zz
     v = cy - f * p[..., 1] / zz
     big = 1e12
-    c0, r0, nw, nh = _pixel_box(np.where(m, u, big).min(1), np.where(m, u, -big).max(1),
-                                np.where(m, v, big).min(1), np.where(m, v, -big).max(1), camera)
+    c0, r0, nw, nh = _pixel_box(
+        np.where(m, u, big).min(1),
+        np.where(m, u, -big).max(1),
+        np.where(m, v, big).min(1),
+        np.where(m, v, -big).max(1),
+        camera,
+    )
     nw[~front.any(1)] = 0
     return c0, r0, nw, nh
 
 
-def _pixel_box(umin: np.ndarray, umax: np.ndarray, vmin: np.ndarray, vmax: np.ndarray,
-               camera: Camera) -> tuple[np.ndarray, ...]:
+def _pixel_box(
+    umin: np.ndarray, umax: np.ndarray, vmin: np.ndarray, vmax: np.ndarray, camera: Camera
+) -> tuple[np.ndarray, ...]:
     """(first column, first row, columns, rows) of the pixel centres inside a projected box."""
     c0 = np.clip(np.ceil(umin - 1e-7), 0, camera.width - 1).astype(np.intp)
     r0 = np.clip(np.ceil(vmin - 1e-7), 0, camera.height - 1).astype(np.intp)
@@ -221,13 +247,18 @@ def _render(points: np.ndarray, camera: Camera) -> tuple[np.ndarray, np.ndarray,
         ua, ub, uc = u_all[a], u_all[b], u_all[c]
         va, vb, vc = v_all[a], v_all[b], v_all[c]
         c0, r0, nw, nh = _pixel_box(
-            np.minimum(np.minimum(ua, ub), uc), np.maximum(np.maximum(ua, ub), uc),
-            np.minimum(np.minimum(va, vb), vc), np.maximum(np.maximum(va, vb), vc), camera)
+            np.minimum(np.minimum(ua, ub), uc),
+            np.maximum(np.maximum(ua, ub), uc),
+            np.minimum(np.minimum(va, vb), vc),
+            np.maximum(np.maximum(va, vb), vc),
+            camera,
+        )
         nw[n_front == 0] = 0
         crossing = np.flatnonzero((n_front > 0) & (n_front < 3))
         if crossing.size:
             c0[crossing], r0[crossing], nw[crossing], nh[crossing] = _bboxes(
-                cam[tri[crossing]], camera)
+                cam[tri[crossing]], camera
+            )
         counts = nw * nh
         keep = np.flatnonzero(counts)
         if keep.size == 0:
@@ -238,15 +269,28 @@ def _render(points: np.ndarray, camera: Camera) -> tuple[np.ndarray, np.ndarray,
             base = csum[start - 1] if start else 0
             stop = max(int(np.searchsorted(csum, base + _BATCH, side="right")), start + 1)
             sel = keep[start:stop]
-            _batch(sel, tri, cell, c0, r0, nw, counts, rel, rays, camera.width,
-                   zbuf, rowbuf, colbuf)
+            _batch(
+                sel, tri, cell, c0, r0, nw, counts, rel, rays, camera.width, zbuf, rowbuf, colbuf
+            )
             start = stop
     return zbuf, rowbuf, colbuf
 
 
-def _batch(sel: np.ndarray, tri: np.ndarray, cell: np.ndarray, c0: np.ndarray, r0: np.ndarray,
-           nw: np.ndarray, counts: np.ndarray, rel: np.ndarray, rays: np.ndarray, width: int,
-           zbuf: np.ndarray, rowbuf: np.ndarray, colbuf: np.ndarray) -> None:
+def _batch(
+    sel: np.ndarray,
+    tri: np.ndarray,
+    cell: np.ndarray,
+    c0: np.ndarray,
+    r0: np.ndarray,
+    nw: np.ndarray,
+    counts: np.ndarray,
+    rel: np.ndarray,
+    rays: np.ndarray,
+    width: int,
+    zbuf: np.ndarray,
+    rowbuf: np.ndarray,
+    colbuf: np.ndarray,
+) -> None:
     """Intersect every (triangle, pixel) candidate of the triangles ``sel``; update buffers."""
     cnt = counts[sel]
     t_idx = np.repeat(sel, cnt)
@@ -291,9 +335,15 @@ def _sample(grid: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
     """Bilinear samples of a (H, W[, C]) grid at fractional (rows, cols)."""
     coords = np.stack([rows, cols])
     if grid.ndim == 2:
-        return ndimage.map_coordinates(grid, coords, order=1, mode="nearest")
-    return np.stack([ndimage.map_coordinates(grid[..., k], coords, order=1, mode="nearest")
-                     for k in range(grid.shape[-1])], axis=-1)
+        values: np.ndarray = ndimage.map_coordinates(grid, coords, order=1, mode="nearest")
+        return values
+    return np.stack(
+        [
+            ndimage.map_coordinates(grid[..., k], coords, order=1, mode="nearest")
+            for k in range(grid.shape[-1])
+        ],
+        axis=-1,
+    )
 
 
 def perspective_view(
@@ -337,6 +387,10 @@ def perspective_view(
         depth[:] = 1.0
     mask = mask.reshape(hw)
     attrs = SceneAttributes(normals=out_n, albedo=out_a, depth=depth, mask=mask)
-    geometry = {"view": "perspective", "camera": cam.to_json(), "size": [cam.width, cam.height],
-                "sky_fraction": float(1.0 - mask.mean())}
+    geometry = {
+        "view": "perspective",
+        "camera": cam.to_json(),
+        "size": [cam.width, cam.height],
+        "sky_fraction": float(1.0 - mask.mean()),
+    }
     return attrs, geometry

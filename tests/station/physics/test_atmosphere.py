@@ -45,8 +45,10 @@ def test_clear_is_exact() -> None:
 
 
 @settings(max_examples=150, deadline=None)
-@given(st.one_of(st.floats(0.01, 1e7), st.just(math.inf)),
-       st.lists(st.one_of(st.floats(0.0, 1e7), st.just(math.inf)), min_size=1, max_size=8))
+@given(
+    st.one_of(st.floats(0.01, 1e7), st.just(math.inf)),
+    st.lists(st.one_of(st.floats(0.0, 1e7), st.just(math.inf)), min_size=1, max_size=8),
+)
 def test_transmittance_is_bounded_and_monotonic(vis: float, depths: list[float]) -> None:
     atm = Atmosphere.from_visibility(vis)
     d = np.sort(np.array(depths))

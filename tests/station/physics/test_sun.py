@@ -24,8 +24,9 @@ _T1 = datetime(2100, 12, 31, 23, 59, tzinfo=UTC).timestamp()
 
 def _spa(times: pd.DatetimeIndex, lat: float, lon: float) -> pd.DataFrame:
     # 1010 hPa and 10 C: the standard atmosphere of Bennett's refraction, as sun_position.
-    return pvlib.solarposition.spa_python(times, lat, lon, pressure=101000.0, temperature=10.0,
-                                          delta_t=None)
+    return pvlib.solarposition.spa_python(
+        times, lat, lon, pressure=101000.0, temperature=10.0, delta_t=None
+    )
 
 
 def _angle(az1: float, el1: float, az2: float, el2: float) -> float:
@@ -67,8 +68,7 @@ def test_against_spa_with_time_zones(lat: float, lon: float, ts: float, tz: time
     if spa["apparent_elevation"] <= 1.0:
         return
     pos = sun_position(when, lat, lon)
-    assert _angle(pos.azimuth, pos.elevation, spa["azimuth"],
-                  spa["apparent_elevation"]) < TOLERANCE
+    assert _angle(pos.azimuth, pos.elevation, spa["azimuth"], spa["apparent_elevation"]) < TOLERANCE
     assert 0.0 <= pos.azimuth < 360.0
 
 
@@ -125,8 +125,21 @@ def only_sun_command(monkeypatch: pytest.MonkeyPatch) -> None:
 
 @pytest.mark.usefixtures("only_sun_command")
 def test_cli_json(capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["sun", "--lat", "36.7", "--lon", "-84.4", "--time",
-                 "2024-06-21T13:00:00-04:00", "--json"]) == 0
+    assert (
+        main(
+            [
+                "sun",
+                "--lat",
+                "36.7",
+                "--lon",
+                "-84.4",
+                "--time",
+                "2024-06-21T13:00:00-04:00",
+                "--json",
+            ]
+        )
+        == 0
+    )
     out = json.loads(capsys.readouterr().out)
     pos = sun_position(datetime(2024, 6, 21, 17, 0), 36.7, -84.4)
     assert out == {"azimuth": pos.azimuth, "elevation": pos.elevation}
@@ -134,11 +147,14 @@ def test_cli_json(capsys: pytest.CaptureFixture[str]) -> None:
     assert "azimuth" in capsys.readouterr().out
 
 
-@pytest.mark.parametrize("argv", [
-    ["--lat", "36.7", "--lon", "-84.4", "--time", "yesterday noon"],
-    ["--lat", "136.7", "--lon", "-84.4", "--time", "2024-06-21T17:00"],
-    ["--lat", "36.7", "--lon", "-84.4", "--time", "1850-06-21T17:00"],
-])
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["--lat", "36.7", "--lon", "-84.4", "--time", "yesterday noon"],
+        ["--lat", "136.7", "--lon", "-84.4", "--time", "2024-06-21T17:00"],
+        ["--lat", "36.7", "--lon", "-84.4", "--time", "1850-06-21T17:00"],
+    ],
+)
 @pytest.mark.usefixtures("only_sun_command")
 def test_cli_bad_input_is_one_line(argv: list[str], capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["sun", *argv]) == 2

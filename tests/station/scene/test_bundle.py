@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import time
 import zipfile
 from pathlib import Path
 
@@ -14,22 +15,31 @@ from station.scene.bundle import FORMAT, VERSION, SceneBundle, build_scene, load
 from station.scene.dem import Dem
 from station.scene.photo import sample_photo
 from station.scene.synthetic import fractal_terrain, synthetic_dem
+from tests.station.scene.test_bundle_limits import check_timings
 
 
 def _small_dem() -> Dem:
     z = fractal_terrain((40, 50), seed=4, relief=600.0)
     nodata = np.zeros(z.shape, bool)
     nodata[5:8, 5:9] = True
-    return Dem(elevation=z, nodata=nodata, cell_x=30.0, cell_y=30.0,
-               meta={"source": "test", "crs": "projected"})
+    return Dem(
+        elevation=z,
+        nodata=nodata,
+        cell_x=30.0,
+        cell_y=30.0,
+        meta={"source": "test", "crs": "projected"},
+    )
 
 
-@pytest.mark.parametrize(("coding", "banks"), [
-    ("paper44", {"orient", "depth"}),
-    ("palette", {"orient", "depth"}),
-    ("linear3", {"nx", "ny", "nz", "depth"}),
-    ("pair88", {"n_hi", "n_lo", "depth"}),
-])
+@pytest.mark.parametrize(
+    ("coding", "banks"),
+    [
+        ("paper44", {"orient", "depth"}),
+        ("palette", {"orient", "depth"}),
+        ("linear3", {"nx", "ny", "nz", "depth"}),
+        ("pair88", {"n_hi", "n_lo", "depth"}),
+    ],
+)
 def test_build_save_load_round_trip(tmp_path: Path, coding: str, banks: set[str]) -> None:
     bundle = build_scene(_small_dem(), coding)
     assert set(bundle.banks) == banks  # constant albedo: no albedo banks
@@ -41,8 +51,9 @@ def test_build_save_load_round_trip(tmp_path: Path, coding: str, banks: set[str]
         np.testing.assert_array_equal(again.banks[name], bundle.banks[name])
         assert again.codings[name].to_json() == bundle.codings[name].to_json()
     for attr in ("normals", "albedo", "depth", "mask"):
-        np.testing.assert_array_equal(getattr(again.attributes, attr),
-                                      getattr(bundle.attributes, attr))
+        np.testing.assert_array_equal(
+            getattr(again.attributes, attr), getattr(bundle.attributes, attr)
+        )
     assert again.meta["format"] == FORMAT and again.meta["version"] == VERSION
     assert again.meta["orientation"] == coding
     assert again.meta["geometry"]["cell"] == [30.0, 30.0]
@@ -64,8 +75,14 @@ def test_perspective_bundle(tmp_path: Path) -> None:
     assert (bundle.banks["depth"][sky] == 255).all()
     again = SceneBundle.load(bundle.save(tmp_path / "p.scene"))
     assert again.meta["geometry"]["camera"] == g["camera"]
-    eye = build_scene(dem, "paper44", view="perspective", eye=(1200.0, -500.0, 2500.0),
-                      look=(0.0, -40.0), size=(40, 30))
+    eye = build_scene(
+        dem,
+        "paper44",
+        view="perspective",
+        eye=(1200.0, -500.0, 2500.0),
+        look=(0.0, -40.0),
+        size=(40, 30),
+    )
     assert eye.meta["geometry"]["camera"]["eye"] == [1200.0, -500.0, 2500.0]
 
 
@@ -148,7 +165,23 @@ def test_bad_arguments() -> None:
 
 
 def test_photo_albedo_banks_from_the_sample_photo() -> None:
+    start = time.perf_counter()
     bundle = build_scene("sample:jacksboro", "paper44", photo="sample")
+    check_timings(
+        bundle,
+        time.perf_counter() - start,
+        [
+            "read_dem",
+            "orientation",
+            "photo_albedo",
+            "view",
+            "coding_fit",
+            "coding_encode",
+            "albedo_banks",
+            "depth_coding",
+            "manifest",
+        ],
+    )
     assert {"albedo_r", "albedo_g", "albedo_b"} <= set(bundle.banks)
     assert bundle.meta["albedo"]["mode"] == "photo"
     assert bundle.meta["provenance"]["photo"] == "sample:jacksboro"

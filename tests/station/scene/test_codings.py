@@ -166,7 +166,8 @@ def test_haze_error_of_log_coding_is_uniform_over_visibility() -> None:
     decoded = c.values()[c.encode(depth, mask)]
     lin_lo, lin_hi = depth.min(), depth.max()
     lin = lin_lo + (np.floor((depth - lin_lo) / (lin_hi - lin_lo) * 256).clip(0, 255) + 0.5) * (
-        (lin_hi - lin_lo) / 256)
+        (lin_hi - lin_lo) / 256
+    )
     worst_log, worst_lin = 0.0, 0.0
     for visibility in (0.5e3, 2e3, 10e3, 50e3):
         z = 3.912 / visibility

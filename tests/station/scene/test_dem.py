@@ -21,9 +21,15 @@ def _geokeys(model: int, extra: list[tuple[int, int]]) -> list[int]:
     return out
 
 
-def _write_geotiff(path: Path, z: np.ndarray, scale: tuple[float, float],
-                   origin: tuple[float, float], model: int, nodata: str | None,
-                   extra_keys: list[tuple[int, int]] | None = None) -> None:
+def _write_geotiff(
+    path: Path,
+    z: np.ndarray,
+    scale: tuple[float, float],
+    origin: tuple[float, float],
+    model: int,
+    nodata: str | None,
+    extra_keys: list[tuple[int, int]] | None = None,
+) -> None:
     keys = _geokeys(model, extra_keys or [])
     tags = [
         (33550, "d", 3, (scale[0], scale[1], 0.0), False),
@@ -41,8 +47,9 @@ def test_geographic_geotiff_cell_size_in_metres_and_nodata(tmp_path: Path) -> No
     z[10:13, 20:23] = -9999.0
     d = 1.0 / 1200  # 3 arc-seconds
     path = tmp_path / "geo.tif"
-    _write_geotiff(path, z, (d, d), (-84.4, 36.7), model=2, nodata="-9999",
-                   extra_keys=[(2048, 4326)])
+    _write_geotiff(
+        path, z, (d, d), (-84.4, 36.7), model=2, nodata="-9999", extra_keys=[(2048, 4326)]
+    )
     dem = load_dem(path)
     lat = 36.7 - 10 * d
     assert dem.meta["crs"] == "geographic"
@@ -52,9 +59,11 @@ def test_geographic_geotiff_cell_size_in_metres_and_nodata(tmp_path: Path) -> No
     phi = math.radians(lat)
     assert dem.cell_x == pytest.approx(d * 111320 * math.cos(phi), rel=3e-3)
     assert dem.cell_x == pytest.approx(
-        d * (111412.84 * math.cos(phi) - 93.5 * math.cos(3 * phi)), rel=1e-5)
+        d * (111412.84 * math.cos(phi) - 93.5 * math.cos(3 * phi)), rel=1e-5
+    )
     assert dem.cell_y == pytest.approx(
-        d * (111132.92 - 559.82 * math.cos(2 * phi) + 1.175 * math.cos(4 * phi)), rel=1e-5)
+        d * (111132.92 - 559.82 * math.cos(2 * phi) + 1.175 * math.cos(4 * phi)), rel=1e-5
+    )
     assert (dem.cell_x, dem.cell_y) == pytest.approx(geographic_cell_size(d, d, lat))
     assert dem.nodata.sum() == 10
     assert dem.nodata[5, 7] and dem.nodata[11, 21]
@@ -67,8 +76,15 @@ def test_geographic_geotiff_cell_size_in_metres_and_nodata(tmp_path: Path) -> No
 def test_projected_geotiff_uses_its_cell_size(tmp_path: Path) -> None:
     z = np.random.default_rng(0).normal(300, 10, (16, 12))
     path = tmp_path / "utm.tif"
-    _write_geotiff(path, z, (25.0, 30.0), (500000.0, 4100000.0), model=1, nodata=None,
-                   extra_keys=[(3072, 32617), (3076, 9001)])
+    _write_geotiff(
+        path,
+        z,
+        (25.0, 30.0),
+        (500000.0, 4100000.0),
+        model=1,
+        nodata=None,
+        extra_keys=[(3072, 32617), (3076, 9001)],
+    )
     dem = load_dem(path)
     assert dem.meta["crs"] == "projected"
     assert (dem.cell_x, dem.cell_y) == (25.0, 30.0)
@@ -78,8 +94,15 @@ def test_projected_geotiff_uses_its_cell_size(tmp_path: Path) -> None:
 
 def test_projected_geotiff_in_feet(tmp_path: Path) -> None:
     path = tmp_path / "ft.tif"
-    _write_geotiff(path, np.zeros((5, 5), np.float32), (10.0, 10.0), (0.0, 0.0), model=1,
-                   nodata=None, extra_keys=[(3076, 9002)])
+    _write_geotiff(
+        path,
+        np.zeros((5, 5), np.float32),
+        (10.0, 10.0),
+        (0.0, 0.0),
+        model=1,
+        nodata=None,
+        extra_keys=[(3076, 9002)],
+    )
     dem = load_dem(path)
     assert dem.cell_x == pytest.approx(3.048)
 
@@ -139,8 +162,7 @@ def test_nan_hole_is_filled_and_masked(tmp_path: Path) -> None:
     dem = load_dem(tmp_path / "h.npy")
     assert dem.nodata.sum() == 20 + 300
     assert np.isfinite(dem.elevation).all()
-    np.testing.assert_allclose(dem.elevation[10:14, 10:15], (2 * x + 3 * y)[10:14, 10:15],
-                               atol=0.5)
+    np.testing.assert_allclose(dem.elevation[10:14, 10:15], (2 * x + 3 * y)[10:14, 10:15], atol=0.5)
     valid = ~dem.nodata
     assert dem.elevation[~valid].max() <= z[valid].max() + 1e-9
 
@@ -172,7 +194,8 @@ def test_size_checked_before_reading(tmp_path: Path) -> None:
     path = tmp_path / "huge.npy"
     with path.open("wb") as f:
         np.lib.format.write_array_header_1_0(
-            f, {"descr": "<f8", "fortran_order": False, "shape": (100000, 100000)})
+            f, {"descr": "<f8", "fortran_order": False, "shape": (100000, 100000)}
+        )
     with pytest.raises(SceneError, match="exceeds"):
         load_dem(path)
     tif = tmp_path / "big.tif"

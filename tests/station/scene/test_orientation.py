@@ -13,8 +13,9 @@ from station.physics.sun import sun_vector
 from station.scene.orientation import hillshade, horn_gradients, horn_normals
 
 
-def plane(a: float, b: float, h: int = 9, w: int = 11, cx: float = 30.0,
-          cy: float = 20.0) -> np.ndarray:
+def plane(
+    a: float, b: float, h: int = 9, w: int = 11, cx: float = 30.0, cy: float = 20.0
+) -> np.ndarray:
     """z = a x + b y with x east (column), y north (row 0 is north)."""
     x = np.arange(w)[None, :] * cx
     y = (h - 1 - np.arange(h))[:, None] * cy
@@ -50,8 +51,9 @@ def test_z_factor_and_replicate_edges() -> None:
     assert abs(nr[0, 0, 0]) < abs(horn_normals(z, 30.0, 20.0)[0, 0, 0])  # border flattened
 
 
-def _gdaldem_hillshade(z: np.ndarray, res_x: float, res_y: float, az: float,
-                       alt: float) -> np.ndarray:
+def _gdaldem_hillshade(
+    z: np.ndarray, res_x: float, res_y: float, az: float, alt: float
+) -> np.ndarray:
     """Independent implementation of gdaldem's Horn hillshade (interior cells).
 
     Written the classical way, from slope and aspect angles with window letters a..i (a b c
@@ -66,8 +68,9 @@ def _gdaldem_hillshade(z: np.ndarray, res_x: float, res_y: float, az: float,
     aspect = np.arctan2(dzdy, -dzdx)
     zenith = math.radians(90 - alt)
     azimuth_math = math.radians((360.0 - az + 90.0) % 360.0)
-    cang = (math.cos(zenith) * np.cos(slope)
-            + math.sin(zenith) * np.sin(slope) * np.cos(azimuth_math - aspect))
+    cang = math.cos(zenith) * np.cos(slope) + math.sin(zenith) * np.sin(slope) * np.cos(
+        azimuth_math - aspect
+    )
     out = np.zeros_like(z)
     out[1:-1, 1:-1] = 1 + 254 * np.maximum(cang, 0)
     return out

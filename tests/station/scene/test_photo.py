@@ -37,8 +37,9 @@ def deshaded(normals: np.ndarray) -> PhotoAlbedo:
 def low_sun(normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """A photo with a low sun: many self-shadowed slopes, gravel albedo, another pose."""
     albedo = texture_albedo(normals.shape[:2], "gravel")
-    photo = synthetic_photo(normals, albedo, (300.0, 12.0), (-2.3, 1.7), -1.5, 0.98,
-                            noise=2.0, seed=7)
+    photo = synthetic_photo(
+        normals, albedo, (300.0, 12.0), (-2.3, 1.7), -1.5, 0.98, noise=2.0, seed=7
+    )
     return photo, albedo
 
 
@@ -95,8 +96,9 @@ def test_deshading_recovers_the_albedo(deshaded: PhotoAlbedo) -> None:
     assert np.median(np.abs(deshaded.albedo - truth)[filled] / truth[filled]) < 0.25
 
 
-def test_saturated_cells_are_flagged_where_the_photo_clips(deshaded: PhotoAlbedo,
-                                                           normals: np.ndarray) -> None:
+def test_saturated_cells_are_flagged_where_the_photo_clips(
+    deshaded: PhotoAlbedo, normals: np.ndarray
+) -> None:
     truth = sample_photo().truth_albedo
     shade = PHOTO_AMBIENT + (1 - PHOTO_AMBIENT) * np.clip(normals @ sun_vector(135, 40), 0, 1)
     clipping = (255 * PHOTO_GAIN * truth * shade[..., None] > 262).any(axis=2)
@@ -106,7 +108,8 @@ def test_saturated_cells_are_flagged_where_the_photo_clips(deshaded: PhotoAlbedo
 
 
 def test_shadows_are_flagged_and_filled_and_the_sun_is_estimated(
-        low_sun: tuple[np.ndarray, np.ndarray], normals: np.ndarray) -> None:
+    low_sun: tuple[np.ndarray, np.ndarray], normals: np.ndarray
+) -> None:
     photo, truth = low_sun
     known = albedo_from_photo(photo, normals, sun=(300.0, 12.0))
     cos_i = normals @ sun_vector(300.0, 12.0)

@@ -20,8 +20,13 @@ def normals() -> np.ndarray:
     return horn_normals(dem.elevation, dem.cell_x, dem.cell_y)
 
 
-def _assert_close(reg: Registration, truth: PhotoTransform, shift_px: float = 0.5,
-                  rotation_deg: float = 0.5, scale: float = 0.005) -> None:
+def _assert_close(
+    reg: Registration,
+    truth: PhotoTransform,
+    shift_px: float = 0.5,
+    rotation_deg: float = 0.5,
+    scale: float = 0.005,
+) -> None:
     dy, dx = reg.shift
     assert math.hypot(dy - truth.shift[0], dx - truth.shift[1]) < shift_px
     assert abs(reg.rotation_deg - truth.rotation_deg) < rotation_deg
@@ -37,15 +42,20 @@ def test_sample_photo_registers_with_its_sun(normals: np.ndarray) -> None:
     assert reg.residual == pytest.approx(math.sqrt(2 * (1 - reg.correlation)))
 
 
-@pytest.mark.parametrize("truth, sun, texture, blind", [
-    (PhotoTransform((-6.2, 4.4), -3.0, 0.96), (210.0, 30.0), "gravel", True),
-    (PhotoTransform((0.7, 0.3), 0.0, 1.0), (60.0, 35.0), "brick", False),
-])
-def test_other_poses(normals: np.ndarray, truth: PhotoTransform, sun: tuple[float, float],
-                     texture: str, blind: bool) -> None:
+@pytest.mark.parametrize(
+    "truth, sun, texture, blind",
+    [
+        (PhotoTransform((-6.2, 4.4), -3.0, 0.96), (210.0, 30.0), "gravel", True),
+        (PhotoTransform((0.7, 0.3), 0.0, 1.0), (60.0, 35.0), "brick", False),
+    ],
+)
+def test_other_poses(
+    normals: np.ndarray, truth: PhotoTransform, sun: tuple[float, float], texture: str, blind: bool
+) -> None:
     albedo = texture_albedo(normals.shape[:2], texture)
-    photo = synthetic_photo(normals, albedo, sun, truth.shift, truth.rotation_deg, truth.scale,
-                            noise=2.0, seed=3)
+    photo = synthetic_photo(
+        normals, albedo, sun, truth.shift, truth.rotation_deg, truth.scale, noise=2.0, seed=3
+    )
     _assert_close(register_photo(photo, normals, sun=sun), truth)
     if blind:
         # A generic sun: the pose is found, biased a little by the wrong shading (the
@@ -58,8 +68,9 @@ def test_other_poses(normals: np.ndarray, truth: PhotoTransform, sun: tuple[floa
 def test_refinement_recovers_from_a_poor_guess(normals: np.ndarray) -> None:
     sample = sample_photo()
     t = sample.transform
-    guess = PhotoTransform((t.shift[0] + 3.0, t.shift[1] - 2.0), t.rotation_deg + 2.0,
-                           t.scale * 1.02)
+    guess = PhotoTransform(
+        (t.shift[0] + 3.0, t.shift[1] - 2.0), t.rotation_deg + 2.0, t.scale * 1.02
+    )
     _assert_close(register_photo(sample.image, normals, sun=sample.sun, initial=guess), t)
 
 

@@ -62,21 +62,30 @@ def test_perspective_depth_of_a_tilted_plane_matches_ray_plane_intersection() ->
     a, b, c = 0.08, 0.03, 200.0
     z = _plane(a, b, c)
     n, albedo, nodata = _inputs(z)
-    cam = Camera(eye=(1200.0, -900.0, 1500.0), azimuth=10.0, pitch=-35.0, fov=50.0,
-                 width=96, height=72)
+    cam = Camera(
+        eye=(1200.0, -900.0, 1500.0), azimuth=10.0, pitch=-35.0, fov=50.0, width=96, height=72
+    )
     attrs, geo = perspective_view(z, CELL_X, CELL_Y, n, albedo, nodata, cam)
     depth, hit = _ray_plane_depth(cam, a, b, c)
     w_ext, h_ext = 79 * CELL_X, 59 * CELL_Y
     margin = 1e-6
-    inside = ((hit[..., 0] > margin) & (hit[..., 0] < w_ext - margin)
-              & (hit[..., 1] > margin) & (hit[..., 1] < h_ext - margin) & (depth > 0))
+    inside = (
+        (hit[..., 0] > margin)
+        & (hit[..., 0] < w_ext - margin)
+        & (hit[..., 1] > margin)
+        & (hit[..., 1] < h_ext - margin)
+        & (depth > 0)
+    )
     assert inside.sum() > 1000
     assert (attrs.mask == inside).mean() > 0.99  # only pixels on the border may differ
     assert attrs.mask[inside].all()
     np.testing.assert_allclose(attrs.depth[inside], depth[inside], rtol=1e-9)
     expected_n = np.array([-a, -b, 1.0]) / math.sqrt(a * a + b * b + 1)
-    np.testing.assert_allclose(attrs.normals[attrs.mask], np.broadcast_to(
-        expected_n, (int(attrs.mask.sum()), 3)), atol=1e-9)
+    np.testing.assert_allclose(
+        attrs.normals[attrs.mask],
+        np.broadcast_to(expected_n, (int(attrs.mask.sum()), 3)),
+        atol=1e-9,
+    )
     np.testing.assert_allclose(attrs.albedo[attrs.mask], 0.5)
     sky = ~attrs.mask
     assert sky.any() and np.isfinite(attrs.depth).all()
@@ -90,8 +99,9 @@ def test_ridge_hides_the_valley_behind_it() -> None:
     z[ridge_rows] = 300.0
     n, albedo, nodata = _inputs(z)
     # Eye south of the scene, low, looking north.
-    cam = Camera(eye=(20 * CELL_X, -400.0, 120.0), azimuth=0.0, pitch=-5.0, fov=40.0,
-                 width=64, height=96)
+    cam = Camera(
+        eye=(20 * CELL_X, -400.0, 120.0), azimuth=0.0, pitch=-5.0, fov=40.0, width=64, height=96
+    )
     attrs, _ = perspective_view(z, CELL_X, CELL_Y, n, albedo, nodata, cam)
     d = cam.rays()
     eye = np.asarray(cam.eye)
@@ -103,8 +113,11 @@ def test_ridge_hides_the_valley_behind_it() -> None:
     # ridge: the valley behind is occluded.
     t_crest = (y_south_foot + CELL_Y - eye[1]) / d[..., 1]
     z_at_ridge = eye[2] + t_crest * d[..., 2]
-    behind = (hit_floor[..., 1] > y_north_foot + 5 * CELL_Y) & (z_at_ridge < 250.0) & (
-        np.abs(hit_floor[..., 0] - 20 * CELL_X) < 10 * CELL_X)
+    behind = (
+        (hit_floor[..., 1] > y_north_foot + 5 * CELL_Y)
+        & (z_at_ridge < 250.0)
+        & (np.abs(hit_floor[..., 0] - 20 * CELL_X) < 10 * CELL_X)
+    )
     assert behind.sum() > 20
     assert attrs.mask[behind].all()
     valley_depth = t_floor * np.linalg.norm(d, axis=-1)
@@ -112,8 +125,11 @@ def test_ridge_hides_the_valley_behind_it() -> None:
     assert (attrs.depth[behind] < valley_depth[behind] - 100.0).all()
     assert (attrs.depth[behind] <= ridge_far[behind] + 1e-6).all()
     # And the visible floor in front of the ridge has the floor's depth.
-    front = (hit_floor[..., 1] > 0) & (hit_floor[..., 1] < y_south_foot - 2 * CELL_Y) & (
-        np.abs(hit_floor[..., 0] - 20 * CELL_X) < 10 * CELL_X)
+    front = (
+        (hit_floor[..., 1] > 0)
+        & (hit_floor[..., 1] < y_south_foot - 2 * CELL_Y)
+        & (np.abs(hit_floor[..., 0] - 20 * CELL_X) < 10 * CELL_X)
+    )
     assert front.sum() > 20
     np.testing.assert_allclose(attrs.depth[front], valley_depth[front], rtol=1e-9)
 
@@ -126,8 +142,9 @@ def test_default_camera_sees_the_scene() -> None:
     cx, cy = dem.cell_x * 4, dem.cell_y * 4
     cam = default_camera(z, cx, cy, width=128, height=96)
     n = horn_normals(z, cx, cy)
-    attrs, geo = perspective_view(z, cx, cy, n, np.ones(z.shape + (3,)), np.zeros(z.shape, bool),
-                                  cam)
+    attrs, geo = perspective_view(
+        z, cx, cy, n, np.ones(z.shape + (3,)), np.zeros(z.shape, bool), cam
+    )
     assert 0.3 < attrs.mask.mean() < 0.95
     assert (attrs.depth[attrs.mask] > 0).all()
     np.testing.assert_allclose(np.linalg.norm(attrs.normals, axis=-1), 1.0)
@@ -137,8 +154,14 @@ def test_nodata_cells_are_not_terrain_in_the_perspective_view() -> None:
     z = _plane(0.0, 0.0, 0.0)
     n, albedo, nodata = _inputs(z)
     nodata[20:40, 30:50] = True
-    cam = Camera(eye=(40 * CELL_X, 30 * CELL_Y, 3000.0), azimuth=0.0, pitch=-89.0, fov=40.0,
-                 width=64, height=64)
+    cam = Camera(
+        eye=(40 * CELL_X, 30 * CELL_Y, 3000.0),
+        azimuth=0.0,
+        pitch=-89.0,
+        fov=40.0,
+        width=64,
+        height=64,
+    )
     attrs, _ = perspective_view(z, CELL_X, CELL_Y, n, albedo, nodata, cam)
     assert not attrs.mask[28:36, 28:36].any()
     assert attrs.mask.sum() > 1000
