@@ -48,7 +48,33 @@ def build_parser() -> argparse.ArgumentParser:
                        help="frame size at start-up, within the profile's maximum")
     serve.add_argument("--engine", default="fast", choices=ENGINES,
                        help="emulation engine: fast path or stage-by-stage reference")
+    line = sub.add_parser(
+        "line",
+        help="a noisy serial line: a pty proxy that flips, drops and duplicates bytes",
+        description=(
+            "Open UPSTREAM (a device's pty), create a pty of its own, print one JSON line "
+            '{"port", "upstream", "pid", ...} on stdout, then pass bytes both ways, damaging '
+            "them at the given per-byte rates (seeded), until SIGINT or SIGTERM."
+        ),
+    )
+    line.add_argument("--upstream", required=True, metavar="PORT", help="the device's pty")
+    for name, what in (("flip", "one bit inverted"), ("drop", "lost"), ("dup", "sent twice")):
+        line.add_argument(f"--{name}", type=_rate, default=0.0, metavar="R",
+                          help=f"rate of bytes {what}, per byte (default 0)")
+    line.add_argument("--direction", default="both", choices=("both", "to-device", "to-host"),
+                      help="which way the damage applies (default both)")
+    line.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     return parser
+
+
+def _rate(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = -1.0
+    if not 0.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"a rate must be a number in 0..1, not {text!r}")
+    return value
 
 
 def _profile(name: str, size: tuple[int, int] | None) -> Profile:
@@ -59,6 +85,16 @@ def _profile(name: str, size: tuple[int, int] | None) -> Profile:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.command == "line":
+        from .noisy_line import Faults
+        from .noisy_line import run as run_line
+
+        try:
+            return run_line(args.upstream, Faults(args.flip, args.drop, args.dup),
+                            args.direction, args.seed)
+        except OSError as exc:
+            print(f"devicesim: error: {exc}", file=sys.stderr)
+            return 2
     try:
         profile = _profile(args.profile, args.size)
     except ValueError as exc:

@@ -20,27 +20,30 @@ from __future__ import annotations
 
 import hashlib
 import time
-from dataclasses import dataclass, field
-from types import SimpleNamespace
-from typing import Any, cast
+from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
-from protocol import codec
 from protocol import commands as c
-from protocol.commands import Route
 from station.aspect import Aspect
 from station.compiler.build import compile_aspect, frame_for
-from station.compiler.diff import DeviceMirror, Op, diff_step
+from station.compiler.diff import DeviceMirror, Diff, diff_step
 from station.compiler.metrics import ErrorStats, error_stats
-from station.compiler.program import DeviceProgram, PassSpec, Step
+from station.compiler.program import DeviceProgram, PassSpec, Plan, Step
 from station.errors import LinkError
 from station.physics.reference import render_reference
 from station.physics.tone import ToneCurve
+from station.scene.bundle import SceneBundle
+from station.transport.link import Link
+from station.transport.video import VideoReader
 
 __all__ = ["Station", "UpdateReport", "WireCost", "classify_change"]
 
 VIDEO_TIMEOUT_S = 1.0
+
+U8 = npt.NDArray[np.uint8]
+Floats = npt.NDArray[np.float64]
 
 
 @dataclass(frozen=True)
@@ -61,17 +64,19 @@ class WireCost:
 
 @dataclass(frozen=True)
 class UpdateReport:
+    """What one ``Station.apply`` did: which part changed, what it sent, how long it took."""
+
     change: str
     wire: WireCost
     update_ms: float
     frame: int
-    plan: dict[str, Any] = field(default_factory=dict)
+    plan: Plan
     compile_ms: float = 0.0
 
-    def to_json(self) -> dict[str, Any]:
+    def to_json(self) -> dict[str, object]:
         return {"change": self.change, "wire": self.wire.to_json(),
                 "update_ms": round(self.update_ms, 3), "compile_ms": round(self.compile_ms, 3),
-                "frame": self.frame, "plan": self.plan}
+                "frame": self.frame, "plan": self.plan.to_json()}
 
 
 def classify_change(old: Aspect | None, new: Aspect) -> str:
@@ -104,23 +109,25 @@ class Station:
 
     Parameters
     ----------
-    link : station.transport.link.Link
-        An open link (anything with the Link methods and ``profile``/``stats``).
+    link : Link
+        An open, identified link.
     scene : SceneBundle
     tone : ToneCurve
         Radiance to DN; the output LUTs and the reference use the same curve.
-    video : station.transport.video.VideoReader, optional
+    video : VideoReader, optional
         Used to wait until the new picture is in the video output; without it the frame is
         read back over the link.
     """
 
-    def __init__(self, link: Any, scene: Any, tone: ToneCurve | None = None,
-                 video: Any = None) -> None:
+    def __init__(self, link: Link, scene: SceneBundle, tone: ToneCurve | None = None,
+                 video: VideoReader | None = None) -> None:
         self.link = link
         self.scene = scene
         self.tone = tone or ToneCurve()
         self.video = video
         base = link.profile
+        if base is None:
+            raise LinkError("the link has not identified the device")
         h, w = frame_for(scene, base)
         self.profile = base if (h, w) == (base.height, base.width) else base.with_size(w, h)
         self.aspect: Aspect | None = None
@@ -160,14 +167,33 @@ class Station:
         """Forget what the device holds (someone else drove it): the next update resets it."""
         self._mirror = None
 
+    def reconnect(self, link: Link | None = None) -> UpdateReport | None:
+        """Go on after the device went away: use ``link`` (default: ``self.link``
+        reconnected to the same port) and restore the current aspect from scratch.
+
+        The restored picture is a clean render of the aspect (reset, every bank and LUT
+        loaded again), so it is bit-identical to what a fresh station would show.  Returns
+        the update's report, or ``None`` when no aspect was applied yet.
+        """
+        if link is None:
+            self.link.reconnect()
+        else:
+            self.link = link
+        self.invalidate()
+        aspect, self.aspect, self.program = self.aspect, None, None
+        return None if aspect is None else self.apply(aspect)
+
     def _update(self, program: DeviceProgram) -> tuple[WireCost, int, DeviceProgram]:
         """Send the difference between ``program`` and the mirrored device state (returns
         the program as sent: on the display set it wrote)."""
+        if self._mirror is not None and self.link.device_changed():
+            self.invalidate()  # another host, a reset or a restart: the mirror is wrong
         stats = self.link.stats
         sent0, recv0 = stats.bytes_sent, stats.bytes_received
         if self._mirror is None:
             base = self.link.profile
-            if (self.profile.width, self.profile.height) != (base.width, base.height):
+            if base is None or (self.profile.width, self.profile.height) != (base.width,
+                                                                           base.height):
                 self.link.reset(self.profile.width, self.profile.height)
             else:
                 self.link.reset()
@@ -258,7 +284,7 @@ class Station:
             cfgs = [step.processors[p.processor]]
             if p.cascade:
                 cfgs.insert(0, step.processors[p.processor - 1])
-            sig = _hash(*(c.signature() for c in cfgs), str(cfgs[-1].channel),
+            sig = _hash(*(cfg.signature() for cfg in cfgs), str(cfgs[-1].channel),
                         *(f"{b}={bank_sig.get(b, '')}" for b in p.reads))
             if bank_sig.get(p.bank) != sig:
                 run.append(p)
@@ -266,7 +292,7 @@ class Station:
                 bank_sig[p.bank] = sig
         return run, sigs
 
-    def _send(self, ops: list[Op]) -> int:
+    def _send(self, diff: Diff) -> int:
         """Send the commands of a diff, pipelined; returns the number of LUT slices.
 
         Every command of a diff writes staged state at a distinct place, so their order does
@@ -275,39 +301,11 @@ class Station:
         """
         m = self._mirror
         assert m is not None
-        commands = [cmd for op in ops for cmd in self._commands(op)]
-        if commands:
-            if hasattr(self.link, "send_many"):
-                self.link.send_many(commands)
-            else:  # pragma: no cover - a link without pipelining
-                for cmd in commands:
-                    self.link.send(cmd)
-        for op in ops:
-            m.apply(op)
-        return sum(1 for op in ops if op.what == "lut")
-
-    def _commands(self, op: Op) -> list[c.Command]:
-        if op.what == "lut":
-            s = op.lut
-            assert s is not None
-            if s.kind == c.LutKind.INPUT:
-                raw, size = np.asarray(s.values, dtype="<i2").tobytes(), 2
-            else:
-                raw, size = np.asarray(s.values, dtype=np.uint8).tobytes(), 1
-            step = (codec.max_data(c.LoadLut, self.profile.max_payload) // size) * size
-            return [c.LoadLut(s.kind, s.processor, s.index, s.offset + a // size,
-                              raw[a : a + step]) for a in range(0, len(raw), step)]
-        if op.what == "selector":
-            path, cfg = op.args
-            return [c.SetSelector(op.processor, int(path), cfg.source,  # type: ignore[call-overload,attr-defined]
-                                  cfg.index, cfg.index2)]  # type: ignore[attr-defined]
-        if op.what == "alu":
-            return [c.SetAlu(op.processor, *op.args)]  # type: ignore[arg-type]
-        if op.what == "routing":
-            route, channel, bank = cast(tuple[int, int, int], op.args)
-            return [c.SetRouting(op.processor, Route(route), channel, bank)]
-        d = op.args[0]
-        return [c.SetDisplay(d.mode, d.processor, tuple(d.banks))]  # type: ignore[attr-defined]
+        if diff.commands:
+            self.link.send_many(diff.commands)
+        for command in diff.commands:
+            m.apply(command)
+        return diff.lut_slices
 
     # ------------------------------------------------------------------ video
 
@@ -324,7 +322,7 @@ class Station:
         if self.video is None:
             if changed:
                 self.link.read_frame()
-            return max(target, int(getattr(self.link, "last_frame_number", None) or target))
+            return max(target, self.link.last_frame_number or target)
         deadline = time.perf_counter() + VIDEO_TIMEOUT_S
         while True:
             got = self.video.latest()
@@ -337,35 +335,37 @@ class Station:
 
     # ------------------------------------------------------------------ pictures
 
-    def frame(self) -> np.ndarray:
+    def frame(self) -> U8:
         """The displayed frame read back over the link, cropped to the scene (H, W, 3)."""
         full = self.link.read_frame()
-        h, w = np.asarray(self.scene.attributes.mask).shape
+        h, w = self.scene.shape
         return np.ascontiguousarray(full[:h, :w])
 
-    def reference(self, aspect: Aspect | None = None) -> np.ndarray:
+    def reference(self, aspect: Aspect | None = None) -> Floats:
         """The float64 reference (DN) of an aspect (default: the current one)."""
         aspect = aspect or self.aspect
         if aspect is None:
             raise ValueError("no aspect applied yet")
         return reference_for(self.scene, aspect, self.tone)
 
-    def error(self, frame: np.ndarray | None = None) -> ErrorStats:
+    def error(self, frame: U8 | None = None) -> ErrorStats:
         """Error of the displayed (or given) frame against the reference of the aspect."""
         if frame is None:
             frame = self.frame()
         return error_stats(frame, self.reference())
 
 
-def reference_for(scene: Any, aspect: Aspect, tone: ToneCurve) -> np.ndarray:
+def reference_for(scene: SceneBundle, aspect: Aspect, tone: ToneCurve) -> Floats:
     """render_reference for what the aspect means (monochrome photo: the green albedo;
     ``shading`` False: case 2, the albedo unshaded)."""
     attrs = scene.attributes
-    if aspect.albedo == "photo" and aspect.monochrome:
-        g = np.asarray(attrs.albedo)[..., 1:2]
-        attrs = SimpleNamespace(normals=attrs.normals, albedo=np.repeat(g, 3, axis=2),
-                                depth=attrs.depth, mask=attrs.mask)
-    return render_reference(attrs, aspect.lighting(), aspect.atmosphere(), tone,
-                            albedo=aspect.albedo,  # type: ignore[arg-type]
-                            constant_albedo=aspect.albedo_colour(), shading=aspect.shading)
+    albedo = None
+    if aspect.albedo == "photo":
+        albedo = np.asarray(attrs.albedo)
+        if aspect.monochrome:
+            albedo = np.repeat(albedo[..., 1:2], 3, axis=2)
+    return render_reference(attrs.normals, albedo, attrs.depth, attrs.mask,
+                            lighting=aspect.lighting(), atmosphere=aspect.atmosphere(), tone=tone,
+                            constant_albedo=None if albedo is not None else aspect.albedo_colour(),
+                            shading=aspect.shading)
 

@@ -1,7 +1,12 @@
 """The station's exceptions: one tree, so the CLI can turn any of them into one line.
 
 ``StationError``
-    ``LinkError`` (the serial link failed) > ``LinkTimeoutError`` (no reply after retries)
+    ``LinkError`` (the serial link failed)
+        ``PortBusyError`` (another station holds the port)
+        ``DeviceGoneError`` (the device went away: EIO, hang-up, stopped answering)
+            ``LinkTimeoutError`` (no reply within the time the caller allowed)
+        ``SessionLostError`` (the device answered STALE_SESSION: another host identified,
+        or the device restarted, since our IDENTIFY)
     ``DeviceRejectedError`` (the device answered with an error code)
     ``SceneError`` (a DEM, photograph or bundle is unusable)
     ``PlanError`` (an aspect does not fit the device; the message says what would)
@@ -19,8 +24,25 @@ class LinkError(StationError):
     """The serial link to the device failed (cannot open, closed, protocol violated)."""
 
 
-class LinkTimeoutError(LinkError):
-    """The device did not answer within the timeout, after all retries."""
+class PortBusyError(LinkError):
+    """The port is held by another station (opened exclusively); nothing was sent."""
+
+
+class DeviceGoneError(LinkError):
+    """The device went away (EIO, hang-up) or stopped answering; reconnect to go on.
+
+    The link reports it once, with the cause; every later call fails at once with a
+    ``DeviceGoneError`` too, until ``Link.reconnect``.
+    """
+
+
+class LinkTimeoutError(DeviceGoneError):
+    """The device did not answer within the time the caller allowed, resends included."""
+
+
+class SessionLostError(LinkError):
+    """The device refused a command as STALE_SESSION: our session ended (another host
+    identified or the device restarted), so the command had no effect."""
 
 
 class DeviceRejectedError(StationError):

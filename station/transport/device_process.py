@@ -3,7 +3,8 @@
 The station never imports the simulator: it runs ``python -m devicesim serve`` like any
 other program, reads the one JSON line the server prints first (the pty path, the video
 segment, the profile) and from then on talks to it only through the serial line and the
-video output, exactly as it would to hardware.
+video output, exactly as it would to hardware.  ``LineProcess`` runs ``python -m devicesim
+line`` the same way: a noisy serial line in front of a device, for fault tests and benchmarks.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from typing import IO, Any
 
 from station.errors import LinkError
 
-__all__ = ["DeviceProcess", "DeviceStartError"]
+__all__ = ["DeviceProcess", "LineProcess", "DeviceStartError"]
 
 START_TIMEOUT_S = 30.0
 STOP_TIMEOUT_S = 5.0
@@ -35,8 +36,9 @@ class DeviceStartError(LinkError):
 class DeviceProcess:
     """A running ``devicesim serve`` process; use ``start`` (or as a context manager)."""
 
-    def __init__(self, proc: subprocess.Popen[bytes], stderr: IO[bytes],
-                 info: dict[str, Any]) -> None:
+    def __init__(
+        self, proc: subprocess.Popen[bytes], stderr: IO[bytes], info: dict[str, Any]
+    ) -> None:
         self._proc = proc
         self._stderr = stderr
         self.info = info
@@ -61,30 +63,8 @@ class DeviceProcess:
         DeviceStartError
             The program exited, printed something else, or said nothing within ``timeout``.
         """
-        args = [sys.executable, "-m", "devicesim", "serve", "--profile", profile,
-                "--timing", timing, *extra_args]
-        stderr = tempfile.TemporaryFile()  # a file, not a pipe: a chatty server never blocks
-        env = dict(os.environ)
-        env.setdefault("OPENBLAS_NUM_THREADS", "1")
-        try:
-            proc = subprocess.Popen(args, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                                    stderr=stderr, env=env)
-        except OSError as exc:
-            stderr.close()
-            raise DeviceStartError(f"cannot run the device server: {exc}") from exc
-        try:
-            line = _read_line(proc, timeout)
-            info = json.loads(line)
-            if not isinstance(info, dict) or not {"port", "video", "timing", "pid"} <= set(info):
-                raise ValueError(f"unexpected start-up line {line[:200]!r}")
-        except (ValueError, TimeoutError, OSError) as exc:
-            _terminate(proc)
-            text = _tail(stderr)
-            stderr.close()
-            raise DeviceStartError(
-                f"device server ({' '.join(args[1:])}) did not start: {exc}"
-                + (f"; it said: {text}" if text else "")
-            ) from None
+        args = ["serve", "--profile", profile, "--timing", timing, *extra_args]
+        proc, stderr, info = _launch(args, {"port", "video", "timing", "pid"}, timeout)
         return cls(proc, stderr, info)
 
     @property
@@ -100,6 +80,12 @@ class DeviceProcess:
         if self._stderr_final is not None:
             return self._stderr_final
         return _tail(self._stderr, limit=None)
+
+    def kill(self) -> int:
+        """SIGKILL: the device dies at once, as a crash or a pulled plug (the exit status)."""
+        if self._proc.poll() is None:
+            self._proc.kill()
+        return self.stop()
 
     def stop(self, timeout: float = STOP_TIMEOUT_S) -> int:
         """SIGTERM, wait ``timeout`` seconds, SIGKILL if need be; the exit status."""
@@ -118,6 +104,92 @@ class DeviceProcess:
     def __repr__(self) -> str:
         state = "running" if self.alive else f"exited {self.returncode}"
         return f"DeviceProcess(pid={self.pid}, port={self.port!r}, {state})"
+
+
+class LineProcess(DeviceProcess):
+    """A running ``devicesim line``: a noisy line in front of a device's pty.
+
+    ``port`` is the line's own pty (connect the link there); ``upstream`` the device's.
+    """
+
+    def __init__(
+        self, proc: subprocess.Popen[bytes], stderr: IO[bytes], info: dict[str, Any]
+    ) -> None:
+        info = {"video": "", "timing": "", **info}
+        super().__init__(proc, stderr, info)
+        self.upstream: str = info["upstream"]
+
+    @classmethod
+    def start_line(
+        cls,
+        upstream: str,
+        *,
+        flip: float = 0.0,
+        drop: float = 0.0,
+        dup: float = 0.0,
+        direction: str = "both",
+        seed: int = 0,
+        timeout: float = START_TIMEOUT_S,
+    ) -> LineProcess:
+        """Run a noisy line between ``upstream`` and a new pty (per-byte rates, seeded).
+
+        Raises
+        ------
+        DeviceStartError
+            The program exited, printed something else, or said nothing within ``timeout``.
+        """
+        args = [
+            "line",
+            "--upstream",
+            upstream,
+            "--flip",
+            repr(flip),
+            "--drop",
+            repr(drop),
+            "--dup",
+            repr(dup),
+            "--direction",
+            direction,
+            "--seed",
+            str(seed),
+        ]
+        proc, stderr, info = _launch(args, {"port", "upstream", "pid"}, timeout)
+        return cls(proc, stderr, info)
+
+    def __repr__(self) -> str:
+        state = "running" if self.alive else f"exited {self.returncode}"
+        return f"LineProcess(pid={self.pid}, port={self.port!r} -> {self.upstream!r}, {state})"
+
+
+def _launch(
+    command: Sequence[str], keys: set[str], timeout: float
+) -> tuple[subprocess.Popen[bytes], IO[bytes], dict[str, Any]]:
+    """Run ``python -m devicesim COMMAND ...`` and read its JSON start-up line."""
+    args = [sys.executable, "-m", "devicesim", *command]
+    stderr = tempfile.TemporaryFile()  # a file, not a pipe: a chatty server never blocks
+    env = dict(os.environ)
+    env.setdefault("OPENBLAS_NUM_THREADS", "1")
+    try:
+        proc = subprocess.Popen(
+            args, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=stderr, env=env
+        )
+    except OSError as exc:
+        stderr.close()
+        raise DeviceStartError(f"cannot run the device server: {exc}") from exc
+    try:
+        line = _read_line(proc, timeout)
+        info = json.loads(line)
+        if not isinstance(info, dict) or not keys <= set(info):
+            raise ValueError(f"unexpected start-up line {line[:200]!r}")
+    except (ValueError, TimeoutError, OSError) as exc:
+        _terminate(proc)
+        text = _tail(stderr)
+        stderr.close()
+        raise DeviceStartError(
+            f"device server ({' '.join(args[1:])}) did not start: {exc}"
+            + (f"; it said: {text}" if text else "")
+        ) from None
+    return proc, stderr, info
 
 
 def _read_line(proc: subprocess.Popen[bytes], timeout: float) -> str:

@@ -1,43 +1,53 @@
-"""The host's link to the display processor: commands over a serial line, with retries.
+"""The host's link to the display processor: commands over a serial line that may be bad.
 
-``Link.open(url)`` opens a port with pyserial (a device path, ``loop://``, ``socket://``,
-``rfc2217://`` ...), identifies the device and then offers one method per command.  All
-bytes go through a host-role ``protocol.connection.Connection``; this module only moves
-them and keeps time:
+``Link.open(url)`` opens a port with pyserial's ``serial_for_url`` (a device path,
+``loop://``, ``socket://``, ``rfc2217://`` ...), exclusively, identifies the device and then
+offers one method per command.  All bytes go through a host-role
+``protocol.connection.Connection``; this module moves them and keeps time:
 
-- every request waits ``timeout`` seconds for the reply with its sequence number and then
-  sends the *same frame* again, at most ``retries`` times (the device answers a
-  retransmission from its record, SPEC.md section 2.4), then raises ``LinkTimeoutError``;
-- replies with another sequence number (late answers to earlier attempts) are discarded;
-- an ``ErrorReply`` raises ``DeviceRejectedError``;
-- bulk transfers (bank and LUT loads, bank and frame reads) are split into chunks that fill
-  ``profile.max_payload`` and pipelined: up to ``window`` chunks are in flight before their
-  replies are read, so the line does not idle for a round trip per chunk.  Only commands
-  whose order does not matter are pipelined, because a retried chunk may arrive after the
-  chunks that followed it.
-
-One lock serialises requests, so a ``Link`` may be shared between threads that use it one
-at a time (the console calls it from a worker thread).
-
-Speed: on a native port (a tty or pty) the link moves bytes on pyserial's descriptor
-itself, because pyserial's ``write`` copies the rest of a large buffer after every partial
-write; URL handlers go through pyserial's ``read``/``write``.  A frame leaves in one write
-call; reads take whatever is waiting.
+- **One reader per port.** A reader thread owns the receiving side (pyserial's
+  ``ReaderThread`` and ``Protocol`` split): it feeds the connection and hands each reply to
+  the request waiting for its sequence number.  It runs while requests wait (and
+  ``READER_IDLE`` seconds more), stops on ``close``, and an idle link holds no thread.  A
+  reply nobody waits for (a late answer to an attempt already answered, or to a chunk given
+  up) is counted and discarded, never taken for another request's.  Requests may come from
+  several threads at once; frames leave whole, one writer at a time.
+- **Retransmission.** A request not answered within its timeout is sent again as the *same
+  frame* (same ``seq``: the device answers it from its record, SPEC.md section 2.4, so a
+  pass runs once).  The device answers in order, so a reply to a later request means every
+  earlier unanswered one was lost: it is sent again at once, without waiting.
+- **Adaptive transfer.** Bulk data (bank and LUT loads, bank and frame reads) is cut into
+  chunks whose size halves on a loss and grows by ``CHUNK_STEP`` on each success, between
+  ``MAX_CHUNK`` and ``MIN_CHUNK`` (TCP's and ZMODEM's additive increase, multiplicative
+  decrease), so a noisy line settles at chunks that mostly get through.  A chunk lost while
+  much larger than the current size is cut again (new sequence numbers; loading or reading
+  the same bytes twice is harmless).  Timeouts follow from the bytes ahead on the line, the
+  line's measured rate (at most the baud rate of a real port, 115200 baud = 11.5 KB/s) and
+  each command's measured service time; a request gives up ``timeout`` seconds after the
+  time its bytes needed, not after a count of resends.
+- **Sessions.** The device hands out a session token at every IDENTIFY (the connection
+  stamps it on every later command) and counts state changes in a generation.  The link
+  predicts the generation from what it had acknowledged, so ``device_changed()`` (one
+  STATUS) tells whether anyone else drove, reset or restarted the device.  A command
+  refused as STALE_SESSION raises ``SessionLostError``.
+- **Failure.** EIO, a hang-up or a device that stops answering raise ``DeviceGoneError``
+  once; later calls fail at once until ``reconnect()``.
 """
 
 from __future__ import annotations
 
 import os
 import random
-import select
+import stat
 import statistics
 import threading
 import time
 import zlib
-from collections import deque
-from collections.abc import Sequence
+from collections import OrderedDict, deque
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import serial
@@ -46,16 +56,70 @@ from protocol import codec
 from protocol import commands as c
 from protocol.connection import DEFAULT_HISTORY, NEED_DATA, Connection, Received, Rejected
 from protocol.profile import Profile
-from station.errors import DeviceRejectedError, LinkError, LinkTimeoutError
+from station.errors import (
+    DeviceGoneError,
+    DeviceRejectedError,
+    LinkError,
+    LinkTimeoutError,
+    PortBusyError,
+    SessionLostError,
+)
+from station.transport.bulk import BulkJob
+from station.transport.pacing import (
+    CHUNK_STEP,
+    IN_FLIGHT,
+    MAX_CHUNK,
+    MIN_CHUNK,
+    MIN_RTO,
+    Pacer,
+)
 
-__all__ = ["Link", "LinkStats", "DEFAULT_TIMEOUT", "DEFAULT_RETRIES", "DEFAULT_WINDOW"]
+__all__ = [
+    "Link",
+    "LinkStats",
+    "SerialPort",
+    "DEFAULT_TIMEOUT",
+    "DEFAULT_RETRIES",
+    "DEFAULT_WINDOW",
+    "MAX_CHUNK",
+    "MIN_CHUNK",
+    "CHUNK_STEP",
+    "READER_IDLE",
+]
 
-DEFAULT_TIMEOUT = 1.0  #: seconds to wait for one reply before resending
-DEFAULT_RETRIES = 3  #: resends of one frame before giving up
-DEFAULT_WINDOW = 8  #: bulk chunks in flight (the device remembers 64 replies)
-_POLL = 0.02  #: longest single blocking read, so deadlines are kept to about this
-_READ_BLOCK = 1 << 16
+DEFAULT_TIMEOUT = 5.0  #: seconds a request may go unanswered (beyond its transfer time)
+DEFAULT_RETRIES = 100_000  #: resends of one frame; the timeout is what bounds retrying
+DEFAULT_WINDOW = 8  #: bulk chunks in flight (more when chunks are small)
+MAX_BACKOFF = 16.0  #: repeated timeouts of one frame stretch its wait up to this factor
+READER_IDLE = 0.25  #: seconds the reader thread outlives the last request
+_POLL = 0.05  #: reader's longest blocking read, so it notices ``close`` within this
+_GENERATIONS = 1 << 32
+_REPLY_OVERHEAD = 24  #: wire bytes of a reply around its data (frame, COBS, header)
 _RTT_KEEP = 4096
+_PTY_MAJORS = range(136, 144)  #: Linux Unix98 pty slaves (no baud rate: as fast as memory)
+
+
+class SerialPort(Protocol):
+    """What the link needs of a port: pyserial's ``Serial`` or anything like it.
+
+    ``read`` waits up to ``timeout`` seconds for at least one byte.  A port may also offer
+    ``cancel_read()`` (wakes a blocked ``read``), ``write_timeout`` and
+    ``reset_input_buffer()``; the link uses them when they are there.
+    """
+
+    timeout: float | None
+
+    @property
+    def in_waiting(self) -> int: ...
+
+    def read(self, size: int = 1) -> bytes: ...
+
+    def write(self, data: bytes) -> int | None: ...
+
+    def close(self) -> None: ...
+
+
+Opener = Callable[[str], SerialPort]
 
 
 @dataclass
@@ -67,11 +131,16 @@ class LinkStats:
     frames_sent: int = 0
     frames_received: int = 0
     requests: int = 0
-    retries: int = 0  #: frames sent again after a timeout
-    timeouts: int = 0  #: requests that failed after all retries
+    retries: int = 0  #: frames sent again (after a timeout or a reply that overtook them)
+    overtaken: int = 0  #: losses found because a later reply came first (no timeout waited)
+    spurious: int = 0  #: timeouts proved needless (the device was busy, not the line bad)
+    resplits: int = 0  #: lost chunks cut again into smaller ones
+    timeouts: int = 0  #: requests that failed because nothing answered in time
     rejected: int = 0  #: received frames the protocol rejected (damaged, unknown)
     stale: int = 0  #: replies discarded because nobody waited for their sequence number
     device_errors: int = 0  #: ErrorReply answers
+    chunk: int = MAX_CHUNK  #: bulk chunk size now
+    chunk_min: int = MAX_CHUNK  #: smallest bulk chunk size reached
     rtt: deque[float] = field(default_factory=lambda: deque(maxlen=_RTT_KEEP))
 
     @property
@@ -97,9 +166,24 @@ class LinkStats:
     def as_dict(self) -> dict[str, Any]:
         """A JSON-ready summary (round trips in milliseconds)."""
         out: dict[str, Any] = {
-            k: getattr(self, k) for k in (
-                "bytes_sent", "bytes_received", "frames_sent", "frames_received", "requests",
-                "retries", "timeouts", "rejected", "stale", "device_errors", "errors",
+            k: getattr(self, k)
+            for k in (
+                "bytes_sent",
+                "bytes_received",
+                "frames_sent",
+                "frames_received",
+                "requests",
+                "retries",
+                "overtaken",
+                "spurious",
+                "resplits",
+                "timeouts",
+                "rejected",
+                "stale",
+                "device_errors",
+                "errors",
+                "chunk",
+                "chunk_min",
             )
         }
         for name, value in (("rtt_median_ms", self.rtt_median), ("rtt_p99_ms", self.rtt_p99)):
@@ -108,63 +192,193 @@ class LinkStats:
         return out
 
 
-@dataclass
-class _Pending:
-    index: int
+@dataclass(eq=False)
+class _Request:
+    """One frame waiting for its reply (the future the reader thread completes)."""
+
+    seq: int
     command: c.Command
     wire: bytes
-    sent: float
-    deadline: float
-    attempts: int = 1
+    wake: threading.Event
+    job: BulkJob
+    start: int
+    length: int
+    cut: bool  #: a part cut at the chunk size (losses and successes steer the size)
+    issued: float
+    mark: int  #: bytes the link had moved when it was first sent (for the rate)
+    give_up: float = 0.0
+    sent: float = 0.0
+    deadline: float = 0.0
+    tx: int = 0  #: line order of its latest transmission
+    first_tx: int = 0
+    attempts: int = 0
+    backoff: float = 1.0
+    overtaken: bool = False
+    timeouts: int = 0  #: times it was resent because nothing came in time
+    shrank: bool = False  #: its loss made the chunks smaller
+    reply: c.Reply | None = None
+    error: LinkError | None = None
+
+
+class _Gate:
+    """Many requests at once, or one thread alone (IDENTIFY: the session changes)."""
+
+    def __init__(self) -> None:
+        self._cond = threading.Condition()
+        self._shared = 0
+        self._owner: int | None = None
+        self._depth = 0
+        self._mine = threading.local()
+
+    def _own_shared(self) -> int:
+        return int(getattr(self._mine, "count", 0))
+
+    @contextmanager
+    def shared(self) -> Iterator[None]:
+        me = threading.get_ident()
+        with self._cond:
+            while self._owner is not None and self._owner != me:
+                self._cond.wait()
+            self._shared += 1
+            self._mine.count = self._own_shared() + 1
+        try:
+            yield
+        finally:
+            with self._cond:
+                self._shared -= 1
+                self._mine.count = self._own_shared() - 1
+                self._cond.notify_all()
+
+    @contextmanager
+    def exclusive(self) -> Iterator[None]:
+        me = threading.get_ident()
+        with self._cond:
+            if self._owner == me:
+                self._depth += 1
+            else:
+                while self._owner is not None:
+                    self._cond.wait()
+                self._owner, self._depth = me, 1
+                while self._shared - self._own_shared() > 0:
+                    self._cond.wait()
+        try:
+            yield
+        finally:
+            with self._cond:
+                self._depth -= 1
+                if self._depth == 0:
+                    self._owner = None
+                self._cond.notify_all()
+
+
+# ---------------------------------------------------------------------- the link
 
 
 class Link:
     """A connection to one display processor.
 
-    Use ``Link.open(url)``; the constructor takes an already open pyserial-like port
-    (``read``, ``write``, ``in_waiting``, ``timeout``, ``close``) and does not identify.
+    Use ``Link.open(url)``; the constructor takes an already open port (see
+    ``SerialPort``), starts the reader thread and does not identify.
+
+    Parameters
+    ----------
+    port
+        The open port.
+    url
+        Where it is (for messages, and for ``reconnect``).
+    timeout
+        Seconds a request may go unanswered beyond the time its bytes need on the line;
+        then ``LinkTimeoutError`` (a ``DeviceGoneError``).  Resends in between are free.
+    retries
+        At most this many resends of one frame (``None``: only the timeout bounds them).
+    window
+        Bulk chunks in flight (more when chunks are small).
+    line_rate
+        Bytes per second of a real line (baud / 10), the ceiling of the measured rate;
+        ``None`` for ptys, sockets and in-process ports.
+    opener
+        Opens a port for ``reconnect`` (``Link.open`` gives the pyserial one).
 
     Attributes
     ----------
     profile
         The device's ``Profile``, its ``width``/``height`` the frame size now configured.
     identity
-        The ``IdentifyReply`` (device name, version, timing, profile).
+        The ``IdentifyReply`` (device name, version, timing, profile, session).
     stats
         ``LinkStats``.
     """
 
     def __init__(
         self,
-        port: Any,
+        port: SerialPort,
         *,
         url: str = "",
         timeout: float = DEFAULT_TIMEOUT,
-        retries: int = DEFAULT_RETRIES,
+        retries: int | None = None,
         window: int = DEFAULT_WINDOW,
+        line_rate: float | None = None,
+        opener: Opener | None = None,
     ) -> None:
-        if timeout <= 0 or retries < 0 or not 1 <= window <= DEFAULT_HISTORY:
-            raise ValueError(
-                f"need timeout > 0, retries >= 0 and 1 <= window <= {DEFAULT_HISTORY}"
-            )
-        self._port = port
+        if timeout <= 0 or (retries is not None and retries < 0) or not 1 <= window <= IN_FLIGHT:
+            raise ValueError(f"need timeout > 0, retries >= 0 and 1 <= window <= {IN_FLIGHT}")
         self.url = url
         self.timeout = timeout
         self.retries = retries
         self.window = window
-        self._conn = Connection("host")
-        self._lock = threading.RLock()
+        self._pace = Pacer(line_rate)
+        self._opener = opener
+        self._lock = threading.Lock()  # pending requests, counters, estimates
+        self._write_lock = threading.Lock()  # one frame on the line at a time
+        self._conn_lock = threading.Lock()  # the sans-I/O connection
+        self._slots = threading.Semaphore(IN_FLIGHT)
+        self._gate = _Gate()
         self._seq = random.randrange(0x10000)  # unlike any earlier session's numbers
-        self._closed = False
         self.stats = LinkStats()
         self.identity: c.IdentifyReply | None = None
         self.profile: Profile | None = None
         self.last_frame_number: int | None = None
-        self._fd = _native_fd(port)
+        self._closed = False
+        self._attach(port)
+
+    def _attach(self, port: SerialPort) -> None:
+        """Start using ``port``: a fresh connection, estimates and reader thread."""
+        self._port = port
+        self._conn = Connection("host")
+        self._pending: dict[int, _Request] = {}
+        #: sequence number -> command of requests given up (a late ACK still counts)
+        self._abandoned: OrderedDict[int, _Request] = OrderedDict()
+        #: requests answered after a timeout: a second reply proves the timeout spurious
+        self._resent: OrderedDict[int, _Request] = OrderedDict()
+        self._gone: str | None = None
+        self._token: int | None = None  #: the session our own IDENTIFY opened
+        self._generation = 0
+        self._uncertain = 0  #: state-changing commands given up: done or not, we cannot know
+        self._tx = 0  #: frames written, in line order
+        self._moved = 0  #: bytes written and read, for the line rate
+        self._pace.new_line()
+        self.stats.chunk = MAX_CHUNK
+        self._stopping = threading.Event()
+        self._reader: threading.Thread | None = None
         try:
-            port.timeout = min(_POLL, timeout)
+            port.timeout = _POLL
         except (AttributeError, ValueError, serial.SerialException):
             pass
+
+    def _ensure_reader(self) -> None:
+        """Start the reader thread if it is not running (lock held).
+
+        The reader runs while requests wait and a moment longer; an idle link holds no
+        thread, so a link nobody closed does not keep one alive.
+        """
+        if self._reader is None:
+            self._reader = threading.Thread(
+                target=self._read_loop,
+                args=(self._port, self._stopping),
+                name=f"link reader {self.url or 'port'}",
+                daemon=True,
+            )
+            self._reader.start()
 
     # ------------------------------------------------------------------ opening, closing
 
@@ -174,52 +388,105 @@ class Link:
         url: str,
         *,
         timeout: float = DEFAULT_TIMEOUT,
-        retries: int = DEFAULT_RETRIES,
+        retries: int | None = None,
         window: int = DEFAULT_WINDOW,
         baudrate: int = 115200,
+        exclusive: bool = True,
     ) -> Link:
-        """Open ``url`` (a path or pyserial URL) and identify the device.
+        """Open ``url`` (a path or pyserial URL) exclusively and identify the device.
 
         Raises
         ------
+        PortBusyError
+            Another station holds the port.
         LinkError
             The port cannot be opened.
         LinkTimeoutError
             Nothing answered IDENTIFY.
         """
+
+        def opener(target: str) -> SerialPort:
+            return _open_port(target, baudrate, exclusive)
+
+        port = opener(url)
+        link = cls(
+            port,
+            url=url,
+            timeout=timeout,
+            retries=retries,
+            window=window,
+            line_rate=_line_rate(port, baudrate),
+            opener=opener,
+        )
         try:
-            port = serial.serial_for_url(url, baudrate=baudrate, timeout=min(_POLL, timeout))
-        except (serial.SerialException, OSError, ValueError) as exc:
-            raise LinkError(f"cannot open serial port {url!r}: {exc}") from None
-        try:
-            port.set_low_latency_mode(True)
-        except (AttributeError, NotImplementedError, OSError, ValueError):
-            pass  # ptys, sockets and many adapters do not have it
-        link = cls(port, url=url, timeout=timeout, retries=retries, window=window)
-        try:
-            try:
-                port.reset_input_buffer()  # bytes left over from an earlier session
-            except (AttributeError, OSError, serial.SerialException):
-                pass
             link.identify()
         except BaseException:
             link.close()
             raise
         return link
 
+    def reconnect(self, url: str | None = None) -> c.IdentifyReply:
+        """Close the port, open ``url`` (default: the same one) and identify anew.
+
+        For a device that restarted (same port) or moved (a supervisor hands over the new
+        port).  The link's counters go on; what the device holds is whatever it holds now,
+        so a controller reloads its state afterwards.
+
+        Raises
+        ------
+        LinkError
+            The link was made from a port without an opener, or the port cannot be opened.
+        """
+        if self._opener is None:
+            raise LinkError("cannot reconnect: this link was made from an open port")
+        target = url or self.url
+        with self._gate.exclusive():
+            self._detach()
+            self._closed = False
+            self.url = target
+            self._attach(self._opener(target))
+            return self.identify()
+
+    def _detach(self) -> None:
+        """Stop the reader, close the port, fail whatever still waits."""
+        self._stopping.set()
+        cancel = getattr(self._port, "cancel_read", None)
+        if callable(cancel):
+            try:
+                cancel()
+            except (OSError, serial.SerialException):
+                pass
+        reader = self._reader
+        if reader is not None and reader is not threading.current_thread():
+            reader.join(timeout=5 * _POLL + 1.0)
+        self._reader = None
+        try:
+            self._port.close()
+        except (OSError, serial.SerialException):
+            pass
+        self._fail_pending(LinkError("the link is closed"))
+
     def close(self) -> None:
-        """Close the port (idempotent)."""
+        """Stop the reader thread and close the port (idempotent)."""
         with self._lock:
-            if not self._closed:
-                self._closed = True
-                try:
-                    self._port.close()
-                except (OSError, serial.SerialException):
-                    pass
+            if self._closed:
+                return
+            self._closed = True
+        self._detach()
 
     @property
     def closed(self) -> bool:
         return self._closed
+
+    @property
+    def session(self) -> int | None:
+        """The session token of our IDENTIFY (``None`` before it)."""
+        return self._conn.session
+
+    @property
+    def generation(self) -> int:
+        """The device's generation as we expect it: IDENTIFY's plus our acknowledged changes."""
+        return self._generation
 
     def __enter__(self) -> Link:
         return self
@@ -231,185 +498,384 @@ class Link:
         name = self.identity.device if self.identity else "?"
         return f"<Link {self.url or self._port!r} to {name}{' closed' if self._closed else ''}>"
 
-    # ------------------------------------------------------------------ transport
+    # ------------------------------------------------------------------ the reader thread
 
-    def _next_seq(self) -> int:
-        self._seq = (self._seq + 1) & 0xFFFF
-        return self._seq
-
-    def _write(self, wire: bytes) -> None:
-        if self._fd is not None:
-            self._write_fd(self._fd, wire)
-        else:
+    def _read_loop(self, port: SerialPort, stopping: threading.Event) -> None:
+        """Feed received bytes to the connection and hand replies to their requests."""
+        idle_since = time.perf_counter()
+        while not stopping.is_set():
             try:
-                self._port.write(wire)
-            except (OSError, serial.SerialException) as exc:
-                raise LinkError(f"serial write to {self.url!r} failed: {exc}") from None
-        self.stats.bytes_sent += len(wire)
-        self.stats.frames_sent += 1
-
-    def _write_fd(self, fd: int, wire: bytes) -> None:
-        """Write all of ``wire`` to a native port without pyserial's per-piece copies.
-
-        While the line is full, replies that arrive are read into the connection, so the
-        host and the device can never both wait for each other to read.
-        """
-        view = memoryview(wire)
-        limit = self.timeout * (self.retries + 1)
-        deadline = time.perf_counter() + limit
-        try:
-            while True:
+                data = port.read(port.in_waiting or 1)
+            except (OSError, serial.SerialException, ValueError, TypeError) as exc:
+                with self._lock:
+                    self._reader = None
+                if not stopping.is_set():
+                    self._lose(f"serial read from {self.url or 'the port'} failed: {exc}")
+                return
+            now = time.perf_counter()
+            if data:
+                idle_since = now
                 try:
-                    view = view[os.write(fd, view) :]
-                except BlockingIOError:
-                    pass
-                if not view:
-                    break
-                # a partial write means the line is full: wait instead of failing a write
-                readable, writable, _ = select.select([fd], [fd], [], _POLL)
-                if readable:
-                    try:
-                        self._receive(os.read(fd, _READ_BLOCK))
-                    except BlockingIOError:
-                        pass
-                if writable:
-                    deadline = time.perf_counter() + limit
-                elif time.perf_counter() > deadline:
-                    self.stats.timeouts += 1
-                    raise LinkTimeoutError(
-                        f"the device at {self.url!r} has not read the line for {limit:g} s"
-                    )
-        except OSError as exc:
-            raise LinkError(f"serial write to {self.url!r} failed: {exc}") from None
+                    self._receive(data)
+                except Exception as exc:  # a bug must not leave callers waiting forever
+                    with self._lock:
+                        self._reader = None
+                    self._lose(f"link reader failed: {exc!r}")
+                    return
+                continue
+            with self._lock:
+                if self._pending:
+                    idle_since = now
+                elif now - idle_since > READER_IDLE:
+                    self._reader = None  # the next request starts a new one
+                    return
 
     def _receive(self, data: bytes) -> None:
-        self.stats.bytes_received += len(data)
-        self._conn.receive_data(data)
-
-    def _read(self) -> bytes:
-        """Some received bytes, or ``b""`` after at most about ``_POLL`` seconds."""
-        try:
-            if self._fd is not None:
-                readable, _, _ = select.select([self._fd], [], [], _POLL)
-                data: bytes = os.read(self._fd, _READ_BLOCK) if readable else b""
-            else:
-                waiting = self._port.in_waiting
-                data = self._port.read(waiting or 1)
-        except BlockingIOError:
-            return b""
-        except (OSError, serial.SerialException) as exc:
-            raise LinkError(f"serial read from {self.url!r} failed: {exc}") from None
-        return data
-
-    def _exchange(self, commands: Sequence[c.Command], window: int = 1) -> list[c.Reply]:
-        """Send ``commands``, up to ``window`` in flight, and return their replies in order.
-
-        An ``ErrorReply`` raises ``DeviceRejectedError`` once every command in flight has
-        been answered, so no late reply of this batch is left to confuse the next request.
-        """
+        events: list[Received] = []
+        rejected = 0
+        with self._conn_lock:
+            self._conn.receive_data(data)
+            while (event := self._conn.next_event()) is not NEED_DATA:
+                if isinstance(event, Rejected):
+                    rejected += 1
+                elif isinstance(event, Received):
+                    events.append(event)
+        now = time.perf_counter()
         with self._lock:
-            if self._closed:
-                raise LinkError("the link is closed")
-            replies: list[c.Reply | None] = [None] * len(commands)
-            pending: dict[int, _Pending] = {}
-            failure: c.ErrorReply | None = None
-            index = 0
-            while index < len(commands) or pending:
-                while index < len(commands) and len(pending) < window and failure is None:
-                    seq = self._next_seq()
-                    try:
-                        wire = self._conn.send(seq, commands[index])
-                    except ValueError as exc:  # EncodeError: a command too long, ...
-                        raise ValueError(f"cannot send {commands[index]!r}: {exc}") from None
-                    now = time.perf_counter()
-                    pending[seq] = _Pending(index, commands[index], wire, now,
-                                            now + self.timeout)
-                    self._write(wire)
-                    self.stats.requests += 1
-                    index += 1
-                if not pending:
-                    break
-                for seq, reply in self._collect(pending):
-                    item = pending.pop(seq)
-                    replies[item.index] = reply
-                    if isinstance(reply, c.ErrorReply) and failure is None:
-                        failure = reply
-            if failure is not None:
-                raise DeviceRejectedError(failure.code, failure.message)
-            return replies  # type: ignore[return-value]
+            self.stats.bytes_received += len(data)
+            self._moved += len(data)
+            self.stats.rejected += rejected
+            self.stats.frames_received += len(events)
+            foreign = False
+            for event in events:
+                assert isinstance(event.message, c.Reply)
+                if isinstance(event.message, c.IdentifyReply):
+                    req = self._pending.get(event.seq)
+                    if req is not None and isinstance(req.command, c.Identify):
+                        self._token = event.message.session
+                    else:
+                        foreign = True
+                self._deliver(event.seq, event.message, now)
+        if foreign:  # another host's IDENTIFY reply read off a shared line: not our session
+            with self._conn_lock:
+                self._conn.session = self._token
 
-    def _collect(self, pending: dict[int, _Pending]) -> list[tuple[int, c.Reply]]:
-        """Read until at least one pending request is answered; resend on timeouts."""
-        done = self._drain(pending)  # replies read while writing
-        while not done:
-            data = self._read()
-            if data:
-                self._receive(data)
-                done = self._drain(pending)
-                if done:
-                    break
-            now = time.perf_counter()
-            for seq, item in pending.items():
-                if now < item.deadline:
-                    continue
-                if item.attempts > self.retries:
-                    self.stats.timeouts += 1
-                    raise LinkTimeoutError(
-                        f"no reply to {type(item.command).__name__} (seq {seq}) from "
-                        f"{self.url or 'the device'} after {item.attempts} attempts of "
-                        f"{self.timeout:g} s"
-                    )
-                item.attempts += 1
-                item.sent = now
-                item.deadline = now + self.timeout
-                self.stats.retries += 1
-                self._write(item.wire)
-        return done
-
-    def _drain(self, pending: dict[int, _Pending]) -> list[tuple[int, c.Reply]]:
-        done: list[tuple[int, c.Reply]] = []
-        while (event := self._conn.next_event()) is not NEED_DATA:
-            if isinstance(event, Rejected):
-                self.stats.rejected += 1
-                continue
-            assert isinstance(event, Received)
-            self.stats.frames_received += 1
-            item = pending.get(event.seq)
-            if item is None or any(seq == event.seq for seq, _ in done):
-                self.stats.stale += 1
-                continue
-            reply = event.message
-            assert isinstance(reply, c.Reply)
-            if not codec.is_reply_to(item.command, reply):
-                raise LinkError(
-                    f"protocol violated: {type(reply).__name__} is no reply to "
-                    f"{type(item.command).__name__} (seq {event.seq})"
-                )
+    def _deliver(self, seq: int, reply: c.Reply, now: float) -> None:
+        """A reply for ``seq`` (with the lock held)."""
+        req = self._pending.pop(seq, None)
+        if req is None:
+            self.stats.stale += 1
+            late = self._abandoned.pop(seq, None)
+            if late is not None and _advances(late.command, reply):
+                self._advance()
+                self._uncertain = max(0, self._uncertain - 1)
+            answered = late or self._resent.pop(seq, None)
+            if answered is not None and answered.timeouts and not answered.overtaken:
+                self._spurious(answered, now)
+            return
+        if not codec.is_reply_to(req.command, reply):
+            req.error = LinkError(
+                f"protocol violated: {type(reply).__name__} is no reply to "
+                f"{type(req.command).__name__} (seq {seq})"
+            )
+        else:
+            req.reply = reply
             if isinstance(reply, c.ErrorReply):
                 self.stats.device_errors += 1
-            self.stats.rtt.append(time.perf_counter() - item.sent)
-            done.append((event.seq, reply))
-        return done
+            if _advances(req.command, reply):
+                self._advance()
+            self._measure(req, now)
+            if req.timeouts:
+                self._resent[seq] = req
+                while len(self._resent) > 4 * DEFAULT_HISTORY:
+                    self._resent.popitem(last=False)
+            for other in self._pending.values():  # answered in order: these were lost
+                if other.tx < req.first_tx and not other.overtaken:
+                    other.overtaken = True
+                    other.wake.set()
+        req.wake.set()
+
+    def _spurious(self, req: _Request, now: float) -> None:
+        """Both the frame and its resend were answered: it was not lost, the device was
+        busy (a long pass, a big frame to publish).  Wait longer from now on, and take back
+        the smaller chunks its timeout caused (RFC 3708's idea; lock held)."""
+        self.stats.spurious += 1
+        self._pace.stalled(now - req.issued)
+        if req.shrank:
+            self._pace.unshrink(self._conn.max_payload)
+            self.stats.chunk = self._pace.chunk
+
+    def _advance(self) -> None:
+        self._generation = (self._generation + 1) % _GENERATIONS
+
+    def _measure(self, req: _Request, now: float) -> None:
+        """Round trip, line rate and the command kind's service time (lock held)."""
+        self.stats.rtt.append(now - req.sent)
+        self._pace.delivered(
+            type(req.command),
+            now=now,
+            sent=req.sent,
+            issued=req.issued,
+            moved=self._moved - req.mark,
+            transfer=self._transfer_time(req),
+            first_attempt=req.attempts == 1,
+        )
+
+    def _lose(self, reason: str) -> None:
+        """The device is gone: remember why and fail every waiting request."""
+        with self._lock:
+            if self._gone is None:
+                self._gone = reason
+        self._fail_pending(DeviceGoneError(f"device gone: {reason}"))
+
+    def _fail_pending(self, error: LinkError) -> None:
+        with self._lock:
+            for req in self._pending.values():
+                if req.reply is None and req.error is None:
+                    req.error = error
+                req.wake.set()
+
+    # ------------------------------------------------------------------ timing
+
+    @property
+    def line_rate(self) -> float | None:
+        """Bytes per second of the real line under the link (``None``: not a real line)."""
+        return self._pace.line_rate
+
+    def _transfer_time(self, req: _Request) -> float:
+        return self._pace.transfer_time(req.command, len(req.wire), _REPLY_OVERHEAD)
+
+    def _chunk_for(self, job: BulkJob) -> int:
+        if job.size == 0:
+            return 0
+        return self._pace.chunk_for(codec.max_data(job.kind, self._conn.max_payload))
+
+    def _shrink(self, req: _Request) -> bool:
+        """A chunk was lost: smaller chunks (lock held); whether they became smaller."""
+        if not req.cut or not self._pace.shrink(req.sent, time.perf_counter()):
+            return False
+        self.stats.chunk = self._pace.chunk
+        self.stats.chunk_min = min(self.stats.chunk_min, self._pace.chunk)
+        return True
+
+    def _grow(self, req: _Request) -> None:
+        if req.cut and req.attempts == 1:
+            self._pace.grow(self._conn.max_payload)
+            self.stats.chunk = self._pace.chunk
+
+    # ------------------------------------------------------------------ requests
+
+    def _check_usable(self) -> None:
+        if self._closed:
+            raise LinkError("the link is closed")
+        if self._gone is not None:
+            raise DeviceGoneError(f"device gone: {self._gone} (reconnect to go on)")
+
+    def _issue(self, job: BulkJob, wake: threading.Event) -> _Request:
+        start, length = job.next_part(self._chunk_for(job))
+        command = job.part(start, length)
+        if not self._slots.acquire(timeout=self.timeout):
+            job.give_back(start, length)
+            raise LinkTimeoutError(f"{IN_FLIGHT} requests in flight for {self.timeout:g} s")
+        try:
+            with self._lock:
+                self._seq = (self._seq + 1) & 0xFFFF
+                while self._seq in self._pending:
+                    self._seq = (self._seq + 1) & 0xFFFF
+                seq = self._seq
+                self._abandoned.pop(seq, None)
+            with self._conn_lock:
+                wire = self._conn.send(seq, command)
+        except ValueError as exc:  # EncodeError: a command too long, ...
+            self._slots.release()
+            job.give_back(start, length)
+            raise ValueError(f"cannot send {command!r:.200}: {exc}") from None
+        now = time.perf_counter()
+        req = _Request(seq, command, wire, wake, job, start, length, job.size > 0, now, self._moved)
+        with self._lock:
+            self._pending[seq] = req
+            self.stats.requests += 1
+            self._ensure_reader()
+        self._transmit(req)
+        return req
+
+    def _transmit(self, req: _Request) -> None:
+        """Put ``req``'s frame on the line (again) and set when to give up waiting."""
+        with self._write_lock:
+            now = time.perf_counter()
+            with self._lock:
+                self._tx += 1
+                req.tx = self._tx
+                if req.attempts == 0:
+                    req.first_tx = req.tx
+                req.attempts += 1
+                req.sent = now
+                req.overtaken = False
+                transfer = self._transfer_time(req)
+                ahead = self._pace.schedule(now, transfer)
+                # a caller who allows little time gets several attempts within it
+                wait = min(
+                    self._pace.service_time(type(req.command)) * req.backoff,
+                    max(MIN_RTO / 5, self.timeout / 8),
+                )
+                req.deadline = now + 2 * (ahead + transfer) + wait
+                if req.attempts == 1:
+                    req.give_up = now + self.timeout + 2 * (ahead + transfer)
+            try:
+                self._port.write(req.wire)
+            except serial.SerialTimeoutException:
+                return  # the device does not read: the frame is as good as lost
+            except (OSError, serial.SerialException, ValueError) as exc:
+                reason = f"serial write to {self.url or 'the port'} failed: {exc}"
+                self._lose(reason)
+                raise DeviceGoneError(f"device gone: {reason}") from None
+            with self._lock:
+                self.stats.bytes_sent += len(req.wire)
+                self.stats.frames_sent += 1
+                self._moved += len(req.wire)
+
+    def _retire(self, req: _Request, given_up: bool) -> None:
+        """Forget a request; one given up may still be answered late (lock not held)."""
+        with self._lock:
+            if self._pending.pop(req.seq, None) is not None and given_up:
+                self._abandoned[req.seq] = req
+                while len(self._abandoned) > 4 * DEFAULT_HISTORY:
+                    self._abandoned.popitem(last=False)
+                if c.changes_state(req.command):
+                    self._uncertain += 1
+        self._slots.release()
+
+    def _run(self, jobs: Sequence[BulkJob], window: int) -> None:
+        """Send every job's parts, ``window`` in flight, until all are answered.
+
+        An ``ErrorReply`` raises ``DeviceRejectedError`` once the parts in flight are
+        answered (so none of this batch is left to arrive later); STALE_SESSION raises
+        ``SessionLostError`` at once.
+        """
+        self._check_usable()
+        wake = threading.Event()
+        inflight: dict[int, _Request] = {}
+        failure: c.ErrorReply | None = None
+        todo = deque(jobs)
+        try:
+            while True:
+                while failure is None and todo and len(inflight) < self._pace.window(window):
+                    job = todo[0]
+                    if not job.has_parts:
+                        todo.popleft()
+                        continue
+                    req = self._issue(job, wake)
+                    inflight[req.seq] = req
+                if not inflight:
+                    if failure is not None or not todo:
+                        break
+                    continue
+                now = time.perf_counter()
+                soonest = min(min(r.deadline, r.give_up) for r in inflight.values())
+                wake.wait(max(0.0, soonest - now))
+                wake.clear()
+                now = time.perf_counter()
+                for req in list(inflight.values()):
+                    if req.error is not None:
+                        raise req.error
+                    if req.reply is not None:
+                        del inflight[req.seq]
+                        self._retire(req, given_up=False)
+                        failure = self._answered(req, failure, todo)
+                    elif req.overtaken or now >= req.deadline:
+                        if self._lost(req, now):
+                            del inflight[req.seq]
+                            self._retire(req, given_up=True)
+                            req.job.give_back(req.start, req.length)
+                            if req.job not in todo:
+                                todo.appendleft(req.job)
+            if failure is not None:
+                raise DeviceRejectedError(failure.code, failure.message)
+        finally:
+            for req in inflight.values():
+                self._retire(req, given_up=True)
+
+    def _answered(
+        self, req: _Request, failure: c.ErrorReply | None, todo: deque[BulkJob]
+    ) -> c.ErrorReply | None:
+        reply = req.reply
+        assert reply is not None
+        if isinstance(reply, c.ErrorReply):
+            if reply.code == c.ErrorCode.STALE_SESSION:
+                raise SessionLostError(
+                    f"the device at {self.url or 'the port'} ended our session (another host "
+                    f"identified, or it restarted): {type(req.command).__name__} refused, "
+                    "not executed"
+                )
+            todo.clear()
+            return failure or reply
+        with self._lock:
+            self._grow(req)
+        req.job.complete(req.command, req.start, reply)
+        return failure
+
+    def _lost(self, req: _Request, now: float) -> bool:
+        """``req`` was lost (timed out or overtaken): resend it, or give it back to be cut
+        smaller (returns True).  Raises once waiting is over."""
+        timed_out = not req.overtaken
+        with self._lock:
+            req.shrank |= self._shrink(req)
+            self.stats.overtaken += not timed_out
+            if timed_out:
+                req.timeouts += 1
+                req.backoff = min(MAX_BACKOFF, req.backoff * 2)
+            over = now >= req.give_up or (self.retries is not None and req.attempts > self.retries)
+            resplit = req.cut and req.length > self._pace.chunk
+        if over:
+            with self._lock:
+                self.stats.timeouts += 1
+            reason = (
+                f"no reply to {type(req.command).__name__} (seq {req.seq}) from "
+                f"{self.url or 'the device'} after {req.attempts} attempts in "
+                f"{now - req.issued:.3g} s"
+            )
+            with self._lock:
+                self._gone = self._gone or reason
+            raise LinkTimeoutError(reason)
+        if resplit:
+            with self._lock:
+                self.stats.resplits += 1
+            return True
+        with self._lock:
+            self.stats.retries += 1
+        self._transmit(req)
+        return False
+
+    def _exchange(self, commands: Sequence[c.Command], window: int = 1) -> list[c.Reply]:
+        return [job.result() for job in self._jobs(commands, window)]
+
+    def _jobs(self, commands: Sequence[c.Command], window: int) -> list[BulkJob]:
+        jobs = [BulkJob(cmd) for cmd in commands]
+        with self._gate.shared():
+            self._run(jobs, window)
+        return jobs
 
     # ------------------------------------------------------------------ generic requests
 
     def send(self, command: c.Command) -> c.Reply:
-        """Send one command and return its reply.
+        """Send one command and return its reply (bulk data goes in adaptive chunks).
 
         Raises
         ------
         DeviceRejectedError
             The device answered with an ``ErrorReply``.
-        LinkTimeoutError
-            No reply after all retries.
+        SessionLostError
+            The device ended our session (STALE_SESSION); the command had no effect.
+        DeviceGoneError
+            The port failed, or nothing answered in time (``LinkTimeoutError``).
         """
-        return self._exchange([command])[0]
+        return self._exchange([command], self.window)[0]
 
     def send_many(self, commands: Sequence[c.Command]) -> list[c.Reply]:
-        """Send commands pipelined (``window`` in flight) and return their replies in order.
+        """Send commands pipelined and return their replies in order.
 
         Only for commands whose order does not matter (loads to distinct places, reads):
-        a retried command may be executed after the ones sent behind it.
+        a resent command may be executed after the ones sent behind it.
         """
         return self._exchange(commands, self.window)
 
@@ -424,27 +890,71 @@ class Link:
         assert self.profile is not None
         return self.profile
 
-    # ------------------------------------------------------------------ one method per command
+    # ------------------------------------------------------------------ sessions
 
     def identify(self) -> c.IdentifyReply:
-        """Ask the device who it is; updates ``identity``, ``profile`` and the payload limit."""
-        with self._lock:
-            reply = self._expect(self.send(c.Identify()), c.IdentifyReply)
+        """Ask the device who it is and start a new session; updates ``identity``,
+        ``profile``, the payload limit, ``session`` and ``generation``."""
+        with self._gate.exclusive():
+            for _ in range(3):
+                retries = self.stats.retries
+                reply = self._expect(self._exchange([c.Identify()])[0], c.IdentifyReply)
+                self._generation = int(reply.generation) % _GENERATIONS
+                self._uncertain = 0
+                self._abandoned.clear()
+                if self.stats.retries == retries:
+                    break
+                # a resent IDENTIFY may have started a later session than the reply we
+                # took: make sure the device takes our token
+                try:
+                    self._exchange([c.Status()])
+                except SessionLostError:
+                    continue
+                break
             if not isinstance(reply.profile, Profile):  # pragma: no cover - codec builds one
                 raise LinkError("IDENTIFY reply without a profile")
             self.identity = reply
             self.profile = reply.profile
+            faithful = reply.timing == "faithful" and reply.profile.frame_rate > 0
+            self._pace.frame_period = 1.0 / reply.profile.frame_rate if faithful else 0.0
             self._conn.max_payload = reply.profile.max_payload
+            with self._lock:
+                self._pace.limit(reply.profile.max_payload)
+                self.stats.chunk = self._pace.chunk
             return reply  # type: ignore[no-any-return]
+
+    def device_changed(self) -> bool:
+        """Whether anyone else changed or restarted the device since our last command.
+
+        One STATUS: a session other than ours (another host identified, the device
+        restarted: the link identifies anew) or a generation other than the one our
+        acknowledged commands predict means what the device holds is not what we sent.
+        """
+        with self._gate.exclusive():
+            try:
+                status = self.status()
+            except SessionLostError:
+                self.identify()
+                return True
+            if status.session != self.session:
+                self.identify()
+                return True
+            ahead = (int(status.generation) - self._generation) % _GENERATIONS
+            known = ahead <= self._uncertain
+            # commands given up earlier were either done by now or lost for good
+            self._generation, self._uncertain = int(status.generation), 0
+            self._abandoned.clear()
+            return not known
+
+    # ------------------------------------------------------------------ one method per command
 
     def reset(self, width: int = 0, height: int = 0) -> None:
         """Reset the device; a non-zero size configures a new frame size (SPEC.md §1)."""
-        with self._lock:
-            self.send(c.Reset(width, height))
-            if width and height:
-                self.profile = self._profile().with_size(width, height)
-            else:
-                self.identify()  # a 0 kept the device's current width or height: ask
+        self.send(c.Reset(width, height))
+        if width and height:
+            self.profile = self._profile().with_size(width, height)
+        else:
+            self.identify()  # a 0 kept the device's current width or height: ask
 
     def status(self) -> c.StatusReply:
         return self._expect(self.send(c.Status()), c.StatusReply)  # type: ignore[no-any-return]
@@ -465,9 +975,7 @@ class Link:
     def set_alu(self, processor: int, op: c.AluOp, shift: int = 0) -> None:
         self.send(c.SetAlu(processor, c.AluOp(op), shift))
 
-    def set_routing(
-        self, processor: int, route: c.Route, channel: int = 0, bank: int = 0
-    ) -> None:
+    def set_routing(self, processor: int, route: c.Route, channel: int = 0, bank: int = 0) -> None:
         self.send(c.SetRouting(processor, c.Route(route), channel, bank))
 
     def set_display(
@@ -484,64 +992,48 @@ class Link:
 
     # ------------------------------------------------------------------ bulk transfers
 
-    def _chunk(self, kind: type[Any]) -> int:
-        return codec.max_data(kind, self._profile().max_payload)
-
     def load_bank(
-        self, bank: int, data: bytes | bytearray | memoryview | np.ndarray, *,
-        offset: int = 0, verify: bool = True,
+        self,
+        bank: int,
+        data: bytes | bytearray | memoryview | np.ndarray,
+        *,
+        offset: int = 0,
+        verify: bool = True,
     ) -> None:
-        """Write ``data`` into ``bank`` from byte ``offset``, in pipelined chunks.
+        """Write ``data`` into ``bank`` from byte ``offset``, in adaptive pipelined chunks.
 
         With ``verify`` (which needs the whole bank, ``offset`` 0) the device's
         BANK_CHECKSUM must equal the CRC-32 of ``data``; on a mismatch the bank is loaded
         once more, then ``LinkError`` is raised.
         """
-        view = _byte_view(data)
-        with self._lock:
-            size = self._profile().width * self._profile().height
-            if verify and (offset != 0 or len(view) != size):
-                raise ValueError(
-                    f"verify needs the whole bank ({size} bytes from offset 0), "
-                    f"got {len(view)} bytes at offset {offset}"
-                )
-            step = self._chunk(c.LoadBank)
-            chunks = [
-                c.LoadBank(bank, offset + start, bytes(view[start : start + step]))
-                for start in range(0, len(view), step)
-            ]
-            self.send_many(chunks)
-            if not verify:
-                return
-            expected = zlib.crc32(view)
+        raw = bytes(_byte_view(data))
+        size = self._profile().width * self._profile().height
+        if verify and (offset != 0 or len(raw) != size):
+            raise ValueError(
+                f"verify needs the whole bank ({size} bytes from offset 0), "
+                f"got {len(raw)} bytes at offset {offset}"
+            )
+        command = c.LoadBank(bank, offset, raw)
+        self.send(command)
+        if not verify:
+            return
+        expected = zlib.crc32(raw)
+        got = self.bank_checksum(bank)
+        if got != expected:  # once more, in case a chunk was damaged after its ACK
+            self.send(command)
             got = self.bank_checksum(bank)
-            if got != expected:  # once more, in case a chunk was damaged after its ACK
-                self.send_many(chunks)
-                got = self.bank_checksum(bank)
-            if got != expected:
-                raise LinkError(
-                    f"bank {bank} checksum 0x{got:08X} != 0x{expected:08X} of the data sent, "
-                    "after loading it twice"
-                )
+        if got != expected:
+            raise LinkError(
+                f"bank {bank} checksum 0x{got:08X} != 0x{expected:08X} of the data sent, "
+                "after loading it twice"
+            )
 
     def read_bank(self, bank: int, offset: int = 0, length: int | None = None) -> bytes:
         """Read ``length`` bytes (default: to the end) of ``bank`` from ``offset``."""
-        with self._lock:
-            size = self._profile().width * self._profile().height
-            length = size - offset if length is None else length
-            step = self._chunk(c.BankData)
-            requests = [c.ReadBank(bank, offset + start, min(step, length - start))
-                        for start in range(0, length, step)]
-            out = bytearray(length)
-            for request, reply in zip(requests, self.send_many(requests), strict=True):
-                data = self._expect(reply, c.BankData)
-                if (data.bank, data.offset, len(data.data)) != (
-                    request.bank, request.offset, request.length
-                ):
-                    raise LinkError(f"BANK_DATA does not match {request!r}")
-                start = request.offset - offset
-                out[start : start + request.length] = data.data
-            return bytes(out)
+        size = self._profile().width * self._profile().height
+        length = size - offset if length is None else length
+        reply = self._expect(self.send(c.ReadBank(bank, offset, length)), c.BankData)
+        return bytes(reply.data)
 
     def read_frame(self) -> np.ndarray:
         """The displayed frame as an ``(height, width, 3)`` uint8 array.
@@ -550,26 +1042,17 @@ class Link:
         result is checked against STATUS's CRC of the displayed frame and read again if the
         picture changed meanwhile.
         """
-        with self._lock:
-            profile = self._profile()
-            h, w = profile.height, profile.width
-            length = h * w * 3
-            step = self._chunk(c.FrameData)
-            requests = [c.ReadFrame(start, min(step, length - start))
-                        for start in range(0, length, step)]
-            for _ in range(self.retries + 1):
-                out = bytearray(length)
-                frames = set()
-                for request, reply in zip(requests, self.send_many(requests), strict=True):
-                    data = self._expect(reply, c.FrameData)
-                    if (data.offset, len(data.data)) != (request.offset, request.length):
-                        raise LinkError(f"FRAME_DATA does not match {request!r}")
-                    out[request.offset : request.offset + request.length] = data.data
-                    frames.add(data.frame)
-                if len(frames) <= 1 or self.status().frame_crc == zlib.crc32(out):
-                    self.last_frame_number = max(frames) if frames else None
-                    return np.frombuffer(out, dtype=np.uint8).reshape(h, w, 3)
-            raise LinkError("the displayed frame kept changing while it was read")
+        profile = self._profile()
+        h, w = profile.height, profile.width
+        length = h * w * 3
+        for _ in range(4):
+            (job,) = self._jobs([c.ReadFrame(0, length)], self.window)
+            reply = job.result()
+            assert isinstance(reply, c.FrameData)
+            if len(job.frames) <= 1 or self.status().frame_crc == zlib.crc32(reply.data):
+                self.last_frame_number = max(job.frames) if job.frames else None
+                return np.frombuffer(reply.data, dtype=np.uint8).reshape(h, w, 3)
+        raise LinkError("the displayed frame kept changing while it was read")
 
     def load_lut(
         self, kind: c.LutKind, processor: int, index: int, values: Any, offset: int = 0
@@ -590,33 +1073,57 @@ class Link:
             lo, hi, wire_dtype = 0, 255, np.dtype("u1")
         if array.size and (array.min() < lo or array.max() > hi):
             raise ValueError(f"{kind.name} LUT values must lie in {lo}..{hi}")
-        raw = array.astype(wire_dtype).tobytes()
-        per_chunk = self._chunk(c.LoadLut) // wire_dtype.itemsize
-        step = per_chunk * wire_dtype.itemsize
-        chunks = [
-            c.LoadLut(kind, processor, index, offset + start // wire_dtype.itemsize,
-                      raw[start : start + step])
-            for start in range(0, len(raw), step)
-        ]
-        self.send_many(chunks)
+        self.send(c.LoadLut(kind, processor, index, offset, array.astype(wire_dtype).tobytes()))
 
 
-def _native_fd(port: Any) -> int | None:
-    """The descriptor of a native POSIX serial port (a tty or pty), else ``None``.
+# ---------------------------------------------------------------------- ports
 
-    pyserial's own ``write`` copies the rest of the buffer after every partial write and
-    its ``read`` copies twice; on the descriptor (opened non-blocking by pyserial) the link
-    moves bulk data without either.  URL handlers (``socket://``, ``loop://`` ...) keep
-    going through pyserial.
-    """
-    posix = getattr(serial, "serialposix", None)
-    if posix is None or not isinstance(port, posix.Serial):
+
+def _advances(command: c.Command, reply: c.Reply) -> bool:
+    """Whether the device's generation moved on by this reply (SPEC.md 2.6): a state
+    change done, or failed half-way (INTERNAL: the device cannot promise no effect)."""
+    if not c.changes_state(command):
+        return False
+    return not isinstance(reply, c.ErrorReply) or reply.code == c.ErrorCode.INTERNAL
+
+
+def _open_port(url: str, baudrate: int, exclusive: bool) -> SerialPort:
+    """Open ``url`` with pyserial; another holder of an exclusive port is ``PortBusyError``."""
+    try:
+        port: SerialPort = serial.serial_for_url(
+            url, baudrate=baudrate, timeout=_POLL, exclusive=exclusive
+        )
+    except (serial.SerialException, OSError, ValueError) as exc:
+        text = str(exc)
+        if "exclusively lock" in text or isinstance(exc.__context__, BlockingIOError):
+            raise PortBusyError(f"port busy: {url} is in use by another station") from None
+        raise LinkError(f"cannot open serial port {url!r}: {text}") from None
+    low_latency = getattr(port, "set_low_latency_mode", None)
+    flush = getattr(port, "reset_input_buffer", None)  # bytes of an earlier session
+    for call, args in ((low_latency, (True,)), (flush, ())):
+        try:
+            if callable(call):
+                call(*args)
+        except (NotImplementedError, OSError, ValueError, serial.SerialException):
+            pass  # ptys, sockets and many adapters have no low-latency mode
+    return port
+
+
+def _line_rate(port: SerialPort, baudrate: int) -> float | None:
+    """Bytes per second of a real serial line (10 bits a byte), ``None`` for ptys and
+    network URLs, whose rate is only measured."""
+    if type(port).__module__.endswith("rfc2217"):
+        return baudrate / 10
+    fileno = getattr(port, "fileno", None)
+    if not callable(fileno) or type(port).__module__ != "serial.serialposix":
         return None
     try:
-        fd = port.fileno()
-    except (AttributeError, OSError, serial.SerialException):
+        info = os.fstat(fileno())
+    except (OSError, ValueError, serial.SerialException):
         return None
-    return fd if isinstance(fd, int) else None
+    if not stat.S_ISCHR(info.st_mode) or os.major(info.st_rdev) in _PTY_MAJORS:
+        return None
+    return baudrate / 10
 
 
 def _byte_view(data: bytes | bytearray | memoryview | np.ndarray) -> memoryview:

@@ -1,11 +1,11 @@
 """An in-process device behind the real ``station.transport.link.Link``: no pty, no server process.
 
-``EndpointPort`` is the pyserial-like port ``Link`` accepts (``write``, ``read``,
-``in_waiting``, ``timeout``, ``close``); what is written goes through a
-``devicesim.endpoint.Endpoint`` (the protocol server's pure core, *fast* timing) and its
-replies are read back. So sessions, the runner, the station and its compiler are tested on
-the whole protocol path, deterministically, in milliseconds; ``link.stats`` counts the real
-bytes on the wire.
+``EndpointPort`` is a pyserial-like port (see ``fake_device.PipePort``) whose far end is a
+``devicesim.endpoint.Endpoint`` (the protocol server's pure core, *fast* timing): what is
+written runs through it in the writer's thread and its replies wait for the link's reader
+thread, as bytes on a line would.  So sessions, the runner, the station and its compiler are
+tested on the whole protocol path, deterministically, in milliseconds; ``link.stats`` counts
+the real bytes on the wire.
 
 The port also decodes, on the side, every command frame written to it into ``commands``
 (what reached the device, in order), so tests can assert on what an update sent.
@@ -21,55 +21,51 @@ from protocol.framing import FrameDecoder
 from protocol.profile import Profile, get_profile
 from station.transport.link import Link
 
+from .fake_device import PipePort
 
-class EndpointPort:
-    """A serial port whose other end is an ``Endpoint`` in this process.
 
-    ``commands`` is every command frame written, decoded (a tap on the line, decoded only
-    when asked for; the endpoint decodes its own copy of the bytes).
-    """
+class _Tap:
+    """Every command frame written to the device's ports, decoded only when asked for."""
 
-    def __init__(self, endpoint: Endpoint) -> None:
-        self.endpoint = endpoint
-        self.timeout: float | None = 0.01
-        self._rx = bytearray()
-        self.is_open = True
+    def __init__(self, max_payload: int) -> None:
+        self._decoder = FrameDecoder(max_payload)
+        self._written: list[bytes] = []
         self._commands: list[c.Command] = []
-        self._written: list[bytes] = []  # decoded into _commands when asked for
-        self._tap = FrameDecoder(endpoint.connection.max_payload)
 
-    @property
-    def in_waiting(self) -> int:
-        return len(self._rx)
+    def record(self, data: bytes) -> None:
+        self._written.append(data)
 
     @property
     def commands(self) -> list[c.Command]:
-        """Every command written so far, decoded, in order."""
         for data in self._written:
-            self._tap.feed(data)
-            while (frame := self._tap.next_frame()) is not None:
+            self._decoder.feed(data)
+            while (frame := self._decoder.next_frame()) is not None:
                 message = codec.decode_payload(frame.opcode, frame.payload, frame.seq)
                 assert isinstance(message, c.Command)
                 self._commands.append(message)
         self._written.clear()
         return self._commands
 
-    def write(self, data: bytes) -> int:
-        data = bytes(data)
-        self._written.append(data)
-        self._rx += self.endpoint.receive(data)
-        return len(data)
 
-    def read(self, size: int = 1) -> bytes:
-        out = bytes(self._rx[:size])
-        del self._rx[:size]
+class EndpointPort(PipePort):
+    """A serial port whose other end is an ``Endpoint`` in this process."""
+
+    def __init__(self, endpoint: Endpoint, tap: _Tap | None = None) -> None:
+        super().__init__(self._through)
+        self.endpoint = endpoint
+        self.tap = tap or _Tap(endpoint.connection.max_payload)
+
+    def _through(self, data: bytes) -> bytes:
+        self.tap.record(data)
+        out = self.endpoint.receive(data)
+        while getattr(self.endpoint, "backlog", 0):  # bounded endpoints keep the rest
+            out += self.endpoint.receive(b"")
         return out
 
-    def reset_input_buffer(self) -> None:
-        self._rx.clear()
-
-    def close(self) -> None:
-        self.is_open = False
+    @property
+    def commands(self) -> list[c.Command]:
+        """Every command written so far, decoded, in order."""
+        return self.tap.commands
 
 
 class DeviceLink(Link):
@@ -85,18 +81,36 @@ class DeviceLink(Link):
         ``(width, height)``: start the device at this frame size instead of the profile's.
 
     ``.device`` is the device itself; ``.commands`` the commands that reached it (the port's
-    record, IDENTIFY included).
+    record, IDENTIFY included).  ``reconnect()`` opens a new port to the same device (a new
+    session), as after a cable was pulled.
     """
 
-    def __init__(self, profile: str | Profile = "gmr270", *, engine: str = "fast",
-                 size: tuple[int, int] | None = None) -> None:
+    def __init__(
+        self,
+        profile: str | Profile = "gmr270",
+        *,
+        engine: str = "fast",
+        size: tuple[int, int] | None = None,
+        timeout: float = 5.0,
+    ) -> None:
         prof = get_profile(profile) if isinstance(profile, str) else profile
         if size is not None:
             prof = prof.with_size(*size)
         self.device = Device(prof, engine)
-        self.port = EndpointPort(Endpoint(self.device))
-        super().__init__(self.port, url="endpoint://")
-        self.identify()
+        self.endpoint = Endpoint(self.device)
+        self.port = EndpointPort(self.endpoint)
+        tap = self.port.tap
+
+        def reopen(url: str) -> EndpointPort:
+            self.port = EndpointPort(self.endpoint, tap)
+            return self.port
+
+        super().__init__(self.port, url="endpoint://", timeout=timeout, opener=reopen)
+        try:
+            self.identify()
+        except BaseException:
+            self.close()
+            raise
 
     @property
     def commands(self) -> list[c.Command]:

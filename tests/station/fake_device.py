@@ -1,30 +1,41 @@
 """A small fake display processor for the link tests, with a fault manipulator.
 
-It is not the emulator (devicesim is tested on its own): it keeps banks and a frame
-counter, answers every command through a device-role ``Connection`` and can drop, delay,
-damage or refuse replies on request, like pymodbus's null modem with a manipulator.
-Transports: ``FakePort`` (in-process, synchronous, deterministic), ``SocketServer``
+It is not the emulator (devicesim is tested on its own): it keeps banks, a frame counter,
+a session (the device-role ``Connection`` opens one at every IDENTIFY and refuses stale
+tokens) and a state generation, answers every command through the connection and can
+drop, delay, damage or refuse replies on request, like pymodbus's null modem with a
+manipulator.  Transports: ``FakePort`` (in-process: the device runs in the writer's
+thread, replies wait for the link's reader like bytes on a line), ``SocketServer``
 (``socket://`` through pyserial) and ``PtyServer`` (a real pseudo-terminal).
 """
 
 from __future__ import annotations
 
+import errno
 import os
 import select
 import socket
 import threading
-import time
 import zlib
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+
+import serial
 
 from protocol import commands as c
 from protocol.connection import NEED_DATA, Connection, Duplicate, Received, Rejected
 from protocol.profile import PROFILES, Profile
 
 TINY = replace(
-    PROFILES["gmr270"], name="tiny", width=64, height=32, max_width=128, max_height=64,
-    banks=4, max_payload=256,
+    PROFILES["gmr270"],
+    name="tiny",
+    width=64,
+    height=32,
+    max_width=128,
+    max_height=64,
+    banks=4,
+    max_payload=256,
 )
 
 
@@ -39,7 +50,10 @@ class Faults:
     release_after: int = 2
     garbage_before_reply: bytes = b""
     corrupt_bank_loads: int = 0  #: after the next N bank loads, spoil one byte of the bank
+    batch: int = 0  #: hold replies until this many are due, then send them all (once)
+    longest_frame: int = 0  #: frames (wire bytes) longer than this are lost (0: none)
     _held: list[tuple[int, bytes]] = field(default_factory=list)
+    _batched: list[bytes] = field(default_factory=list)
 
 
 class FakeDevice:
@@ -55,14 +69,21 @@ class FakeDevice:
         self.frame = 100
         self.display = (0, 1, 2)
         self.calls = 0
+        self.generation = 0  #: successful state-changing commands (SPEC.md 2.6)
         self._reset(0, 0)
+
+    @property
+    def session(self) -> int:
+        return self.conn.session or 0
 
     def _reset(self, width: int, height: int) -> None:
         """As SPEC section 1 says: a 0 keeps the current width or height."""
-        self.profile = self.profile.with_size(width or self.profile.width,
-                                              height or self.profile.height)
-        self.banks = [bytearray(self.profile.width * self.profile.height)
-                      for _ in range(self.profile.banks)]
+        self.profile = self.profile.with_size(
+            width or self.profile.width, height or self.profile.height
+        )
+        self.banks = [
+            bytearray(self.profile.width * self.profile.height) for _ in range(self.profile.banks)
+        ]
 
     def rgb(self) -> bytes:
         """The displayed frame: three banks interleaved as R, G, B."""
@@ -75,13 +96,20 @@ class FakeDevice:
         p = self.profile
         size = p.width * p.height
         if isinstance(cmd, c.Identify):
-            return c.IdentifyReply("fake", "0.0", "fast", p)
+            return c.IdentifyReply("fake", "0.0", "fast", p, self.session, self.generation)
         if isinstance(cmd, c.Reset):
             self._reset(cmd.width, cmd.height)
             return c.Ack()
         if isinstance(cmd, c.Status):
-            return c.StatusReply(self.frame, zlib.crc32(self.rgb()), False, False,
-                                 self.conn.frames_rejected)
+            return c.StatusReply(
+                self.frame,
+                zlib.crc32(self.rgb()),
+                False,
+                False,
+                self.conn.frames_rejected,
+                self.session,
+                self.generation,
+            )
         if isinstance(cmd, c.LoadBank | c.ReadBank | c.BankChecksum) and cmd.bank >= p.banks:
             return c.ErrorReply(c.ErrorCode.OUT_OF_RANGE, f"bank {cmd.bank} >= {p.banks}")
         if isinstance(cmd, c.LoadBank):
@@ -93,8 +121,11 @@ class FakeDevice:
                 self.banks[cmd.bank][0] ^= 0xFF
             return c.Ack()
         if isinstance(cmd, c.ReadBank):
-            return c.BankData(cmd.bank, cmd.offset,
-                              bytes(self.banks[cmd.bank][cmd.offset : cmd.offset + cmd.length]))
+            return c.BankData(
+                cmd.bank,
+                cmd.offset,
+                bytes(self.banks[cmd.bank][cmd.offset : cmd.offset + cmd.length]),
+            )
         if isinstance(cmd, c.BankChecksum):
             return c.ChecksumReply(zlib.crc32(self.banks[cmd.bank]))
         if isinstance(cmd, c.LoadLut):
@@ -117,8 +148,9 @@ class FakeDevice:
             return c.PassReply(self.frame)
         if isinstance(cmd, c.ReadFrame):
             self.frame += 1  # frames go by while a frame is read in chunks
-            return c.FrameData(self.frame, cmd.offset,
-                               self.rgb()[cmd.offset : cmd.offset + cmd.length])
+            return c.FrameData(
+                self.frame, cmd.offset, self.rgb()[cmd.offset : cmd.offset + cmd.length]
+            )
         return c.ErrorReply(c.ErrorCode.UNSUPPORTED, type(cmd).__name__)
 
     def receive(self, data: bytes) -> bytes:
@@ -128,6 +160,8 @@ class FakeDevice:
         if f.drop_commands:
             f.drop_commands -= 1
             return b""
+        if f.longest_frame and len(data) > f.longest_frame:
+            return b""
         self.conn.receive_data(data)
         out = bytearray()
         while (event := self.conn.next_event()) is not NEED_DATA:
@@ -135,7 +169,10 @@ class FakeDevice:
                 assert isinstance(event.message, c.Command)
                 self.seen.append((event.seq, event.message))
                 self.executed[type(event.message)] += 1
-                reply = self.conn.send(event.seq, self.handle(event.message))
+                answer = self.handle(event.message)
+                if not isinstance(answer, c.ErrorReply) and c.changes_state(event.message):
+                    self.generation = (self.generation + 1) % (1 << 32)
+                reply = self.conn.answer(event, answer)
             elif isinstance(event, Duplicate):
                 self.seen.append((event.seq, event.message))
                 reply = event.reply
@@ -143,9 +180,15 @@ class FakeDevice:
                 assert isinstance(event, Rejected)
                 if event.error_code is None:
                     continue
-                reply = self.conn.send(event.seq,  # type: ignore[arg-type]
-                                       c.ErrorReply(event.error_code, str(event.error)))
+                reply = self.conn.answer(event, c.ErrorReply(event.error_code, str(event.error)))
             out += self._outgoing(reply)
+        if f.batch:
+            f._batched.append(bytes(out))
+            if len(f._batched) < f.batch:
+                return b""
+            f.batch = 0
+            out = bytearray(b"".join(f._batched))
+            f._batched.clear()
         ready = [w for n, w in f._held if n <= self.calls]
         f._held = [(n, w) for n, w in f._held if n > self.calls]
         return b"".join(ready) + bytes(out)
@@ -169,21 +212,24 @@ class FakeDevice:
         return reply
 
 
-class FakePort:
-    """A pyserial-like port wired straight to a ``FakeDevice``: no threads, no clock.
+class PipePort:
+    """A pyserial-like port whose far end is a function from bytes written to reply bytes.
 
-    ``outstanding_max`` records the most frames written between two reads, to see the
-    link's pipelining.
+    ``write`` runs the far end in the writer's thread (one writer at a time); ``read``
+    waits up to ``timeout`` seconds for reply bytes like pyserial's, and ``cancel_read``
+    wakes it.  ``hang_up()`` makes the line fail like a pty whose device died (EIO).
     """
 
-    def __init__(self, device: FakeDevice) -> None:
-        self.device = device
-        self.timeout: float | None = 0.01
+    def __init__(self, far: Callable[[bytes], bytes]) -> None:
+        self._far = far
+        self.timeout: float | None = 0.05
         self._rx = bytearray()
+        self._cond = threading.Condition()
+        self._far_lock = threading.Lock()
+        self._cancelled = False
+        self._hung_up = False
         self.is_open = True
         self.writes: list[bytes] = []
-        self._since_read = 0
-        self.outstanding_max = 0
 
     @property
     def in_waiting(self) -> int:
@@ -191,27 +237,54 @@ class FakePort:
 
     def write(self, data: bytes) -> int:
         if not self.is_open:
-            raise OSError("port closed")
-        self.writes.append(bytes(data))
-        self._since_read += 1
-        self.outstanding_max = max(self.outstanding_max, self._since_read)
-        self._rx += self.device.receive(bytes(data))
+            raise serial.PortNotOpenError()
+        if self._hung_up:
+            raise OSError(errno.EIO, "Input/output error")
+        with self._far_lock:
+            self.writes.append(bytes(data))
+            out = self._far(bytes(data))
+        if out:
+            with self._cond:
+                self._rx += out
+                self._cond.notify_all()
         return len(data)
 
     def read(self, size: int = 1) -> bytes:
-        self._since_read = 0
-        if not self._rx:
-            time.sleep(self.timeout or 0)
-            return b""
-        out = bytes(self._rx[:size])
-        del self._rx[:size]
-        return out
+        with self._cond:
+            if not self._rx and not self._cancelled and not self._hung_up:
+                self._cond.wait(self.timeout)
+            if self._hung_up:
+                raise serial.SerialException("read failed: [Errno 5] Input/output error")
+            self._cancelled = False
+            out = bytes(self._rx[:size])
+            del self._rx[:size]
+            return out
+
+    def cancel_read(self) -> None:
+        with self._cond:
+            self._cancelled = True
+            self._cond.notify_all()
 
     def reset_input_buffer(self) -> None:
-        self._rx.clear()
+        with self._cond:
+            self._rx.clear()
+
+    def hang_up(self) -> None:
+        with self._cond:
+            self._hung_up = True
+            self._cond.notify_all()
 
     def close(self) -> None:
         self.is_open = False
+        self.cancel_read()
+
+
+class FakePort(PipePort):
+    """A ``PipePort`` wired to a ``FakeDevice``."""
+
+    def __init__(self, device: FakeDevice) -> None:
+        super().__init__(device.receive)
+        self.device = device
 
 
 class _Server:
@@ -309,6 +382,11 @@ class PtyServer(_Server):
                 view = view[os.write(self._master, view) :]
 
     def stop(self) -> None:
+        """Stop serving and close both ends of the pty (idempotent), as a device that
+        dies does: the host's side then reads EIO."""
+        if self._master < 0:
+            return
         super().stop()
         os.close(self._master)
         os.close(self._slave)
+        self._master = self._slave = -1

@@ -1,5 +1,5 @@
 """The link client against a fake device: identification, every command, chunked and
-verified bulk transfers, retries with the same sequence number, stale replies, device
+verified bulk transfers, resends with the same sequence number, stale replies, device
 errors, timeouts and open failures."""
 
 from __future__ import annotations
@@ -13,8 +13,8 @@ import pytest
 
 from protocol import codec
 from protocol import commands as c
-from station.errors import DeviceRejectedError, LinkError, LinkTimeoutError
-from station.transport.link import Link
+from station.errors import DeviceGoneError, DeviceRejectedError, LinkError, LinkTimeoutError
+from station.transport.link import Link, LinkStats
 
 from ..fake_device import TINY, FakeDevice, FakePort, SocketServer
 
@@ -26,7 +26,7 @@ def device() -> FakeDevice:
 
 @pytest.fixture
 def link(device: FakeDevice) -> Iterator[Link]:
-    lk = Link(FakePort(device), url="fake://", timeout=0.05, retries=2, window=4)
+    lk = Link(FakePort(device), url="fake://", timeout=0.4, window=4)
     lk.identify()
     yield lk
     lk.close()
@@ -36,10 +36,12 @@ def _seqs(device: FakeDevice, kind: type) -> list[int]:
     return [seq for seq, cmd in device.seen if isinstance(cmd, kind)]
 
 
-def test_identify_sets_profile_and_payload_limit(link: Link) -> None:
+def test_identify_sets_profile_session_and_generation(link: Link, device: FakeDevice) -> None:
     assert link.profile == TINY
     assert link.identity is not None and link.identity.device == "fake"
     assert link._conn.max_payload == TINY.max_payload
+    assert link.session == device.session != 0
+    assert link.generation == device.generation == 0
 
 
 def test_every_simple_command(link: Link, device: FakeDevice) -> None:
@@ -55,6 +57,8 @@ def test_every_simple_command(link: Link, device: FakeDevice) -> None:
     assert isinstance(link.send(c.Status()), c.StatusReply)
     for kind in (c.SetSelector, c.SetAlu, c.SetRouting, c.SetDisplay, c.Commit, c.TriggerPass):
         assert device.executed[kind] == 1
+    assert link.generation == device.generation == 6  # reads and STATUS change nothing
+    assert not link.device_changed()
 
 
 def test_reset_changes_the_frame_size(link: Link, device: FakeDevice) -> None:
@@ -70,6 +74,7 @@ def test_reset_changes_the_frame_size(link: Link, device: FakeDevice) -> None:
 
 def test_chunked_bank_load_is_verified_and_pipelined(link: Link, device: FakeDevice) -> None:
     data = np.random.default_rng(1).integers(0, 256, (32, 64), dtype=np.uint8)
+    device.faults.batch = 4  # no reply until four chunks are in: only a pipeline gets them
     link.load_bank(2, data)
     loads = [cmd for _, cmd in device.seen if isinstance(cmd, c.LoadBank)]
     step = TINY.max_payload - 5
@@ -77,7 +82,7 @@ def test_chunked_bank_load_is_verified_and_pipelined(link: Link, device: FakeDev
     assert all(len(ld.data) == step for ld in loads[:-1])
     assert bytes(device.banks[2]) == data.tobytes()
     assert device.executed[c.BankChecksum] == 1
-    assert link._port.outstanding_max == 4  # the window
+    assert link.stats.retries == 0
     assert link.read_bank(2) == data.tobytes()
     assert link.read_bank(2, offset=1000, length=300) == data.tobytes()[1000:1300]
     assert link.bank_checksum(2) == zlib.crc32(data.tobytes())
@@ -132,7 +137,7 @@ def test_load_lut_chunks_and_checks_values(link: Link, device: FakeDevice) -> No
         link.load_lut(c.LutKind.INPUT, 0, 0, [0.5])
 
 
-def test_dropped_reply_is_retried_with_the_same_seq_and_runs_once(
+def test_dropped_reply_is_resent_with_the_same_seq_and_runs_once(
     link: Link, device: FakeDevice
 ) -> None:
     device.faults.drop_replies = 1
@@ -143,16 +148,18 @@ def test_dropped_reply_is_retried_with_the_same_seq_and_runs_once(
     assert device.executed[c.TriggerPass] == 1  # answered from the record the second time
     assert device.conn.duplicates == 1
     assert link.commit() == 102
+    assert link.generation == device.generation == 2
+    assert not link.device_changed()
 
 
-def test_dropped_command_is_retried(link: Link, device: FakeDevice) -> None:
+def test_dropped_command_is_resent(link: Link, device: FakeDevice) -> None:
     device.faults.drop_commands = 1
     assert link.commit() == 101
     assert link.stats.retries == 1
     assert device.executed[c.Commit] == 1
 
 
-def test_damaged_reply_is_rejected_then_retried(link: Link, device: FakeDevice) -> None:
+def test_damaged_reply_is_rejected_then_resent(link: Link, device: FakeDevice) -> None:
     device.faults.damage_replies = 1
     assert link.commit() == 101
     assert link.stats.rejected == 1 and link.stats.retries == 1
@@ -162,10 +169,17 @@ def test_damaged_reply_is_rejected_then_retried(link: Link, device: FakeDevice) 
 def test_late_reply_of_an_earlier_attempt_is_discarded(link: Link, device: FakeDevice) -> None:
     device.faults.hold_reply = 1
     device.faults.release_after = 2  # the reply to the first attempt arrives with the next
-    assert link.trigger_pass(1) == 101  # answered by the retry
+    assert link.trigger_pass(1) == 101  # answered by the resend
     assert link.commit() == 102  # the held PASS_REPLY arrives first and is stale
     assert link.stats.stale == 1
     assert device.executed[c.TriggerPass] == 1
+
+
+def test_a_later_reply_resends_the_lost_one_at_once(link: Link, device: FakeDevice) -> None:
+    device.faults.drop_replies = 1  # the first chunk's ACK: the second ACK overtakes it
+    link.load_bank(3, bytes(range(256)) * 8)
+    assert link.stats.overtaken >= 1 and link.stats.timeouts == 0
+    assert bytes(device.banks[3]) == bytes(range(256)) * 8
 
 
 def test_bulk_load_survives_faults(link: Link, device: FakeDevice) -> None:
@@ -174,7 +188,8 @@ def test_bulk_load_survives_faults(link: Link, device: FakeDevice) -> None:
     data = bytes(range(256)) * 8
     link.load_bank(3, data)
     assert bytes(device.banks[3]) == data
-    assert link.stats.retries >= 3
+    assert link.stats.retries + link.stats.resplits >= 3
+    assert not link.device_changed()
 
 
 def test_garbage_before_replies_is_counted_not_fatal(link: Link, device: FakeDevice) -> None:
@@ -193,16 +208,30 @@ def test_error_reply_raises_device_rejected(link: Link, device: FakeDevice) -> N
     with pytest.raises(DeviceRejectedError):
         link.load_bank(9, bytes(2048))
     assert link.commit() == 101  # the link is still in step
+    assert link.generation == device.generation == 1  # refused commands change nothing
 
 
-def test_timeout_after_bounded_retries(link: Link, device: FakeDevice) -> None:
-    device.faults.drop_replies = 100
-    with pytest.raises(LinkTimeoutError, match="3 attempts"):
+def test_no_answer_is_a_timeout_reported_once(link: Link, device: FakeDevice) -> None:
+    device.faults.drop_replies = 1000
+    with pytest.raises(LinkTimeoutError, match="no reply to Commit") as info:
         link.commit()
+    assert isinstance(info.value, DeviceGoneError)
     seqs = _seqs(device, c.Commit)
-    assert len(seqs) == 3 and len(set(seqs)) == 1
-    assert link.stats.retries == 2 and link.stats.timeouts == 1
-    assert link.stats.errors >= 1
+    assert len(seqs) >= 3 and len(set(seqs)) == 1  # resent, always the same frame
+    assert link.stats.timeouts == 1 and link.stats.errors >= 1
+    sent = len(device.seen)
+    with pytest.raises(DeviceGoneError, match="reconnect"):
+        link.status()  # at once: nothing more goes out
+    assert len(device.seen) == sent
+
+
+def test_retries_may_also_be_bounded_by_count(device: FakeDevice) -> None:
+    with Link(FakePort(device), url="fake://", timeout=1.0, retries=2) as link:
+        link.identify()
+        device.faults.drop_replies = 100
+        with pytest.raises(LinkTimeoutError, match="3 attempts"):
+            link.commit()
+        assert len(_seqs(device, c.Commit)) == 3
 
 
 def test_statistics(link: Link) -> None:
@@ -213,12 +242,15 @@ def test_statistics(link: Link) -> None:
     assert stats["bytes_sent"] > 0 and stats["bytes_received"] > stats["bytes_sent"]
     assert stats["rtt_samples"] == 21
     assert 0 < stats["rtt_median_ms"] <= stats["rtt_p99_ms"]
+    assert stats["chunk_min"] >= stats["chunk"] > 0
 
 
-def test_closed_link_refuses(link: Link) -> None:
+def test_closed_link_refuses_and_holds_no_thread(link: Link) -> None:
+    link.status()
     link.close()
     link.close()
     assert link.closed
+    assert not [t for t in threading.enumerate() if t.name.startswith("link reader fake")]
     with pytest.raises(LinkError, match="closed"):
         link.status()
 
@@ -233,15 +265,15 @@ def test_open_failure_is_one_link_error(url: str) -> None:
 
 def test_an_echoing_port_is_not_a_device() -> None:
     with pytest.raises(LinkTimeoutError, match="Identify"):
-        Link.open("loop://", timeout=0.05, retries=1)
+        Link.open("loop://", timeout=0.2)
 
 
 def test_link_over_pyserial_socket_url(device: FakeDevice) -> None:
     server = SocketServer(device)
     try:
-        with Link.open(server.url, timeout=5.0, retries=2) as link:
+        with Link.open(server.url, timeout=5.0) as link:
             assert link.profile == TINY
-            assert link._fd is None  # a URL handler: pyserial does the I/O
+            assert link.line_rate is None  # a socket: the rate is measured, not assumed
             data = bytes(range(256)) * 8
             link.load_bank(0, data)
             assert link.read_bank(0) == data
@@ -261,46 +293,46 @@ def test_link_over_pyserial_socket_url(device: FakeDevice) -> None:
             for t in threads:
                 t.join()
             assert errors == []
-            assert link.stats.stale == 0 and link.stats.retries == 0
+            assert link.stats.stale == 0
     finally:
         server.stop()
 
 
-def test_ack_of_the_wrong_command_is_a_protocol_violation(link: Link) -> None:
+def test_ack_of_the_wrong_command_is_a_protocol_violation(link: Link, device: FakeDevice) -> None:
     # A reply whose kind does not fit the command it answers means the peer is broken.
-    port = link._port
-    original = port.device.receive
-
     def wrong(data: bytes) -> bytes:
-        original(data)
-        seq = link._seq
-        return codec.encode(seq, c.Ack(command=c.Opcode.LOAD_BANK))
+        device.receive(data)
+        return codec.encode(link._seq, c.Ack(command=c.Opcode.LOAD_BANK))
 
-    port.device.receive = wrong  # type: ignore[method-assign]
+    link._port._far = wrong  # type: ignore[attr-defined]
     with pytest.raises(LinkError, match="protocol violated"):
         link.commit()
 
 
-def test_send_many_keeps_order_and_refuses_oversized_commands(
-    link: Link, device: FakeDevice
-) -> None:
+def test_send_many_keeps_order_and_cuts_bulk_commands(link: Link, device: FakeDevice) -> None:
     commands = [c.BankChecksum(b % 4) for b in range(10)] + [c.Status()]
     replies = link.send_many(commands)
     assert [type(r) for r in replies] == [c.ChecksumReply] * 10 + [c.StatusReply]
-    assert link._port.outstanding_max == 4
-    with pytest.raises(ValueError, match="cannot send"):
-        link.send(c.LoadBank(0, 0, bytes(TINY.max_payload)))
+    data = bytes(range(256)) * 4
+    (ack,) = link.send_many([c.LoadBank(1, 0, data)])  # longer than one payload: cut
+    assert isinstance(ack, c.Ack) and bytes(device.banks[1][:1024]) == data
+    (got,) = link.send_many([c.ReadBank(1, 0, 1024)])
+    assert isinstance(got, c.BankData) and got.data == data
 
 
 def test_link_arguments_are_checked(device: FakeDevice) -> None:
-    for kwargs in ({"timeout": 0}, {"retries": -1}, {"window": 0}, {"window": 65}):
+    for kwargs in (
+        {"timeout": 0},
+        {"retries": -1},
+        {"window": 0},
+        {"window": 65},
+        {"line_rate": 0},
+    ):
         with pytest.raises(ValueError):
             Link(FakePort(device), **kwargs)  # type: ignore[arg-type]
 
 
 def test_rtt_quantiles() -> None:
-    from station.transport.link import LinkStats
-
     stats = LinkStats()
     assert stats.rtt_median is None and stats.rtt_p99 is None
     stats.rtt.extend(i / 1000 for i in range(1, 101))

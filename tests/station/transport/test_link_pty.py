@@ -1,7 +1,8 @@
-"""The link through a real pseudo-terminal (the descriptor fast path of native ports)."""
+"""The link through a real pseudo-terminal: bulk transfers, exclusive use, a hang-up."""
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Iterator
 from dataclasses import replace
 
@@ -9,7 +10,7 @@ import numpy as np
 import pytest
 
 from protocol import commands as c
-from station.errors import LinkTimeoutError
+from station.errors import DeviceGoneError, LinkTimeoutError, PortBusyError
 from station.transport.link import Link
 
 from ..fake_device import TINY, FakeDevice, PtyServer
@@ -24,8 +25,8 @@ Start = Callable[..., tuple[FakeDevice, PtyServer]]
 def start() -> Iterator[Start]:
     servers: list[PtyServer] = []
 
-    def run(**profile_changes: int) -> tuple[FakeDevice, PtyServer]:
-        device = FakeDevice(replace(TINY, **profile_changes))
+    def run(max_payload: int = TINY.max_payload) -> tuple[FakeDevice, PtyServer]:
+        device = FakeDevice(replace(TINY, max_payload=max_payload))
         servers.append(PtyServer(device))
         return device, servers[-1]
 
@@ -34,10 +35,10 @@ def start() -> Iterator[Start]:
         server.stop()
 
 
-def test_bulk_transfers_and_retries_over_a_pty(start: Start) -> None:
+def test_bulk_transfers_and_resends_over_a_pty(start: Start) -> None:
     device, server = start()
-    with Link.open(server.path, timeout=0.5, retries=2) as link:
-        assert link._fd is not None  # a native port: the descriptor path is used
+    with Link.open(server.path, timeout=0.5) as link:
+        assert link.line_rate is None  # a pty has no baud rate: its rate is measured
         rng = np.random.default_rng(5)
         banks = [rng.integers(0, 256, (32, 64), dtype=np.uint8) for _ in range(3)]
         for i, bank in enumerate(banks):
@@ -47,7 +48,7 @@ def test_bulk_transfers_and_retries_over_a_pty(start: Start) -> None:
         device.faults.drop_replies = 1
         assert link.trigger_pass(0) > 0
         assert link.stats.retries >= 1 and device.executed[c.TriggerPass] == 1
-        device.faults.drop_replies = 10
+        device.faults.drop_replies = 1000
         with pytest.raises(LinkTimeoutError):
             link.commit()
 
@@ -60,3 +61,27 @@ def test_full_size_chunks_over_a_pty(start: Start) -> None:
         link.load_bank(0, data)
         assert link.read_bank(0) == data.tobytes()
         assert link.stats.retries == 0
+
+
+def test_a_second_station_finds_the_port_busy(start: Start) -> None:
+    _, server = start()
+    with Link.open(server.path, timeout=0.5) as link:
+        t0 = time.monotonic()
+        with pytest.raises(PortBusyError, match="port busy: ") as info:
+            Link.open(server.path, timeout=5.0)
+        assert time.monotonic() - t0 < 2.0  # at once, not after a timeout
+        assert "\n" not in str(info.value)
+        assert isinstance(link.status(), c.StatusReply)  # the first station is undisturbed
+    with Link.open(server.path, timeout=0.5) as again:  # free once the first has closed
+        assert isinstance(again.status(), c.StatusReply)
+
+
+def test_a_device_that_dies_is_gone_once(start: Start) -> None:
+    _, server = start()
+    with Link.open(server.path, timeout=0.5) as link:
+        link.load_bank(0, bytes(range(256)) * 8)
+        server.stop()  # both ends of the pty close: the host's side reads EIO
+        with pytest.raises(DeviceGoneError):
+            link.status()
+        with pytest.raises(DeviceGoneError, match="reconnect"):
+            link.status()
