@@ -8,15 +8,13 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import os
 import sys
 from collections.abc import Sequence
 
-# Before anything imports NumPy: idle OpenBLAS threads would spin on the second core and
-# distort every timing the station takes (DESIGN section 8).
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+from station.errors import StationError
 
-from station.errors import StationError  # noqa: E402
+# Importing ``station.apps`` (this module's package) has pinned OpenBLAS to one thread before
+# any subcommand imports NumPy.
 
 _COMMAND_MODULES = (
     "station.apps.ident",  # ident
@@ -26,7 +24,8 @@ _COMMAND_MODULES = (
     "station.apps.run",  # run
     "station.apps.figures",  # figures
     "station.apps.demo",  # demo
-    "station.apps.bench.cli",  # bench device
+    "station.apps.report",  # report
+    "station.apps.bench.cli",  # bench device, scene, physics
 )
 
 

@@ -16,14 +16,15 @@ import dataclasses
 import json
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import date, datetime, timedelta, timezone
 from pathlib import Path
 from typing import Any
 
-from station.apps.recording import ErrorPool, update_json
-from station.compiler.metrics import error_stats
-from station.files.images import save_image
+from station.apps.recording import Recording, SheetLayout, contact_sheet
+from station.files.atomic import write_text
+from station.files.images import load_image, save_image
 from station.physics.sun import sun_position
 from station.sessions.api import Session
 
@@ -57,6 +58,7 @@ class DemoPlan:
 
 def _crossing(lo: datetime, hi: datetime, lat: float, lon: float) -> datetime:
     """The instant between ``lo`` and ``hi`` at which the sun crosses the sunrise elevation."""
+
     def above(t: datetime) -> bool:
         return sun_position(t, lat, lon).true_elevation > SUNRISE_ELEVATION
 
@@ -77,8 +79,7 @@ def day_times(plan: DemoPlan) -> list[datetime]:
     """
     start = datetime(plan.day.year, plan.day.month, plan.day.day, tzinfo=plan.tz)
     hours = [start + timedelta(minutes=10 * i) for i in range(24 * 6 + 1)]
-    up = [sun_position(t, plan.lat, plan.lon).true_elevation > SUNRISE_ELEVATION
-          for t in hours]
+    up = [sun_position(t, plan.lat, plan.lon).true_elevation > SUNRISE_ELEVATION for t in hours]
     rises = [i for i in range(len(up) - 1) if not up[i] and up[i + 1]]
     sets = [i for i in range(len(up) - 1) if up[i] and not up[i + 1]]
     if not rises or not sets or sets[-1] < rises[0]:
@@ -95,8 +96,11 @@ def day_times(plan: DemoPlan) -> list[datetime]:
         t += step
     times.append(sunset.replace(microsecond=0))
     if plan.max_frames is not None and len(times) > plan.max_frames:
-        keep = [round(i * (len(times) - 1) / (plan.max_frames - 1))
-                for i in range(plan.max_frames)] if plan.max_frames > 1 else [len(times) // 2]
+        keep = (
+            [round(i * (len(times) - 1) / (plan.max_frames - 1)) for i in range(plan.max_frames)]
+            if plan.max_frames > 1
+            else [len(times) // 2]
+        )
         times = [times[i] for i in keep]
     return times
 
@@ -105,8 +109,13 @@ def _km(v: float) -> str:
     return "off" if math.isinf(v) else f"{v:g} km"
 
 
-def run_demo(out: Path, plan: DemoPlan = DemoPlan(), *, port: str | None = None,
-             echo: Any = print) -> dict[str, Any]:
+def run_demo(
+    out: Path,
+    plan: DemoPlan = DemoPlan(),
+    *,
+    port: str | None = None,
+    echo: Callable[[str], object] | None = print,
+) -> dict[str, Any]:
     """Run the demo, write ``out/frames/*.png`` and ``out/summary.json``; return the summary."""
     started = time.perf_counter()
     frames_dir = out / "frames"
@@ -114,91 +123,106 @@ def run_demo(out: Path, plan: DemoPlan = DemoPlan(), *, port: str | None = None,
     times = day_times(plan)
     hh, mm = (int(x) for x in plan.haze_time.split(":"))
     haze_at = datetime(plan.day.year, plan.day.month, plan.day.day, hh, mm, tzinfo=plan.tz)
-    pool = ErrorPool()
     frames: list[dict[str, Any]] = []
     updates: list[dict[str, Any]] = []
     with Session.open(port) as session:
-        session.scene(plan.scene, **({"coding": plan.coding} if plan.coding else {}))
+        session.scene(plan.scene, coding=plan.coding)
         session.place(plan.lat, plan.lon)
         steps: list[tuple[str, datetime, float]] = [("time", t, math.inf) for t in times]
         steps.append(("time", haze_at, math.inf))  # the haze sweep's time, still clear
         steps += [("haze", haze_at, v) for v in plan.visibilities_km]
+        recording = Recording(session)
         for number, (kind, when, visibility) in enumerate(steps):
             session.time(when)
             session.haze(visibility)
-            report = session.apply()
-            frame = session.station.frame()
-            reference = session.station.reference()  # once per frame, shared
-            stats = error_stats(frame, reference)  # all pixels, as Station.error
-            pool.add(frame, reference)
+            take = recording.record()
             label = when.strftime("%H%M") if kind == "time" else _km(visibility).replace(" ", "")
             name = f"{number:02d}_{kind}_{label}.png"
-            save_image(frames_dir / name, frame)
+            save_image(frames_dir / name, take.frame)
             az, el = session.aspect.sun()
-            entry = update_json(report)
+            entry = take.update()
             updates.append(entry)
-            frames.append({"file": f"frames/{name}", "change": entry["change"],
-                           "sweep": "day" if number < len(times) else "haze",
-                           "local_time": when.isoformat(), "sun": [round(az, 3), round(el, 3)],
-                           "visibility_km": None if math.isinf(visibility) else visibility,
-                           "error": stats.to_json()})
+            frames.append(
+                {
+                    "file": f"frames/{name}",
+                    "change": entry["change"],
+                    "sweep": "day" if number < len(times) else "haze",
+                    "local_time": when.isoformat(),
+                    "sun": [round(az, 3), round(el, 3)],
+                    "visibility_km": None if math.isinf(visibility) else visibility,
+                    "error": take.error.to_json(),
+                }
+            )
         profile = session.profile.name
         link_stats = session.stats
+        pool = recording.pool
     summary = {
-        "scene": plan.scene, "profile": profile,
-        "place": {"lat": plan.lat, "lon": plan.lon}, "date": plan.day.isoformat(),
-        "utc_offset_h": plan.utc_offset_h, "step_min": plan.step_min,
-        "frames": frames, "updates": updates,
+        "scene": plan.scene,
+        "profile": profile,
+        "place": {"lat": plan.lat, "lon": plan.lon},
+        "date": plan.day.isoformat(),
+        "utc_offset_h": plan.utc_offset_h,
+        "step_min": plan.step_min,
+        "frames": frames,
+        "updates": updates,
         "error": {"per_frame": [f["error"] for f in frames], "aggregate": pool.stats()},
-        "link": {"bytes_sent": link_stats.bytes_sent,
-                 "bytes_received": link_stats.bytes_received},
+        "link": {"bytes_sent": link_stats.bytes_sent, "bytes_received": link_stats.bytes_received},
         "elapsed_s": round(time.perf_counter() - started, 3),
     }
     summary["sheet"] = "day.png"
-    contact_sheet(out, frames, out / "day.png")
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    day_sheet(out, frames, out / "day.png")
+    write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
     if echo is not None:
         echo(format_table(summary))
     return summary
 
 
-def contact_sheet(out: Path, frames: list[dict[str, Any]], path: Path, most: int = 12) -> None:
+def day_sheet(out: Path, frames: list[dict[str, Any]], path: Path, most: int = 12) -> Path:
     """A sheet of up to ``most`` of the frames (evenly through the day, then the hazes)."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    from station.files.images import load_image
-
     day = [f for f in frames if f["sweep"] == "day"]
     haze = [f for f in frames if f["sweep"] == "haze" and f["visibility_km"] is not None]
-    haze = haze[:most // 3]
+    haze = haze[: most // 3]
     n_day = max(1, min(len(day), most - len(haze)))
     picks = [day[round(i * (len(day) - 1) / max(n_day - 1, 1))] for i in range(n_day)] + haze
-    cols = min(4, len(picks))
-    rows = math.ceil(len(picks) / cols)
-    fig = Figure(figsize=(3.2 * cols, 2.9 * rows + 0.4), dpi=100)
-    FigureCanvasAgg(fig)
-    fig.suptitle("station demo: a June day at Jacksboro, then a range of hazes "
-                 "(frames read back from the device)", fontsize=10)
-    for i, f in enumerate(picks):
-        ax = fig.add_subplot(rows, cols, i + 1)
-        ax.imshow(load_image(out / f["file"]), interpolation="nearest")
+    titles = []
+    for f in picks:
         vis = f["visibility_km"]
-        what = f"{f['local_time'][11:16]} el {f['sun'][1]:.1f}" if vis is None else \
-            f"haze {vis:g} km"
-        ax.set_title(f"{what} - RMS {f['error']['rmse']:.2f} DN", fontsize=8)
-        ax.set_axis_off()
-    fig.tight_layout(rect=(0, 0, 1, 0.96))
-    fig.savefig(path)
+        what = (
+            f"{f['local_time'][11:16]} el {f['sun'][1]:.1f}" if vis is None else f"haze {vis:g} km"
+        )
+        titles.append(f"{what} - RMS {f['error']['rmse']:.2f} DN")
+    layout = SheetLayout(
+        columns=min(4, len(picks)),
+        panel_width=3.2,
+        panel_height=2.9,
+        title_height=0.4,
+        dpi=100,
+        panel_title_size=8.0,
+        top=0.96,
+    )
+    return contact_sheet(
+        path,
+        [load_image(out / f["file"]) for f in picks],
+        titles,
+        "station demo: a June day at Jacksboro, then a range of hazes "
+        "(frames read back from the device)",
+        layout,
+    )
 
 
 def format_table(summary: dict[str, Any]) -> str:
     """The readable table ``station demo`` prints."""
-    head = (f"{'#':>2} {'change':<12} {'local':>5} {'sun az':>7} {'el':>6} {'haze':>7} "
-            f"{'bytes':>8} {'luts':>4} {'banks':>5} {'passes':>6} {'ms':>7} "
-            f"{'rms':>5} {'p99':>5} {'max':>5}")
-    rows = [f"demo: {summary['scene']} on {summary['profile']}, {summary['date']} at "
-            f"{summary['place']['lat']}N {-summary['place']['lon']}W", head, "-" * len(head)]
+    head = (
+        f"{'#':>2} {'change':<12} {'local':>5} {'sun az':>7} {'el':>6} {'haze':>7} "
+        f"{'bytes':>8} {'luts':>4} {'banks':>5} {'passes':>6} {'ms':>7} "
+        f"{'rms':>5} {'p99':>5} {'max':>5}"
+    )
+    rows = [
+        f"demo: {summary['scene']} on {summary['profile']}, {summary['date']} at "
+        f"{summary['place']['lat']}N {-summary['place']['lon']}W",
+        head,
+        "-" * len(head),
+    ]
     for i, (f, u) in enumerate(zip(summary["frames"], summary["updates"], strict=True)):
         w, e = u["wire"], f["error"]
         vis = f["visibility_km"]
@@ -206,31 +230,44 @@ def format_table(summary: dict[str, Any]) -> str:
             f"{i:>2} {u['change']:<12} {f['local_time'][11:16]:>5} {f['sun'][0]:>7.1f} "
             f"{f['sun'][1]:>6.1f} {'off' if vis is None else f'{vis:g}km':>7} "
             f"{w['bytes']:>8} {w['luts']:>4} {w['banks']:>5} {w['passes']:>6} "
-            f"{u['update_ms']:>7.1f} {e['rmse']:>5.2f} {e['p99']:>5.2f} {e['max']:>5.2f}")
+            f"{u['update_ms']:>7.1f} {e['rmse']:>5.2f} {e['p99']:>5.2f} {e['max']:>5.2f}"
+        )
     agg = summary["error"]["aggregate"]
     later = summary["updates"][1:]
     mean_ms = sum(u["update_ms"] for u in later) / len(later) if later else math.nan
     mean_bytes = sum(u["wire"]["bytes"] for u in later) / len(later) if later else math.nan
-    rows += ["-" * len(head),
-             f"{len(summary['frames'])} frames; error over all: RMS {agg['rmse']:.2f} DN, "
-             f"p99 {agg['p99']:.2f}, max {agg['max']:.2f}; after the first load an update "
-             f"sends {mean_bytes:.0f} bytes and takes {mean_ms:.1f} ms on average; "
-             f"{summary['elapsed_s']:.1f} s in all"]
+    rows += [
+        "-" * len(head),
+        f"{len(summary['frames'])} frames; error over all: RMS {agg['rmse']:.2f} DN, "
+        f"p99 {agg['p99']:.2f}, max {agg['max']:.2f}; after the first load an update "
+        f"sends {mean_bytes:.0f} bytes and takes {mean_ms:.1f} ms on average; "
+        f"{summary['elapsed_s']:.1f} s in all",
+    ]
     return "\n".join(rows)
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser(
-        "demo", help="sweep a day and a haze range on the built-in scene through the device",
+        "demo",
+        help="sweep a day and a haze range on the built-in scene through the device",
         description="Start an emulated device, sweep the sun from sunrise to sunset at "
-                    "Jacksboro (36.7N 84.4W) and a range of visibilities, save the frames "
-                    "and DIR/summary.json (wire cost and error per update).")
+        "Jacksboro (36.7N 84.4W) and a range of visibilities, save the frames "
+        "and DIR/summary.json (wire cost and error per update).",
+    )
     p.add_argument("--out", type=Path, default=Path("out/demo"), help="output folder")
     p.add_argument("--port", help="use this device instead of starting one")
-    p.add_argument("--date", type=date.fromisoformat, default=SUMMER_SOLSTICE,
-                   help="the day (default: %(default)s)")
-    p.add_argument("--utc-offset", type=float, default=EDT,
-                   help="local time zone in hours from UTC (default: %(default)s, EDT)")
+    p.add_argument(
+        "--date",
+        type=date.fromisoformat,
+        default=SUMMER_SOLSTICE,
+        help="the day (default: %(default)s)",
+    )
+    p.add_argument(
+        "--utc-offset",
+        type=float,
+        default=EDT,
+        help="local time zone in hours from UTC (default: %(default)s, EDT)",
+    )
     p.add_argument("--step", type=float, default=30.0, help="minutes of local time per step")
     p.add_argument("--coding", help="orientation coding (default: the scene's default)")
     p.add_argument("--frames", type=int, default=None, help=argparse.SUPPRESS)  # quick tests
@@ -238,8 +275,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
 
 
 def _run(args: argparse.Namespace) -> int:
-    plan = DemoPlan(day=args.date, utc_offset_h=args.utc_offset, step_min=args.step,
-                    coding=args.coding, max_frames=args.frames)
+    plan = DemoPlan(
+        day=args.date,
+        utc_offset_h=args.utc_offset,
+        step_min=args.step,
+        coding=args.coding,
+        max_frames=args.frames,
+    )
     if args.frames is not None:
         plan = dataclasses.replace(plan, visibilities_km=(10.0, math.inf))
     run_demo(args.out, plan, port=args.port)

@@ -8,8 +8,8 @@ and the frame's error against the float64 reference:
 - Figure 5: albedo from the deshaded aerial photograph, under several suns;
 - Figure 6: a perspective view under a range of visibilities.
 
-``DIR/figures.json`` holds the per-frame errors and update costs. Drawing uses
-matplotlib's object API with the Agg canvas (no pyplot, no display needed).
+``DIR/figures.json`` holds the per-frame errors and update costs. The sweep and the sheet
+are the demo's (``station.apps.recording``).
 """
 
 from __future__ import annotations
@@ -18,16 +18,15 @@ import argparse
 import json
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
 
-from station.apps.recording import ErrorPool, update_json
-from station.compiler.metrics import error_stats
+from station.apps.recording import Recording, SheetLayout, contact_sheet, plan_json
+from station.files.atomic import write_text
 from station.sessions.api import Session
 
 __all__ = ["register", "FigureSpec", "FIGURES", "render_figures"]
@@ -62,18 +61,31 @@ class FigureSpec:
 
 FIGURES: tuple[FigureSpec, ...] = (
     FigureSpec(
-        "fig4", "Figure 4 - sun sweep, constant albedo", "sample:jacksboro",
-        panels=(Panel(315, 45), Panel(45, 30), Panel(135, 20), Panel(225, 60), Panel(270, 10),
-                Panel(180, 75)),
+        "fig4",
+        "Figure 4 - sun sweep, constant albedo",
+        "sample:jacksboro",
+        panels=(
+            Panel(315, 45),
+            Panel(45, 30),
+            Panel(135, 20),
+            Panel(225, 60),
+            Panel(270, 10),
+            Panel(180, 75),
+        ),
     ),
     FigureSpec(
-        "fig5", "Figure 5 - albedo from the deshaded photograph", "sample:jacksboro",
+        "fig5",
+        "Figure 5 - albedo from the deshaded photograph",
+        "sample:jacksboro",
         albedo="photo",
         panels=(Panel(315, 45), Panel(90, 20), Panel(180, 60), Panel(270, 10)),
     ),
     FigureSpec(
-        "fig6", "Figure 6 - perspective view, range of visibilities", "sample:jacksboro",
-        view="perspective", haze=True,
+        "fig6",
+        "Figure 6 - perspective view, range of visibilities",
+        "sample:jacksboro",
+        view="perspective",
+        haze=True,
         # The default perspective camera sees the terrain from 22 to 51 km away, so the
         # range that shows the haze thickening spans tens to hundreds of km.
         panels=tuple(Panel(135, 35, v) for v in (math.inf, 400, 200, 100, 50, 20)),
@@ -81,74 +93,86 @@ FIGURES: tuple[FigureSpec, ...] = (
 )
 
 
-def _sheet(spec: FigureSpec, frames: list[np.ndarray], titles: list[str], subtitle: str,
-           path: Path) -> None:
-    n = len(frames)
-    cols = 2 if n in (2, 4) else min(3, n)
-    rows = math.ceil(n / cols)
-    h, w = frames[0].shape[:2]
+def _layout(n: int, shape: tuple[int, ...]) -> SheetLayout:
+    """Two columns for 2 or 4 panels, else up to three; panels keep the frame's aspect."""
+    h, w = shape[:2]
     panel_w = 4.0
-    panel_h = panel_w * h / w + 0.45
-    fig = Figure(figsize=(cols * panel_w, rows * panel_h + 0.7), dpi=110)
-    FigureCanvasAgg(fig)
-    fig.suptitle(f"{spec.title}\n{subtitle}", fontsize=10)
-    for i, (frame, title) in enumerate(zip(frames, titles, strict=True)):
-        ax = fig.add_subplot(rows, cols, i + 1)
-        ax.imshow(frame, interpolation="nearest")
-        ax.set_title(title, fontsize=8.5)
-        ax.set_axis_off()
-    fig.tight_layout(rect=(0, 0, 1, 0.95))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
+    return SheetLayout(
+        columns=2 if n in (2, 4) else min(3, n),
+        panel_width=panel_w,
+        panel_height=panel_w * h / w + 0.45,
+        title_height=0.7,
+        dpi=110,
+        panel_title_size=8.5,
+        top=0.95,
+    )
 
 
-def render_figure(session: Session, spec: FigureSpec, out: Path,
-                  panels: int | None = None, coding: str | None = None) -> dict[str, Any]:
+def render_figure(
+    session: Session,
+    spec: FigureSpec,
+    out: Path,
+    panels: int | None = None,
+    coding: str | None = None,
+) -> dict[str, Any]:
     """Render one sheet through the device; returns its JSON record."""
     chosen = spec.panels[:panels] if panels else spec.panels
     session.scene(spec.scene, view=spec.view, albedo=spec.albedo, coding=coding)
     frames: list[np.ndarray] = []
     titles: list[str] = []
     records: list[dict[str, Any]] = []
-    pool = ErrorPool()
+    recording = Recording(session)
     for panel in chosen:
         session.sun(panel.azimuth, panel.elevation)
         session.haze(panel.visibility_km)
-        report = session.apply()
-        station = session.station
-        frame = np.asarray(station.frame())
-        reference = station.reference()  # once per frame: the error and the pool share it
-        pool.add(frame, reference)
-        err = error_stats(frame, reference).to_json()
-        titles.append(f"{panel.label(spec.haze)} - RMS {err['rmse']:.2f} DN, "
-                      f"max {err['max']:.3g}")
-        frames.append(frame)
-        records.append({
-            "title": titles[-1], "sun": [panel.azimuth, panel.elevation],
-            "visibility_km": None if math.isinf(panel.visibility_km) else panel.visibility_km,
-            "error": err, **update_json(report),
-        })
-    plan = getattr(session.station.program, "plan", {}) or {}
-    subtitle = (f"{spec.scene}, {spec.view} view, {plan.get('coding', '?')} coding, "
-                f"{plan.get('method', '?')}, through the {session.profile.name} device")
+        take = recording.record()
+        err = take.error.to_json()
+        titles.append(f"{panel.label(spec.haze)} - RMS {err['rmse']:.2f} DN, max {err['max']:.3g}")
+        frames.append(take.frame)
+        records.append(
+            {
+                "title": titles[-1],
+                "sun": [panel.azimuth, panel.elevation],
+                "visibility_km": None if math.isinf(panel.visibility_km) else panel.visibility_km,
+                "error": err,
+                **take.update(),
+            }
+        )
+    program = session.station.program
+    plan = program.plan.to_json() if program is not None else {}
+    subtitle = (
+        f"{spec.scene}, {spec.view} view, {plan.get('coding', '?')} coding, "
+        f"{plan.get('method', '?')}, through the {session.profile.name} device"
+    )
     file = f"{spec.key}.png"
-    _sheet(spec, frames, titles, subtitle, out / file)
-    return {"title": spec.title, "file": file, "scene": spec.scene, "view": spec.view,
-            "albedo": spec.albedo, "plan": _jsonable(plan), "frames": records,
-            "aggregate": pool.stats()}
+    contact_sheet(
+        out / file,
+        frames,
+        titles,
+        f"{spec.title}\n{subtitle}",
+        _layout(len(frames), frames[0].shape),
+    )
+    return {
+        "title": spec.title,
+        "file": file,
+        "scene": spec.scene,
+        "view": spec.view,
+        "albedo": spec.albedo,
+        "plan": plan_json(plan),
+        "frames": records,
+        "aggregate": recording.pool.stats(),
+    }
 
 
-def _jsonable(value: Any) -> Any:
-    try:
-        json.dumps(value)
-        return value
-    except TypeError:
-        return json.loads(json.dumps(value, default=str))
-
-
-def render_figures(out: Path, *, port: str | None = None, panels: int | None = None,
-                   only: tuple[str, ...] = (), coding: str | None = None,
-                   echo: Any = print) -> dict[str, Any]:
+def render_figures(
+    out: Path,
+    *,
+    port: str | None = None,
+    panels: int | None = None,
+    only: tuple[str, ...] = (),
+    coding: str | None = None,
+    echo: Callable[[str], object] | None = print,
+) -> dict[str, Any]:
     """Write ``out/fig4.png``, ``fig5.png``, ``fig6.png`` and ``out/figures.json``."""
     started = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
@@ -160,31 +184,42 @@ def render_figures(out: Path, *, port: str | None = None, panels: int | None = N
             result[spec.key] = render_figure(session, spec, out, panels, coding)
             if echo is not None:
                 agg = result[spec.key]["aggregate"]
-                echo(f"{spec.key}: {out / result[spec.key]['file']} "
-                     f"({len(result[spec.key]['frames'])} frames, RMS {agg['rmse']:.2f} DN, "
-                     f"max {agg['max']:.2f})")
+                echo(
+                    f"{spec.key}: {out / result[spec.key]['file']} "
+                    f"({len(result[spec.key]['frames'])} frames, RMS {agg['rmse']:.2f} DN, "
+                    f"max {agg['max']:.2f})"
+                )
     result["elapsed_s"] = round(time.perf_counter() - started, 3)
-    (out / "figures.json").write_text(json.dumps(result, indent=2) + "\n")
+    write_text(out / "figures.json", json.dumps(result, indent=2) + "\n")
     return result
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser(
-        "figures", help="render the paper's Figures 4, 5 and 6 through the device",
+        "figures",
+        help="render the paper's Figures 4, 5 and 6 through the device",
         description="Render Figures 4 (sun sweep), 5 (photo albedo) and 6 (visibilities) "
-                    "through an emulated device; write DIR/fig4.png, fig5.png, fig6.png and "
-                    "DIR/figures.json with the per-frame errors.")
+        "through an emulated device; write DIR/fig4.png, fig5.png, fig6.png and "
+        "DIR/figures.json with the per-frame errors.",
+    )
     p.add_argument("--out", type=Path, default=Path("out/figures"), help="output folder")
     p.add_argument("--port", help="use this device instead of starting one")
-    p.add_argument("--only", nargs="+", choices=[f.key for f in FIGURES], default=(),
-                   help="render only these figures")
-    p.add_argument("--coding", help="orientation coding (paper44, palette, linear3, ...; "
-                                    "default: the scene's)")
+    p.add_argument(
+        "--only",
+        nargs="+",
+        choices=[f.key for f in FIGURES],
+        default=(),
+        help="render only these figures",
+    )
+    p.add_argument(
+        "--coding", help="orientation coding (paper44, palette, linear3, ...; default: the scene's)"
+    )
     p.add_argument("--panels", type=int, default=None, help=argparse.SUPPRESS)  # quick tests
     p.set_defaults(func=_run)
 
 
 def _run(args: argparse.Namespace) -> int:
-    render_figures(args.out, port=args.port, panels=args.panels, only=tuple(args.only),
-                   coding=args.coding)
+    render_figures(
+        args.out, port=args.port, panels=args.panels, only=tuple(args.only), coding=args.coding
+    )
     return 0

@@ -36,18 +36,27 @@ def _ident(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(subparsers: Any) -> None:
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add ``ident`` to the station's command line."""
     parser = subparsers.add_parser(
-        "ident", help="identify the device on a serial port and print its profile as JSON",
+        "ident",
+        help="identify the device on a serial port and print its profile as JSON",
         description="Open PORT (a device path or a pyserial URL such as socket://host:port), "
-                    "send IDENTIFY and print the device's identity and profile as one JSON "
-                    "object.",
+        "send IDENTIFY and print the device's identity and profile as one JSON "
+        "object.",
     )
     parser.add_argument("--port", required=True, help="serial device path or pyserial URL")
-    parser.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT,
-                        help=f"seconds to wait for a reply (default {DEFAULT_TIMEOUT})")
-    parser.add_argument("--retries", type=int, default=DEFAULT_RETRIES,
-                        help=f"resends before giving up (default {DEFAULT_RETRIES})")
+    parser.add_argument(
+        "--timeout",
+        type=float,
+        default=DEFAULT_TIMEOUT,
+        help=f"seconds to wait for a reply (default {DEFAULT_TIMEOUT})",
+    )
+    parser.add_argument(
+        "--retries",
+        type=int,
+        default=DEFAULT_RETRIES,
+        help=f"resends before giving up (default {DEFAULT_RETRIES})",
+    )
     parser.add_argument("--indent", type=int, default=None, help="pretty-print the JSON")
     parser.set_defaults(func=_ident)

@@ -10,49 +10,75 @@ alone: the haze over the unshaded albedo (e.g. an aerial photograph with its own
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import math
 import time
+from dataclasses import dataclass
 from datetime import UTC
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
 
 from station.apps.sun import parse_time
 from station.aspect import Aspect
-from station.errors import StationError
+from station.controller import Station
+from station.files.atomic import write_text
+from station.transport.connect import connect
+from station.transport.link import Link
+from station.transport.video import VideoReader
 
-__all__ = ["register", "aspect_from_args", "render"]
+if TYPE_CHECKING:  # the scene package (SciPy, scikit-image) is imported when a scene is built
+    from station.scene.bundle import SceneBundle
+
+__all__ = ["register", "aspect_from_args", "render", "Rendered"]
 
 
-def register(subparsers: Any) -> None:
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser(
-        "render", help="render an aspect of a scene on the device and write a PNG",
+        "render",
+        help="render an aspect of a scene on the device and write a PNG",
         description="Compile an aspect (sun, haze, albedo) for the device, send it, read the "
-                    "frame back and compare it with the float64 reference.")
+        "frame back and compare it with the float64 reference.",
+    )
     p.add_argument("--scene", required=True, help="bundle file or sample:NAME")
-    p.add_argument("--coding", default="paper44",
-                   choices=("paper44", "palette", "linear3", "pair88"),
-                   help="orientation coding for sample scenes (default paper44)")
-    p.add_argument("--profile", default=None,
-                   help="device profile for a self-started device (default gmr270; "
-                        "extended for pair88)")
+    p.add_argument(
+        "--coding",
+        default="paper44",
+        choices=("paper44", "palette", "linear3", "pair88"),
+        help="orientation coding for sample scenes (default paper44)",
+    )
+    p.add_argument(
+        "--profile",
+        default=None,
+        help="device profile for a self-started device (default gmr270; extended for pair88)",
+    )
     sun = p.add_argument_group("sun (azimuth/elevation, or time and place)")
     sun.add_argument("--sun-az", type=float, help="sun azimuth, degrees clockwise from north")
     sun.add_argument("--sun-el", type=float, help="sun elevation, degrees")
     sun.add_argument("--time", help="ISO 8601 date and time (naive = UTC)")
     sun.add_argument("--lat", type=float, help="latitude, degrees north")
     sun.add_argument("--lon", type=float, help="longitude, degrees east")
-    p.add_argument("--visibility", type=float, default=math.inf,
-                   help="visibility in km (default: no haze)")
+    p.add_argument(
+        "--visibility", type=float, default=math.inf, help="visibility in km (default: no haze)"
+    )
     p.add_argument("--albedo", default="constant", choices=("constant", "photo"))
-    p.add_argument("--colour", type=float, nargs=3, default=(1.0, 1.0, 1.0),
-                   metavar=("R", "G", "B"), help="constant albedo per channel")
+    p.add_argument(
+        "--colour",
+        type=float,
+        nargs=3,
+        default=(1.0, 1.0, 1.0),
+        metavar=("R", "G", "B"),
+        help="constant albedo per channel",
+    )
     p.add_argument("--monochrome", action="store_true", help="one channel, shown grey")
-    p.add_argument("--no-shading", action="store_true",
-                   help="case 2, visibility alone: no sun term, the intensity is the albedo "
-                        "itself (I' = R), hazed by --visibility; loads no orientation bank; "
-                        "the sun options may then be omitted (they do not change the picture)")
+    p.add_argument(
+        "--no-shading",
+        action="store_true",
+        help="case 2, visibility alone: no sun term, the intensity is the albedo "
+        "itself (I' = R), hazed by --visibility; loads no orientation bank; "
+        "the sun options may then be omitted (they do not change the picture)",
+    )
     p.add_argument("--view", default="plan", choices=("plan", "perspective"))
     p.add_argument("--method", default="auto", choices=("auto", "multipass", "cascade"))
     p.add_argument("--port", help="device port (path or pyserial URL); default: start one")
@@ -63,12 +89,15 @@ def register(subparsers: Any) -> None:
 
 def aspect_from_args(args: argparse.Namespace) -> Aspect:
     """The Aspect the command line asks for (ValueError when the sun is incomplete)."""
-    common: dict[str, Any] = dict(visibility_km=args.visibility, albedo=args.albedo,
-                                  colour=tuple(args.colour), method=args.method,
-                                  monochrome=bool(args.monochrome),
-                                  shading=not getattr(args, "no_shading", False))
-    if not common["shading"] and args.sun_az is None and args.sun_el is None \
-            and args.time is None:
+    common: dict[str, Any] = dict(
+        visibility_km=args.visibility,
+        albedo=args.albedo,
+        colour=tuple(args.colour),
+        method=args.method,
+        monochrome=bool(args.monochrome),
+        shading=not getattr(args, "no_shading", False),
+    )
+    if not common["shading"] and args.sun_az is None and args.sun_el is None and args.time is None:
         return Aspect(sun_azimuth=0.0, sun_elevation=90.0, **common)  # ignored: no shading
     if args.sun_az is not None or args.sun_el is not None:
         if args.sun_az is None or args.sun_el is None:
@@ -82,10 +111,18 @@ def aspect_from_args(args: argparse.Namespace) -> Aspect:
     return Aspect(time=when, lat=args.lat, lon=args.lon, **common)
 
 
-def render(scene: Any, aspect: Aspect, link: Any, video: Any = None) -> dict[str, Any]:
-    """Apply ``aspect`` through a Station; returns the frame and the report dict."""
-    from station.controller import Station
+@dataclass(frozen=True)
+class Rendered:
+    """What ``render`` gives: the frame read back and the JSON report of it."""
 
+    frame: np.ndarray
+    report: dict[str, Any]
+
+
+def render(
+    scene: SceneBundle, aspect: Aspect, link: Link, video: VideoReader | None = None
+) -> Rendered:
+    """Apply ``aspect`` through a Station; returns the frame and the report."""
     station = Station(link, scene, video=video)
     report = station.apply(aspect)
     t0 = time.perf_counter()
@@ -93,51 +130,40 @@ def render(scene: Any, aspect: Aspect, link: Any, video: Any = None) -> dict[str
     frame_ms = (time.perf_counter() - t0) * 1e3
     err = station.error(frame)
     out = {
-        "scene": scene.meta.get("provenance", {}).get("source") if hasattr(scene, "meta")
-        else None,
+        "scene": scene.meta.get("provenance", {}).get("source"),
         "aspect": aspect.to_json(),
         "sun": dict(zip(("azimuth", "elevation"), aspect.sun(), strict=True)),
         "error": err.to_json(),
-        "plan": report.plan,
+        "plan": report.plan.to_json(),
         "wire": report.wire.to_json(),
-        "timing": {"update_ms": round(report.update_ms, 3),
-                   "compile_ms": round(report.compile_ms, 3),
-                   "frame_ms": round(frame_ms, 3)},
+        "timing": {
+            "update_ms": round(report.update_ms, 3),
+            "compile_ms": round(report.compile_ms, 3),
+            "frame_ms": round(frame_ms, 3),
+        },
         "frame": report.frame,
     }
-    return {"frame": frame, "report": out}
+    return Rendered(frame, out)
 
 
 def _main(args: argparse.Namespace) -> int:
     from station.files.images import save_image
     from station.scene.bundle import load_scene
-    from station.transport.link import Link
 
     aspect = aspect_from_args(args)
     scene = load_scene(args.scene, coding=args.coding, view=args.view, albedo=args.albedo)
     profile = args.profile or ("extended" if args.coding == "pair88" else "gmr270")
-    with contextlib.ExitStack() as stack:
-        video = None
-        if args.port:
-            port = args.port
-        else:
-            from station.transport.device_process import DeviceProcess
-            from station.transport.video import VideoReader
-
-            dev = stack.enter_context(DeviceProcess.start(profile=profile))
-            port = dev.port
-            with contextlib.suppress(StationError, OSError):
-                video = stack.enter_context(VideoReader(dev.video))
-        link = stack.enter_context(Link.open(port))
-        result = render(scene, aspect, link, video)
-    save_image(args.out, result["frame"])
-    rep = result["report"]
+    with connect(args.port, profile=profile) as device:
+        result = render(scene, aspect, device.link, device.video)
+    save_image(args.out, result.frame)
+    rep = result.report
     if args.report:
-        Path(args.report).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.report).write_text(json.dumps(rep, indent=2, default=str) + "\n")
+        write_text(Path(args.report), json.dumps(rep, indent=2, default=str) + "\n")
     e, w, t = rep["error"], rep["wire"], rep["timing"]
-    print(f"rendered {args.out}: {rep['plan']['coding']}/{rep['plan']['method']} "
-          f"{len(rep['plan']['passes'])} passes, {rep['plan']['banks_used']} banks; error rmse "
-          f"{e['rmse']:.3f} p99 {e['p99']:.2f} max {e['max']:.2f} DN; {w['bytes']} bytes, "
-          f"update {t['update_ms']:.1f} ms")
+    print(
+        f"rendered {args.out}: {rep['plan']['coding']}/{rep['plan']['method']} "
+        f"{len(rep['plan']['passes'])} passes, {rep['plan']['banks_used']} banks; error rmse "
+        f"{e['rmse']:.3f} p99 {e['p99']:.2f} max {e['max']:.2f} DN; {w['bytes']} bytes, "
+        f"update {t['update_ms']:.1f} ms"
+    )
     return 0

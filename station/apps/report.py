@@ -1,28 +1,34 @@
 """Accuracy and update-cost tables of the compiler on the Jacksboro scene (re-runnable).
 
-``python -m station.apps.report [--quick] [--json FILE]`` starts ``devicesim serve``
-(one per profile), renders every case x coding x method through the real link and prints
-two Markdown tables: the error against the float64 reference (DN: rmse, p99, max) and what
-typical updates cost on the wire (bytes, LUT slices, banks, passes, milliseconds).
-The functions take a ``connect(profile_name)`` context-manager factory, so the same tables
-can be produced against any device (the tests use an in-process one).
+``station report [--quick] [--json FILE]`` (or ``python -m station.apps.report``) starts
+``devicesim serve`` (one per profile), renders every case x coding x method through the
+real link and prints two Markdown tables: the error against the float64 reference (DN:
+rmse, p99, max) and what typical updates cost on the wire (bytes, LUT slices, banks,
+passes, milliseconds). The functions take a ``connect(profile_name)`` context-manager
+factory that gives a ``DeviceConnection``, so the same tables can be produced against any
+device.
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
-import json
 import math
-import statistics
 import sys
-from collections.abc import Callable, Iterator
-from typing import Any
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
+from station.apps.bench.harness import median, table, write_json
 from station.aspect import Aspect
+from station.controller import Station
 from station.errors import PlanError, StationError
+from station.transport.connect import DeviceConnection, connect
 
-__all__ = ["CASES", "error_table", "update_costs", "markdown", "main"]
+if TYPE_CHECKING:  # the scene package (SciPy, scikit-image) is imported when a scene is built
+    from station.scene.bundle import SceneBundle
+
+__all__ = ["CASES", "error_table", "update_costs", "markdown", "main", "register"]
 
 SUN: dict[str, Any] = dict(sun_azimuth=315.0, sun_elevation=45.0)
 CODINGS = ("paper44", "palette", "linear3", "pair88")
@@ -43,79 +49,116 @@ CASES = (
 # Case 2 (no shading) reads no orientation bank: one coding stands for all.
 CASE2_CODINGS = ("paper44",)
 
-Connect = Callable[[str], contextlib.AbstractContextManager[Any]]
+#: Opens the device for a profile name (``connect`` by default).
+Connect = Callable[[str], contextlib.AbstractContextManager[DeviceConnection]]
 
 
 def _profile(coding: str) -> str:
     return "extended" if coding == "pair88" else "gmr270"
 
 
-def _scene(coding: str, albedo: str) -> Any:
+def _local(profile: str) -> DeviceConnection:
+    """A fresh ``devicesim serve`` of ``profile``, its link and its video output."""
+    return connect(profile=profile)
+
+
+def _scene(coding: str, albedo: str) -> SceneBundle:
     from station.scene.bundle import load_scene
 
     return load_scene("sample:jacksboro", coding=coding, albedo=albedo)
 
 
-def error_table(connect: Connect, codings: tuple[str, ...] = CODINGS,
-                cases: tuple[tuple[str, str, float, bool, bool], ...] = CASES,
-                methods: tuple[str, ...] = ("cascade", "multipass")) -> list[dict[str, Any]]:
+def error_table(
+    device: Connect = _local,
+    codings: tuple[str, ...] = CODINGS,
+    cases: tuple[tuple[str, str, float, bool, bool], ...] = CASES,
+    methods: tuple[str, ...] = ("cascade", "multipass"),
+) -> list[dict[str, Any]]:
     """One row per case x coding x method: error stats, plan summary, wire cost."""
-    from station.controller import Station
-
     rows: list[dict[str, Any]] = []
     for coding in codings:
-        with connect(_profile(coding)) as link:
+        with device(_profile(coding)) as dev:
             for label, albedo, vis, mono, shading in cases:
                 if not shading and coding not in CASE2_CODINGS:
                     continue
                 try:
                     scene = _scene(coding, albedo)
                 except (StationError, AttributeError, ImportError) as exc:
-                    rows.append(dict(case=label, coding=coding, method="-",
-                                     note=f"scene unavailable: {exc}"))
+                    rows.append(
+                        dict(
+                            case=label, coding=coding, method="-", note=f"scene unavailable: {exc}"
+                        )
+                    )
                     continue
                 for method in methods if math.isfinite(vis) or albedo == "photo" else ("auto",):
-                    aspect = Aspect(**SUN, visibility_km=vis, albedo=albedo, monochrome=mono,
-                                    method=method, shading=shading)
-                    station = Station(link, scene, video=getattr(link, "video", None))
+                    aspect = Aspect(
+                        **SUN,
+                        visibility_km=vis,
+                        albedo=albedo,
+                        monochrome=mono,
+                        method=method,
+                        shading=shading,
+                    )
+                    station = Station(dev.link, scene, video=dev.video)
                     try:
                         rep = station.apply(aspect)
                     except PlanError as exc:
-                        rows.append(dict(case=label, coding=coding, method=method,
-                                         note=f"PlanError: {exc}"))
+                        rows.append(
+                            dict(case=label, coding=coding, method=method, note=f"PlanError: {exc}")
+                        )
                         continue
                     err = station.error()
-                    rows.append(dict(case=label, coding=coding, method=rep.plan["method"],
-                                     rmse=err.rmse, p99=err.p99, max=err.max,
-                                     passes=len(rep.plan["passes"]),
-                                     banks=rep.plan["banks_used"], bytes=rep.wire.bytes,
-                                     note="" if shading else "no orientation bank: "
-                                     + ", ".join(sorted(rep.plan["banks"]))))
+                    rows.append(
+                        dict(
+                            case=label,
+                            coding=coding,
+                            method=rep.plan.method,
+                            rmse=err.rmse,
+                            p99=err.p99,
+                            max=err.max,
+                            passes=len(rep.plan.passes),
+                            banks=rep.plan.banks_used,
+                            bytes=rep.wire.bytes,
+                            note=""
+                            if shading
+                            else "no orientation bank: " + ", ".join(sorted(rep.plan.banks)),
+                        )
+                    )
     return rows
 
 
-def update_costs(connect: Connect, repeats: int = 7) -> list[dict[str, Any]]:
+def update_costs(device: Connect = _local, repeats: int = 7) -> list[dict[str, Any]]:
     """Wire cost (of the first) and median latency (of ``repeats``) of typical updates."""
-    from station.controller import Station
-
     base = Aspect(**SUN)
     scenarios: list[tuple[str, str, Aspect, Aspect]] = []
     for coding in CODINGS:
         scenarios.append((coding, "sun move", base, base.with_(sun_azimuth=300.0)))
     for coding in ("paper44", "palette"):
-        scenarios.append((coding, "sun move, sun below horizon", base,
-                          base.with_(sun_elevation=-3.0)))
+        scenarios.append(
+            (coding, "sun move, sun below horizon", base, base.with_(sun_elevation=-3.0))
+        )
     hz = base.with_(visibility_km=10.0, method="multipass", monochrome=True)
     scenarios += [
         ("paper44", "haze change, multipass mono", hz, hz.with_(visibility_km=4.0)),
         ("paper44", "sun move, multipass mono haze", hz, hz.with_(sun_azimuth=300.0)),
-        ("paper44", "haze change, cascade mono", hz.with_(method="cascade"),
-         hz.with_(method="cascade", visibility_km=4.0)),
-        ("palette", "haze change, multipass colour", base.with_(visibility_km=10.0,
-                                                                method="multipass"),
-         base.with_(visibility_km=4.0, method="multipass")),
-        ("linear3", "haze change, cascade colour", base.with_(visibility_km=10.0),
-         base.with_(visibility_km=4.0)),
+        (
+            "paper44",
+            "haze change, cascade mono",
+            hz.with_(method="cascade"),
+            hz.with_(method="cascade", visibility_km=4.0),
+        ),
+        (
+            "palette",
+            "haze change, multipass colour",
+            base.with_(visibility_km=10.0, method="multipass"),
+            base.with_(visibility_km=4.0, method="multipass"),
+        ),
+        (
+            "linear3",
+            "haze change, cascade colour",
+            base.with_(visibility_km=10.0),
+            base.with_(visibility_km=4.0),
+        ),
         ("paper44", "no change", base, base),
     ]
     v2 = base.with_(visibility_km=10.0, shading=False)  # case 2: the sun changes nothing
@@ -125,79 +168,91 @@ def update_costs(connect: Connect, repeats: int = 7) -> list[dict[str, Any]]:
     ]
     rows: list[dict[str, Any]] = []
     for coding, label, first, second in scenarios:
-        with connect(_profile(coding)) as link:
-            station = Station(link, _scene(coding, "constant"), video=getattr(link, "video", None))
+        with device(_profile(coding)) as dev:
+            station = Station(dev.link, _scene(coding, "constant"), video=dev.video)
             station.apply(first)
             reps = []
             for i in range(repeats):  # back and forth: every update is of the same kind
                 reps.append(station.apply(second if i % 2 == 0 else first))
             rep = reps[0]
-            rows.append(dict(coding=coding, update=label, change=rep.change,
-                             **rep.wire.to_json(),
-                             update_ms=statistics.median(r.update_ms for r in reps),
-                             compile_ms=statistics.median(r.compile_ms for r in reps)))
+            rows.append(
+                dict(
+                    coding=coding,
+                    update=label,
+                    change=rep.change,
+                    **rep.wire.to_json(),
+                    update_ms=median([r.update_ms for r in reps]),
+                    compile_ms=median([r.compile_ms for r in reps]),
+                )
+            )
     return rows
 
 
 def markdown(rows: list[dict[str, Any]], columns: list[str]) -> str:
-    def fmt(v: Any) -> str:
-        if isinstance(v, float):
-            return f"{v:.3f}" if abs(v) < 100 else f"{v:.0f}"
-        return str(v)
-
-    out = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
-    for r in rows:
-        out.append("| " + " | ".join(fmt(r.get(c, "")) for c in columns) + " |")
-    return "\n".join(out)
+    """``rows`` as a Markdown table of ``columns`` (a missing value is an empty cell)."""
+    return table(columns, [[r.get(c, "") for c in columns] for r in rows], markdown=True)
 
 
-@contextlib.contextmanager
-def _device(profile: str) -> Iterator[Any]:
-    """A fresh ``devicesim serve`` and a link to it (video too, for update latency)."""
-    from station.transport.device_process import DeviceProcess
-    from station.transport.link import Link
-    from station.transport.video import VideoReader
-
-    with DeviceProcess.start(profile=profile) as dev, Link.open(dev.port) as link:
-        video = None
-        with contextlib.suppress(StationError, OSError):
-            video = VideoReader(dev.video)
-        try:
-            yield _WithVideo(link, video)
-        finally:
-            if video is not None:
-                video.close()
-
-
-class _WithVideo:
-    """A link that also hands its video reader to the Station (see ``Station(video=)``)."""
-
-    def __init__(self, link: Any, video: Any) -> None:
-        self._link, self.video = link, video
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self._link, name)
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m station.apps.report",
-                                     description=__doc__.split("\n\n")[0])
+def _add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quick", action="store_true", help="illumination cases only")
-    parser.add_argument("--json", help="also write the rows as JSON")
-    args = parser.parse_args(argv)
+    parser.add_argument("--json", type=Path, metavar="FILE", help="also write the rows as JSON")
+
+
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """Add ``report`` to the station's command line."""
+    p = subparsers.add_parser(
+        "report",
+        help="error and update-cost tables of every case, coding and method",
+        description=__doc__.split("\n\n")[0],
+    )
+    _add_arguments(p)
+    p.set_defaults(func=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
     cases = CASES[:1] if args.quick else CASES
-    errors = error_table(_device, cases=cases)
-    costs = update_costs(_device)
+    errors = error_table(cases=cases)
+    costs = update_costs()
     print("## Error against the float64 reference (Jacksboro, sun 315/45, DN)\n")
-    print(markdown(errors, ["case", "coding", "method", "rmse", "p99", "max", "passes",
-                            "banks", "bytes", "note"]))
+    print(
+        markdown(
+            errors,
+            ["case", "coding", "method", "rmse", "p99", "max", "passes", "banks", "bytes", "note"],
+        )
+    )
     print("\n## Update costs\n")
-    print(markdown(costs, ["coding", "update", "change", "bytes", "luts", "banks", "passes",
-                           "commits", "update_ms", "compile_ms"]))
-    if args.json:
-        with open(args.json, "w") as fh:
-            json.dump({"errors": errors, "updates": costs}, fh, indent=2, default=str)
+    print(
+        markdown(
+            costs,
+            [
+                "coding",
+                "update",
+                "change",
+                "bytes",
+                "luts",
+                "banks",
+                "passes",
+                "commits",
+                "update_ms",
+                "compile_ms",
+            ],
+        )
+    )
+    write_json({"errors": errors, "updates": costs}, args.json)
     return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m station.apps.report``: the same as ``station report``."""
+    parser = argparse.ArgumentParser(
+        prog="python -m station.apps.report", description=__doc__.split("\n\n")[0]
+    )
+    _add_arguments(parser)
+    try:
+        return _run(parser.parse_args(argv))
+    except StationError as exc:
+        print(f"station report: error: {exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

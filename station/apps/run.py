@@ -11,6 +11,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from station.files.atomic import write_text
 from station.sessions.api import Session
 from station.sessions.parser import parse_script
 from station.sessions.runner import example_names, load_script, run_text
@@ -20,19 +21,30 @@ __all__ = ["register"]
 
 def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = subparsers.add_parser(
-        "run", help="run a session script against a device",
+        "run",
+        help="run a session script against a device",
         description="Run a session script (format: station/sessions/FORMAT.md). SCRIPT is a "
-                    "path or example:NAME for a shipped example "
-                    f"({', '.join(example_names())}).")
+        "path or example:NAME for a shipped example "
+        f"({', '.join(example_names())}).",
+    )
     p.add_argument("script", metavar="SCRIPT")
     p.add_argument("--port", help="the device's serial port or URL (default: start a devicesim)")
     p.add_argument("--profile", default="gmr270", help="profile of a device we start")
-    p.add_argument("--timing", default="fast", choices=("fast", "faithful"),
-                   help="timing of a device we start")
-    p.add_argument("--out", type=Path, default=Path("."),
-                   help="folder for relative output paths (snapshots, read frames)")
-    p.add_argument("--record", type=Path, metavar="FILE",
-                   help="write the script with the measured frame CRCs as expect lines")
+    p.add_argument(
+        "--timing", default="fast", choices=("fast", "faithful"), help="timing of a device we start"
+    )
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=Path("."),
+        help="folder for relative output paths (snapshots, read frames)",
+    )
+    p.add_argument(
+        "--record",
+        type=Path,
+        metavar="FILE",
+        help="write the script with the measured frame CRCs as expect lines",
+    )
     p.add_argument("-v", "--verbose", action="store_true", help="print each command")
     p.set_defaults(func=_run)
 
@@ -40,11 +52,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
 def _run(args: argparse.Namespace) -> int:
     text, folder = load_script(args.script)
     parse_script(text)  # a malformed script fails before a device is started
-    with Session.open(args.port, profile=args.profile, timing=args.timing, input_dir=folder,
-                      output_dir=args.out) as session:
+    with Session.open(
+        args.port, profile=args.profile, timing=args.timing, input_dir=folder, output_dir=args.out
+    ) as session:
         result = run_text(text, session, record=args.record is not None, verbose=args.verbose)
     if args.record is not None and result.recorded is not None:
-        args.record.parent.mkdir(parents=True, exist_ok=True)
-        args.record.write_text(result.recorded)
+        write_text(args.record, result.recorded)
     print(f"{args.script}: {result.summary()}", file=sys.stdout)
     return 0

@@ -11,6 +11,8 @@ from typing import Any
 import numpy as np
 
 from station.errors import SceneError
+from station.files.atomic import atomic_write
+from station.files.images import save_image
 
 __all__ = ["register"]
 
@@ -35,20 +37,28 @@ def _size(text: str) -> tuple[int, int]:
     return w, h
 
 
-def register(subparsers: Any) -> None:
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add ``shade`` and ``scene`` (``build``, ``info``) to the station's subcommands."""
     shade = subparsers.add_parser(
-        "shade", help="gdaldem-style hillshade of a DEM (Horn's method, float64 reference)",
+        "shade",
+        help="gdaldem-style hillshade of a DEM (Horn's method, float64 reference)",
         description="1 + 254 max(0, S.N) with the outer ring 0 (nodata) unless --compute-edges.",
     )
     shade.add_argument("--dem", required=True, help="DEM file or sample:jacksboro/topobathy")
     shade.add_argument("--az", type=float, default=315.0, help="sun azimuth, degrees from north")
     shade.add_argument("--alt", type=float, default=45.0, help="sun elevation, degrees")
     shade.add_argument("--z", type=float, default=1.0, help="vertical exaggeration")
-    shade.add_argument("--compute-edges", action="store_true",
-                       help="shade the border cells too (extrapolated neighbours)")
-    shade.add_argument("--cell-size", type=float, default=None,
-                       help="cell size in metres for DEMs without georeferencing (.npy)")
+    shade.add_argument(
+        "--compute-edges",
+        action="store_true",
+        help="shade the border cells too (extrapolated neighbours)",
+    )
+    shade.add_argument(
+        "--cell-size",
+        type=float,
+        default=None,
+        help="cell size in metres for DEMs without georeferencing (.npy)",
+    )
     shade.add_argument("--out", required=True, help="FILE.npy (float64 0..255) or FILE.png")
     shade.set_defaults(func=_cmd_shade)
 
@@ -56,22 +66,44 @@ def register(subparsers: Any) -> None:
     sub = scene.add_subparsers(dest="scene_command", required=True, metavar="ACTION")
     build = sub.add_parser("build", help="build a scene bundle from a DEM (and a photo)")
     build.add_argument("--dem", required=True, help="DEM file, sample:NAME or synthetic:WxH")
-    build.add_argument("--photo", default=None,
-                       help="aerial photo file, or 'sample' for the sample DEM's own")
-    build.add_argument("--photo-sun", type=lambda t: _floats(t, 2, "--photo-sun"),
-                       default=None, metavar="AZ,EL", help="sun of the photo (else estimated)")
-    build.add_argument("--coding", default="paper44",
-                       choices=("paper44", "palette", "linear3", "pair88"))
+    build.add_argument(
+        "--photo", default=None, help="aerial photo file, or 'sample' for the sample DEM's own"
+    )
+    build.add_argument(
+        "--photo-sun",
+        type=lambda t: _floats(t, 2, "--photo-sun"),
+        default=None,
+        metavar="AZ,EL",
+        help="sun of the photo (else estimated)",
+    )
+    build.add_argument(
+        "--coding", default="paper44", choices=("paper44", "palette", "linear3", "pair88")
+    )
     build.add_argument("--view", default="plan", choices=("plan", "perspective"))
-    build.add_argument("--eye", type=lambda t: _floats(t, 3, "--eye"), default=None,
-                       metavar="X,Y,Z", help="perspective eye, world metres (x east from the "
-                       "west column, y north from the south row, z elevation)")
-    build.add_argument("--look", type=lambda t: _floats(t, 2, "--look"), default=None,
-                       metavar="AZ,PITCH", help="look azimuth and pitch (negative down), degrees")
+    build.add_argument(
+        "--eye",
+        type=lambda t: _floats(t, 3, "--eye"),
+        default=None,
+        metavar="X,Y,Z",
+        help="perspective eye, world metres (x east from the "
+        "west column, y north from the south row, z elevation)",
+    )
+    build.add_argument(
+        "--look",
+        type=lambda t: _floats(t, 2, "--look"),
+        default=None,
+        metavar="AZ,PITCH",
+        help="look azimuth and pitch (negative down), degrees",
+    )
     build.add_argument("--fov", type=float, default=60.0, help="horizontal field of view")
     build.add_argument("--size", type=_size, default=(512, 384), metavar="WxH")
-    build.add_argument("--observer", type=lambda t: _floats(t, 3, "--observer"), default=None,
-                       metavar="X,Y,Z", help="plan view observer for depth (world metres)")
+    build.add_argument(
+        "--observer",
+        type=lambda t: _floats(t, 3, "--observer"),
+        default=None,
+        metavar="X,Y,Z",
+        help="plan view observer for depth (world metres)",
+    )
     build.add_argument("--albedo", default=None, choices=("constant", "photo"))
     build.add_argument("--z", type=float, default=1.0, help="vertical exaggeration")
     build.add_argument("--out", required=True, help="scene bundle file to write")
@@ -91,16 +123,22 @@ def _cmd_shade(args: argparse.Namespace) -> int:
     from station.scene.orientation import hillshade
 
     dem = load_dem(args.dem, cell_size=args.cell_size)
-    shaded = hillshade(dem.elevation, dem.cell_x, dem.cell_y, args.az, args.alt, args.z,
-                       compute_edges=args.compute_edges)
+    shaded = hillshade(
+        dem.elevation,
+        dem.cell_x,
+        dem.cell_y,
+        args.az,
+        args.alt,
+        args.z,
+        compute_edges=args.compute_edges,
+    )
     shaded[dem.nodata] = 0.0
     out = Path(args.out)
     if out.suffix.lower() == ".npy":
-        np.save(out, shaded)
+        with atomic_write(out) as f:
+            np.save(f, shaded)
     elif out.suffix.lower() == ".png":
-        from PIL import Image
-
-        Image.fromarray(np.clip(np.rint(shaded), 0, 255).astype(np.uint8)).save(out)
+        save_image(out, np.clip(np.rint(shaded), 0, 255).astype(np.uint8))
     else:
         raise SceneError(f"--out {str(out)!r}: use a .npy or .png file")
     print(f"{out}: {shaded.shape[1]}x{shaded.shape[0]} hillshade az {args.az} alt {args.alt}")
@@ -115,9 +153,18 @@ def _cmd_build(args: argparse.Namespace) -> int:
     if albedo == "photo" and photo is None:
         photo = "sample"
     bundle = build_scene(
-        args.dem, coding=args.coding, view=args.view, photo=photo, photo_sun=args.photo_sun,
-        albedo=albedo, eye=args.eye, look=args.look, fov=args.fov, size=args.size,
-        observer=args.observer, z_factor=args.z,
+        args.dem,
+        coding=args.coding,
+        view=args.view,
+        photo=photo,
+        photo_sun=args.photo_sun,
+        albedo=albedo,
+        eye=args.eye,
+        look=args.look,
+        fov=args.fov,
+        size=args.size,
+        observer=args.observer,
+        z_factor=args.z,
     )
     path = bundle.save(args.out)
     print(f"{path}: {_summary_line(bundle.manifest())}")
@@ -126,8 +173,10 @@ def _cmd_build(args: argparse.Namespace) -> int:
 
 def _summary_line(m: dict[str, Any]) -> str:
     w, h = m["size"]
-    return (f"{w}x{h} {m['geometry']['view']} view, orientation {m['orientation']}, "
-            f"albedo {m['albedo']['mode']}, banks {', '.join(m['banks'])}")
+    return (
+        f"{w}x{h} {m['geometry']['view']} view, orientation {m['orientation']}, "
+        f"albedo {m['albedo']['mode']}, banks {', '.join(m['banks'])}"
+    )
 
 
 def _cmd_info(args: argparse.Namespace) -> int:
@@ -143,8 +192,13 @@ def _cmd_info(args: argparse.Namespace) -> int:
         "view": m["geometry"],
         "orientation": m["orientation"],
         "albedo": m["albedo"],
-        "banks": {name: {"coding": _coding_json(m["codings"][name]),
-                         "summary": _coding_summary(m["codings"][name])} for name in m["banks"]},
+        "banks": {
+            name: {
+                "coding": _coding_json(m["codings"][name]),
+                "summary": _coding_summary(m["codings"][name]),
+            }
+            for name in m["banks"]
+        },
         "terrain_fraction": float(bundle.attributes.mask.mean()),
         "provenance": m["provenance"],
         "dem": m.get("dem", {}),
@@ -156,18 +210,24 @@ def _cmd_info(args: argparse.Namespace) -> int:
     print(f"{args.scene}: {m['format']} v{m['version']}, {_summary_line(m)}")
     g = m["geometry"]
     if g["view"] == "plan":
-        print(f"  view: plan, cell {g['cell'][0]:.2f} x {g['cell'][1]:.2f} m, "
-              f"observer {', '.join(f'{v:.0f}' for v in g['observer'])} m")
+        print(
+            f"  view: plan, cell {g['cell'][0]:.2f} x {g['cell'][1]:.2f} m, "
+            f"observer {', '.join(f'{v:.0f}' for v in g['observer'])} m"
+        )
     else:
         c = g["camera"]
-        print(f"  view: perspective, eye {', '.join(f'{v:.0f}' for v in c['eye'])} m, "
-              f"look az {c['azimuth']:.1f} pitch {c['pitch']:.1f}, fov {c['fov']:.1f}, "
-              f"sky {100 * g.get('sky_fraction', 0):.1f}%")
+        print(
+            f"  view: perspective, eye {', '.join(f'{v:.0f}' for v in c['eye'])} m, "
+            f"look az {c['azimuth']:.1f} pitch {c['pitch']:.1f}, fov {c['fov']:.1f}, "
+            f"sky {100 * g.get('sky_fraction', 0):.1f}%"
+        )
     for name, desc in info["banks"].items():
         print(f"  bank {name:<9} {desc['summary']}")
     p = m["provenance"]
-    print(f"  source {p['source']}, photo {p.get('photo') or '-'}, built {p['built']}, "
-          f"{p['software']}")
+    print(
+        f"  source {p['source']}, photo {p.get('photo') or '-'}, built {p['built']}, "
+        f"{p['software']}"
+    )
     return 0
 
 
@@ -192,10 +252,12 @@ def _coding_json(c: dict[str, Any]) -> dict[str, Any]:
 
 
 def _coding_summary(c: dict[str, Any]) -> str:
-    t = c["type"]
+    t = str(c["type"])
     if t in ("paper44", "pair88"):
-        return (f"{t}: p in [{c['p_range'][0]:.3f}, {c['p_range'][1]:.3f}], "
-                f"q in [{c['q_range'][0]:.3f}, {c['q_range'][1]:.3f}]")
+        return (
+            f"{t}: p in [{c['p_range'][0]:.3f}, {c['p_range'][1]:.3f}], "
+            f"q in [{c['q_range'][0]:.3f}, {c['q_range'][1]:.3f}]"
+        )
     if t == "palette":
         return "palette: 256 unit normals"
     if t == "component":

@@ -16,8 +16,9 @@ def parse_time(text: str) -> datetime:
     try:
         return datetime.fromisoformat(text.strip())
     except ValueError:
-        raise ValueError(f"--time {text!r} is not an ISO 8601 date-time "
-                         "(e.g. 2024-06-21T12:00:00+02:00)") from None
+        raise ValueError(
+            f"--time {text!r} is not an ISO 8601 date-time (e.g. 2024-06-21T12:00:00+02:00)"
+        ) from None
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -26,20 +27,30 @@ def _run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps({"azimuth": pos.azimuth, "elevation": pos.elevation}))
     else:
-        print(f"azimuth {pos.azimuth:.4f} deg (clockwise from north), elevation "
-              f"{pos.elevation:.4f} deg (apparent; true {pos.true_elevation:.4f})")
+        print(
+            f"azimuth {pos.azimuth:.4f} deg (clockwise from north), elevation "
+            f"{pos.elevation:.4f} deg (apparent; true {pos.true_elevation:.4f})"
+        )
     return 0
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add the ``sun`` subcommand."""
     p = subparsers.add_parser(
-        "sun", help="sun azimuth and apparent elevation for a place and time",
-        description="Sun position (NOAA/Meeus formulas with refraction), valid 1900-2100.")
+        "sun",
+        help="sun azimuth and apparent elevation for a place and time",
+        description="Sun position (NOAA/Meeus formulas with refraction), valid 1900-2100.",
+    )
     p.add_argument("--lat", type=float, required=True, help="latitude, degrees north")
     p.add_argument("--lon", type=float, required=True, help="longitude, degrees east")
-    p.add_argument("--time", required=True,
-                   help="ISO 8601 date-time, e.g. 2024-06-21T14:30+02:00 (no offset = UTC)")
-    p.add_argument("--json", action="store_true",
-                   help='print {"azimuth": deg, "elevation": deg} as one JSON line')
+    p.add_argument(
+        "--time",
+        required=True,
+        help="ISO 8601 date-time, e.g. 2024-06-21T14:30+02:00 (no offset = UTC)",
+    )
+    p.add_argument(
+        "--json",
+        action="store_true",
+        help='print {"azimuth": deg, "elevation": deg} as one JSON line',
+    )
     p.set_defaults(func=_run)

@@ -9,5 +9,12 @@ from station.sessions.api import Session, SessionStats
 from station.sessions.parser import Step, parse_script
 from station.sessions.runner import RunResult, load_script, run_text
 
-__all__ = ["Session", "SessionStats", "Step", "parse_script", "RunResult", "load_script",
-           "run_text"]
+__all__ = [
+    "Session",
+    "SessionStats",
+    "Step",
+    "parse_script",
+    "RunResult",
+    "load_script",
+    "run_text",
+]

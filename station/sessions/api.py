@@ -34,7 +34,7 @@ from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, Concatenate, ParamSpec, TypeVar
 
 import numpy as np
 
@@ -47,12 +47,22 @@ from protocol.commands import (
     Source,
     StatusReply,
 )
-from station.errors import DeviceRejectedError, ScriptError
+from protocol.profile import Profile
+from station.aspect import Aspect
+from station.compiler.metrics import ErrorStats
+from station.controller import Station, UpdateReport
+from station.errors import DeviceRejectedError, LinkError, ScriptError
 from station.files.images import load_image, load_table, save_image
 from station.physics.tone import ToneCurve
 from station.sessions.parser import FRAME_CHANGING
 from station.sessions.tables import bank_ramp, lut_function, lut_range
 from station.sessions.writer import format_step
+from station.transport.connect import DeviceConnection, connect
+from station.transport.link import Link
+from station.transport.video import VideoReader
+
+if TYPE_CHECKING:
+    from station.scene.bundle import SceneBundle
 
 __all__ = ["Session", "SessionStats", "DEFAULT_SUN"]
 
@@ -73,10 +83,11 @@ class SessionStats:
     updates: int  #: aspect updates applied through the station
 
 
-_F = TypeVar("_F", bound=Callable[..., Any])
+_P = ParamSpec("_P")
+_R = TypeVar("_R")
 
 
-def _recorded(fn: _F) -> _F:
+def _recorded(fn: Callable[Concatenate[Session, _P], _R]) -> Callable[Concatenate[Session, _P], _R]:
     """Log a top-level call in the session's transcript, as a script line, once it is done.
 
     Calls made inside another (``snapshot`` applying pending edits) are not logged: the
@@ -87,7 +98,7 @@ def _recorded(fn: _F) -> _F:
     signature = inspect.signature(fn)
 
     @functools.wraps(fn)
-    def wrapper(self: Session, *args: Any, **kwargs: Any) -> Any:
+    def wrapper(self: Session, /, *args: _P.args, **kwargs: _P.kwargs) -> _R:
         if self._depth:
             return fn(self, *args, **kwargs)
         bound = signature.bind(self, *args, **kwargs)
@@ -108,7 +119,7 @@ def _recorded(fn: _F) -> _F:
             self.transcript.append(format_step("expect_frame", {"crc": self.frame_crc()}))
         return result
 
-    return wrapper  # type: ignore[return-value]
+    return wrapper
 
 
 class Session:
@@ -117,7 +128,7 @@ class Session:
     Parameters
     ----------
     link
-        A connected ``station.transport.link.Link`` (or anything with its methods).
+        A connected, identified ``Link``.
     video
         The device's ``VideoReader``, handed to the station so ``apply`` returns when the
         new frame is on the monitor.
@@ -131,9 +142,18 @@ class Session:
         ``transcript``, as ``expect frame`` lines, so a replay is checked frame by frame.
     """
 
-    def __init__(self, link: Any, *, video: Any = None, tone: ToneCurve | None = None,
-                 input_dir: str | Path = ".", output_dir: str | Path = ".",
-                 record_frames: bool = False) -> None:
+    def __init__(
+        self,
+        link: Link,
+        *,
+        video: VideoReader | None = None,
+        tone: ToneCurve | None = None,
+        input_dir: str | Path = ".",
+        output_dir: str | Path = ".",
+        record_frames: bool = False,
+    ) -> None:
+        if link.profile is None:
+            raise LinkError("the link has not identified the device")
         self.link = link
         self.record_frames = record_frames
         self.transcript: list[str] = []  #: every top-level operation, as script lines
@@ -142,65 +162,72 @@ class Session:
         self.tone = tone or ToneCurve()
         self.input_dir = Path(input_dir)
         self.output_dir = Path(output_dir)
-        self.profile = link.profile
+        self.profile: Profile = link.profile
         self.width = int(self.profile.width)
         self.height = int(self.profile.height)
-        self.updates: list[Any] = []  #: every UpdateReport of ``apply``, in order
-        self.station: Any = None
-        self._scene: Any = None
+        self.updates: list[UpdateReport] = []  #: every report of ``apply``, in order
+        self._station: Station | None = None
+        self._scene: SceneBundle | None = None
         self._scene_args: tuple[str, str | None, str | None] = ("", None, None)
         self._scene_photo = False
-        self._fields: dict[str, Any] = {"sun_azimuth": DEFAULT_SUN[0],
-                                        "sun_elevation": DEFAULT_SUN[1]}
+        self._fields: dict[str, Any] = {
+            "sun_azimuth": DEFAULT_SUN[0],
+            "sun_elevation": DEFAULT_SUN[1],
+        }
         self._pending = False
         self._station_stale = False
         self._commit_frame = -1
         self._device_frame = 0
         self._frames_read = 0
         self._commands = 0
-        self._closers: list[Callable[[], Any]] = []
+        self._device: DeviceConnection | None = None
 
     # ------------------------------------------------------------------ life cycle
 
     @classmethod
-    def open(cls, port: str | None = None, *, profile: str = "gmr270", timing: str = "fast",
-             **kwargs: Any) -> Session:
+    def open(
+        cls,
+        port: str | None = None,
+        *,
+        profile: str = "gmr270",
+        timing: str = "fast",
+        tone: ToneCurve | None = None,
+        input_dir: str | Path = ".",
+        output_dir: str | Path = ".",
+        record_frames: bool = False,
+    ) -> Session:
         """Connect to ``port``, or start a ``devicesim serve`` of our own when it is None.
 
-        ``profile`` and ``timing`` are those of a device we start.  (The link, the device
-        launcher and, in ``scene``, the compiler are imported where needed, so parsing a
-        script or a session on a stand-in link costs none of them.)
+        ``profile`` and ``timing`` are those of a device we start (``connect``).
         """
-        from station.transport.link import Link
-
-        closers: list[Callable[[], Any]] = []
-        video = None
+        device = connect(port, profile=profile, timing=timing)
         try:
-            if port is None:
-                from station.transport.device_process import DeviceProcess
-                from station.transport.video import VideoReader
-
-                device = DeviceProcess.start(profile=profile, timing=timing)
-                closers.append(device.stop)
-                port = device.port
-                video = VideoReader(device.video)
-                closers.append(video.close)
-            link = Link.open(port)
-            closers.append(link.close)
+            session = cls(
+                device.link,
+                video=device.video,
+                tone=tone,
+                input_dir=input_dir,
+                output_dir=output_dir,
+                record_frames=record_frames,
+            )
         except BaseException:
-            for close in reversed(closers):
-                close()
+            device.close()
             raise
-        session = cls(link, video=video, **kwargs)
-        session._closers = closers
+        session._device = device
         return session
 
     def close(self) -> None:
-        """Close what ``open`` started, newest first (link, video, device process)."""
-        closers, self._closers = self._closers, []
-        for close in reversed(closers):
-            with contextlib.suppress(Exception):
-                close()
+        """Close what ``open`` opened: video, link, device process (idempotent)."""
+        device, self._device = self._device, None
+        if device is not None:
+            device.close()
+
+    @property
+    def station(self) -> Station:
+        """The station of the chosen scene (``ScriptError`` before ``scene``)."""
+        if self._station is None:
+            raise ScriptError("needs a scene first (scene sample:jacksboro)")
+        return self._station
 
     def __enter__(self) -> Session:
         return self
@@ -210,11 +237,11 @@ class Session:
 
     @property
     def stats(self) -> SessionStats:
-        link_stats = getattr(self.link, "stats", None)  # a stand-in link may have none
+        link_stats = self.link.stats
         return SessionStats(
             commands=self._commands,
-            bytes_sent=int(getattr(link_stats, "bytes_sent", 0)),
-            bytes_received=int(getattr(link_stats, "bytes_received", 0)),
+            bytes_sent=link_stats.bytes_sent,
+            bytes_received=link_stats.bytes_received,
             frames_read=self._frames_read,
             device_frame=self._device_frame,
             updates=len(self.updates),
@@ -229,7 +256,7 @@ class Session:
 
     def _low_level(self) -> None:
         self._commands += 1
-        if self.station is not None:
+        if self._station is not None:
             self._station_stale = True  # the device no longer matches the station's mirror
 
     @_recorded
@@ -242,8 +269,14 @@ class Session:
         self._commit_frame = -1
 
     @_recorded
-    def bank(self, bank: int, *, file: str | Path | None = None, fill: int | None = None,
-             ramp: str | None = None) -> None:
+    def bank(
+        self,
+        bank: int,
+        *,
+        file: str | Path | None = None,
+        fill: int | None = None,
+        ramp: str | None = None,
+    ) -> None:
         """Load a whole bank from a file, a constant ``fill`` or a ``ramp`` along an axis."""
         shape = (self.height, self.width)
         if sum(x is not None for x in (file, fill, ramp)) != 1:
@@ -253,29 +286,46 @@ class Session:
         elif ramp is not None:
             data = bank_ramp(self.width, self.height, ramp)
         else:
-            data = load_image(self.input_dir / Path(file))  # type: ignore[arg-type]
+            assert file is not None  # exactly one of the three is given
+            data = load_image(self.input_dir / Path(file))
             if data.shape != shape:
                 raise ScriptError(f"bank file {file}: shape {data.shape}, the frame is {shape}")
         self._low_level()
         self.link.load_bank(bank, np.ascontiguousarray(data, dtype=np.uint8))
 
     @_recorded
-    def lut(self, kind: LutKind, processor: int, index: int, *,
-            values: Sequence[int] | np.ndarray | None = None, file: str | Path | None = None,
-            fn: str | None = None, const: int = 0, scale: float = 1.0, bias: float = 0.0,
-            entries: int | None = None, offset: int = 0) -> None:
+    def lut(
+        self,
+        kind: LutKind,
+        processor: int,
+        index: int,
+        *,
+        values: Sequence[int] | np.ndarray | None = None,
+        file: str | Path | None = None,
+        fn: str | None = None,
+        const: int = 0,
+        scale: float = 1.0,
+        bias: float = 0.0,
+        entries: int | None = None,
+        offset: int = 0,
+    ) -> None:
         """Stage a LUT slice from explicit ``values``, a table ``file`` or a generator ``fn``."""
         if sum(x is not None for x in (values, file, fn)) != 1:
             raise ScriptError("lut: give exactly one of values, file, fn")
         lo, hi = lut_range(kind, self.profile)
         if fn is not None:
             size = entries if entries is not None else self._lut_entries(kind)
-            table = lut_function(fn, kind, size, self.profile, const=const, scale=scale,
-                                 bias=bias)[offset:]
+            table = lut_function(fn, kind, size, self.profile, const=const, scale=scale, bias=bias)[
+                offset:
+            ]
             if table.size == 0:
                 raise ScriptError(f"lut: offset {offset} is past the {size}-entry table")
         else:
-            raw = values if values is not None else load_table(self.input_dir / Path(file))  # type: ignore[arg-type]
+            if values is not None:
+                raw: Sequence[int] | np.ndarray = values
+            else:
+                assert file is not None  # exactly one of the three is given
+                raw = load_table(self.input_dir / Path(file))
             table = np.asarray(raw, dtype=np.int64).reshape(-1)
             bad = table[(table < lo) | (table > hi)]
             if bad.size:
@@ -290,8 +340,9 @@ class Session:
         return int(self.profile.output_lut_entries)
 
     @_recorded
-    def selector(self, processor: int, path: int, source: Source, index: int = 0,
-                 index2: int = 0) -> None:
+    def selector(
+        self, processor: int, path: int, source: Source, index: int = 0, index2: int = 0
+    ) -> None:
         """Stage what an input path reads: a bank, the previous processor, or a bank pair."""
         self._low_level()
         self.link.set_selector(processor, path, source, index, index2)
@@ -307,8 +358,9 @@ class Session:
         self.link.set_routing(processor, route, channel, bank)
 
     @_recorded
-    def display(self, mode: DisplayMode, processor: int = 0,
-                banks: tuple[int, int, int] = (0, 0, 0)) -> None:
+    def display(
+        self, mode: DisplayMode, processor: int = 0, banks: tuple[int, int, int] = (0, 0, 0)
+    ) -> None:
         self._low_level()
         self.link.set_display(mode, processor, banks)
 
@@ -332,7 +384,7 @@ class Session:
         return self._status()
 
     def _status(self) -> StatusReply:
-        reply: StatusReply = self.link.status()
+        reply = self.link.status()
         self._device_frame = int(reply.frame)
         return reply
 
@@ -341,8 +393,9 @@ class Session:
         deadline = time.monotonic() + _WAIT_S
         while True:
             reply = self._status()
-            if (reply.frame >= self._commit_frame and not reply.committing) or \
-                    time.monotonic() > deadline:
+            if (
+                reply.frame >= self._commit_frame and not reply.committing
+            ) or time.monotonic() > deadline:
                 return reply
             time.sleep(0.002)
 
@@ -386,8 +439,9 @@ class Session:
         except DeviceRejectedError as exc:
             got = getattr(exc.code, "name", exc.code)
             if exc.code != code:
-                raise ScriptError(f"expected refusal {code.name}, the device answered "
-                                  f"{got}: {exc.device_message}") from None
+                raise ScriptError(
+                    f"expected refusal {code.name}, the device answered {got}: {exc.device_message}"
+                ) from None
         else:
             raise ScriptError(f"expected refusal {code.name}, the device accepted the command")
 
@@ -398,8 +452,14 @@ class Session:
     # ------------------------------------------------------------------ high level
 
     @_recorded
-    def scene(self, spec: str, *, coding: str | None = None, view: str | None = None,
-              albedo: str | tuple[float, float, float] | None = None) -> None:
+    def scene(
+        self,
+        spec: str,
+        *,
+        coding: str | None = None,
+        view: str | None = None,
+        albedo: str | tuple[float, float, float] | None = None,
+    ) -> None:
         """Choose the scene (a bundle path or ``sample:NAME``); loaded by the next ``apply``.
 
         ``albedo`` ``"photo"`` builds a sample scene with the deshaded photograph's albedo;
@@ -416,7 +476,8 @@ class Session:
             self._fields.pop("colour", None)
 
     def _load_scene(self, photo: bool) -> None:
-        from station.controller import Station
+        # The scene package pulls in SciPy and scikit-image: only a session with a scene
+        # pays for them (parsing a script, or low-level commands, do not).
         from station.scene.bundle import load_scene
 
         spec, coding, view = self._scene_args
@@ -425,7 +486,7 @@ class Session:
             kwargs["albedo"] = "photo"
         self._scene = load_scene(spec, **kwargs)
         self._scene_photo = photo
-        self.station = Station(self.link, self._scene, tone=self.tone, video=self.video)
+        self._station = Station(self.link, self._scene, tone=self.tone, video=self.video)
         self._station_stale = False
         self._pending = True
 
@@ -464,8 +525,12 @@ class Session:
         A sample scene chosen without its photograph is rebuilt with it for ``photo``.
         """
         self._commands += 1
-        if source == "photo" and self._scene is not None and not self._scene_photo \
-                and self._scene_args[0].startswith("sample:"):
+        if (
+            source == "photo"
+            and self._scene is not None
+            and not self._scene_photo
+            and self._scene_args[0].startswith("sample:")
+        ):
             self._load_scene(photo=True)
         self._set_albedo(source if colour is None else colour)
 
@@ -477,10 +542,8 @@ class Session:
         self._pending = True
 
     @property
-    def aspect(self) -> Any:
+    def aspect(self) -> Aspect:
         """The pending aspect (what ``apply`` would send)."""
-        from station.aspect import Aspect
-
         fields = dict(self._fields)
         if fields.get("time") is None:
             fields.pop("time", None)
@@ -490,27 +553,41 @@ class Session:
             raise ScriptError(f"incomplete or invalid aspect: {exc}") from None
 
     @_recorded
-    def apply(self) -> Any:
+    def apply(self) -> UpdateReport:
         """Compile the pending aspect and send what changed; returns the ``UpdateReport``."""
         self._commands += 1
-        if self._scene is None:
+        if self._scene is None or self._station is None:
             raise ScriptError("apply needs a scene first (scene sample:jacksboro)")
         if self._station_stale:
-            from station.controller import Station
-
-            self.station = Station(self.link, self._scene, tone=self.tone, video=self.video)
+            self._station = Station(self.link, self._scene, tone=self.tone, video=self.video)
             self._station_stale = False
-        report = self.station.apply(self.aspect)
+        report = self._station.apply(self.aspect)
         self._pending = False
-        self.width, self.height = int(self.link.profile.width), int(self.link.profile.height)
+        profile = self._profile()  # a station's reset may have changed the frame size
+        self.width, self.height = int(profile.width), int(profile.height)
         self.updates.append(report)
-        self._commit_frame = max(self._commit_frame, int(getattr(report, "frame", -1)))
+        self._commit_frame = max(self._commit_frame, int(report.frame))
         return report
 
-    def _need_picture(self) -> Any:
-        if self._scene is None:
-            raise ScriptError("needs a scene first (scene sample:jacksboro)")
-        if self._pending or self.station.aspect is None:
+    def reconnect(self, port: str | None = None) -> UpdateReport | None:
+        """Reconnect after the device went away (same port, or ``port``) and restore the
+        picture last applied, as a clean render; returns that update's report, if any."""
+        self.link.reconnect(port)
+        if self._station is None or self._station_stale or self._station.aspect is None:
+            self._station_stale = self._station is not None
+            return None
+        return self._station.reconnect(self.link)
+
+    def _profile(self) -> Profile:
+        """The link's profile now, with the frame size last configured."""
+        profile = self.link.profile
+        if profile is None:
+            raise LinkError("the link has not identified the device")
+        return profile
+
+    def _need_picture(self) -> Station:
+        station = self.station
+        if self._pending or station.aspect is None:
             self.apply()
         return self.station
 
@@ -524,7 +601,7 @@ class Session:
         save_image(self.output_dir / Path(file), frame)
         return frame
 
-    def error_stats(self) -> Any:
+    def error_stats(self) -> ErrorStats:
         """The displayed frame against the float64 reference (``ErrorStats`` in DN)."""
         station = self._need_picture()
         frame = np.asarray(station.frame())
@@ -532,15 +609,19 @@ class Session:
         return station.error(frame)
 
     @_recorded
-    def expect_error_stats(self, rmse: float | None = None, p99: float | None = None,
-                           max: float | None = None) -> Any:  # noqa: A002 - script's word
+    def expect_error_stats(
+        self, rmse: float | None = None, p99: float | None = None, max: float | None = None
+    ) -> ErrorStats:  # noqa: A002
         """Fail unless the frame's error against the reference is within the given bounds."""
         stats = self.error_stats()
         self._commands += 1
-        for name, bound in (("rms", rmse), ("p99", p99), ("max", max)):
+        for name, bound, got in (
+            ("rms", rmse, stats.rmse),
+            ("p99", p99, stats.p99),
+            ("max", max, stats.max),
+        ):
             if bound is None:
                 continue
-            got = float(getattr(stats, "rmse" if name == "rms" else name))
             if not (got <= bound) or not math.isfinite(got):
                 raise ScriptError(f"error-{name} is {got:.3f} DN, expected <= {bound:g}")
         return stats

@@ -71,8 +71,9 @@ class _Args:
         if self.positional:
             raise ValueError(f"{self.command}: unexpected argument(s) {' '.join(self.positional)}")
         if self.options:
-            raise ValueError(f"{self.command}: unknown option(s) "
-                             f"{', '.join(k + '=' for k in self.options)}")
+            raise ValueError(
+                f"{self.command}: unknown option(s) {', '.join(k + '=' for k in self.options)}"
+            )
 
 
 # --------------------------------------------------------------------------- values
@@ -141,8 +142,9 @@ def _error_code(text: str) -> ErrorCode:
         return ErrorCode[text.upper()]
     except KeyError:
         names = "|".join(c.name for c in ErrorCode)
-        raise ValueError(f"error code must be one of {names} (or its number), "
-                         f"not {text!r}") from None
+        raise ValueError(
+            f"error code must be one of {names} (or its number), not {text!r}"
+        ) from None
 
 
 def _visibility(text: str) -> float:
@@ -203,8 +205,9 @@ _LUT_FNS = ("identity", "zero", "ramp", "const")
 
 
 def _lut(a: _Args) -> _Parsed:
-    kind = _choice(a.pop("input|output"), "lut kind",
-                   {"input": LutKind.INPUT, "output": LutKind.OUTPUT})
+    kind = _choice(
+        a.pop("input|output"), "lut kind", {"input": LutKind.INPUT, "output": LutKind.OUTPUT}
+    )
     processor = parse_int(a.pop("processor"), "processor", 0, 255)
     index = parse_int(a.pop("path or channel"), "index", 0, 255)
     kwargs: dict[str, Any] = {"kind": kind, "processor": processor, "index": index}
@@ -241,12 +244,20 @@ def _lut(a: _Args) -> _Parsed:
 def _selector(a: _Args) -> _Parsed:
     processor = parse_int(a.pop("processor"), "processor", 0, 255)
     path = parse_int(a.pop("path"), "path", 0, 255)
-    source = _choice(a.pop("bank|previous|pair"), "selector source",
-                     {"bank": Source.BANK, "previous": Source.PREVIOUS, "pair": Source.BANK_PAIR})
+    source = _choice(
+        a.pop("bank|previous|pair"),
+        "selector source",
+        {"bank": Source.BANK, "previous": Source.PREVIOUS, "pair": Source.BANK_PAIR},
+    )
     index = parse_int(a.pop("bank or channel"), "index", 0, 255)
     index2 = parse_int(a.pop("low bank"), "low bank", 0, 255) if source == Source.BANK_PAIR else 0
-    return "selector", {"processor": processor, "path": path, "source": source,
-                        "index": index, "index2": index2}
+    return "selector", {
+        "processor": processor,
+        "path": path,
+        "source": source,
+        "index": index,
+        "index2": index2,
+    }
 
 
 def _alu(a: _Args) -> _Parsed:
@@ -258,8 +269,11 @@ def _alu(a: _Args) -> _Parsed:
 
 def _route(a: _Args) -> _Parsed:
     processor = parse_int(a.pop("processor"), "processor", 0, 255)
-    route = _choice(a.pop("display|writeback"), "route",
-                    {"display": Route.DISPLAY, "writeback": Route.WRITEBACK})
+    route = _choice(
+        a.pop("display|writeback"),
+        "route",
+        {"display": Route.DISPLAY, "writeback": Route.WRITEBACK},
+    )
     kwargs: dict[str, Any] = {"processor": processor, "route": route}
     if route == Route.WRITEBACK:
         kwargs["channel"] = parse_int(a.pop("channel"), "channel", 0, 255)
@@ -268,11 +282,14 @@ def _route(a: _Args) -> _Parsed:
 
 
 def _display(a: _Args) -> _Parsed:
-    mode = _choice(a.pop("live|banks"), "display mode",
-                   {"live": DisplayMode.LIVE, "banks": DisplayMode.BANKS})
+    mode = _choice(
+        a.pop("live|banks"), "display mode", {"live": DisplayMode.LIVE, "banks": DisplayMode.BANKS}
+    )
     if mode == DisplayMode.LIVE:
-        return "display", {"mode": mode, "processor": parse_int(a.pop("processor"),
-                                                                "processor", 0, 255)}
+        return "display", {
+            "mode": mode,
+            "processor": parse_int(a.pop("processor"), "processor", 0, 255),
+        }
     banks = tuple(parse_int(a.pop(f"bank {c}"), "bank", 0, 255) for c in "RGB")
     return "display", {"mode": mode, "banks": banks}
 
@@ -312,8 +329,10 @@ def _expect(a: _Args) -> _Parsed:
     for token in tokens:
         match = _BOUND.match(token)
         if not match:
-            raise ValueError(f"expect: unknown expectation {token!r} (frame crc=, bank N crc=, "
-                             "error CODE, error-rms<=X, error-p99<=X, error-max<=X)")
+            raise ValueError(
+                f"expect: unknown expectation {token!r} (frame crc=, bank N crc=, "
+                "error CODE, error-rms<=X, error-p99<=X, error-max<=X)"
+            )
         key = {"rms": "rmse", "p99": "p99", "max": "max"}[match[1]]
         bounds[key] = parse_float(match[2], f"error-{match[1]} bound")
     return "expect_error_stats", bounds
@@ -385,11 +404,27 @@ def _echo(a: _Args) -> _Parsed:
 
 #: Script command word -> parser of its arguments (returns the Session method and kwargs).
 COMMANDS: dict[str, Callable[[_Args], _Parsed]] = {
-    "reset": _reset, "bank": _bank, "lut": _lut, "selector": _selector, "alu": _alu,
-    "route": _route, "display": _display, "commit": _no_args("commit"), "pass": _pass,
-    "readframe": _readframe, "expect": _expect, "status": _no_args("status"),
-    "scene": _scene, "sun": _sun, "time": _time, "place": _place, "haze": _haze,
-    "method": _method, "albedo": _albedo, "apply": _no_args("apply"), "snapshot": _snapshot,
+    "reset": _reset,
+    "bank": _bank,
+    "lut": _lut,
+    "selector": _selector,
+    "alu": _alu,
+    "route": _route,
+    "display": _display,
+    "commit": _no_args("commit"),
+    "pass": _pass,
+    "readframe": _readframe,
+    "expect": _expect,
+    "status": _no_args("status"),
+    "scene": _scene,
+    "sun": _sun,
+    "time": _time,
+    "place": _place,
+    "haze": _haze,
+    "method": _method,
+    "albedo": _albedo,
+    "apply": _no_args("apply"),
+    "snapshot": _snapshot,
     "echo": _echo,
 }
 
@@ -415,8 +450,9 @@ def parse_line(text: str, line: int = 1) -> Step | None:
         args.done()
     except ValueError as exc:
         raise ScriptError(str(exc), line) from None
-    return Step(line=line, command=word, method=method, kwargs=kwargs,
-                text=text.split("#", 1)[0].strip())
+    return Step(
+        line=line, command=word, method=method, kwargs=kwargs, text=text.split("#", 1)[0].strip()
+    )
 
 
 def iter_steps(text: str) -> Iterator[Step]:
@@ -434,9 +470,9 @@ def parse_script(text: str) -> list[Step]:
     steps = list(iter_steps(text))
     for step, following in zip(steps, steps[1:] + [None], strict=True):
         if step.method == "expect_refusal" and (
-            following is None or following.method.startswith("expect") or
-            following.method == "echo"
+            following is None or following.method.startswith("expect") or following.method == "echo"
         ):
-            raise ScriptError("expect error must be followed by the command to be refused",
-                              step.line)
+            raise ScriptError(
+                "expect error must be followed by the command to be refused", step.line
+            )
     return steps

@@ -16,8 +16,9 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any
 
+from protocol.commands import StatusReply
+from station.controller import UpdateReport
 from station.errors import ScriptError, StationError
 from station.sessions.api import Session, SessionStats
 from station.sessions.parser import FRAME_CHANGING, Step, parse_script
@@ -33,27 +34,31 @@ class RunResult:
     stats: SessionStats
     elapsed_s: float
     crcs: list[tuple[int, int]] = field(default_factory=list)  #: (line, frame crc), recorded
-    updates: list[Any] = field(default_factory=list)  #: UpdateReports of the station
+    updates: list[UpdateReport] = field(default_factory=list)  #: the station's reports
     recorded: str | None = None  #: the script with its recorded ``expect frame`` lines
 
     def summary(self) -> str:
         s = self.stats
-        return (f"{self.steps} commands, {s.bytes_sent} bytes sent, {s.bytes_received} received, "
-                f"{s.frames_read} frames read, device frame {s.device_frame}, "
-                f"{s.updates} aspect updates, {self.elapsed_s:.2f} s")
+        return (
+            f"{self.steps} commands, {s.bytes_sent} bytes sent, {s.bytes_received} received, "
+            f"{s.frames_read} frames read, device frame {s.device_frame}, "
+            f"{s.updates} aspect updates, {self.elapsed_s:.2f} s"
+        )
 
 
-def _describe(step: Step, value: Any) -> str | None:
+def _describe(step: Step, value: object) -> str | None:
     """The line a step prints, if it prints one."""
-    if step.method == "status":
-        return (f"status: frame {value.frame} crc={value.frame_crc:08x} pending={value.pending} "
-                f"committing={value.committing} errors={value.errors}")
+    if step.method == "status" and isinstance(value, StatusReply):
+        return (
+            f"status: frame {value.frame} crc={value.frame_crc:08x} pending={value.pending} "
+            f"committing={value.committing} errors={value.errors}"
+        )
     if step.method == "echo":
         return str(value)
     return None
 
 
-def _call(session: Session, step: Step, refusal: Step | None = None) -> Any:
+def _call(session: Session, step: Step, refusal: Step | None = None) -> object:
     """Dispatch one step; any failure becomes a ``ScriptError`` carrying the step's line."""
     try:
         if refusal is None:
@@ -68,8 +73,21 @@ def _call(session: Session, step: Step, refusal: Step | None = None) -> Any:
         raise ScriptError(f"{step.command}: {exc}", step.line) from exc
 
 
-def run_steps(steps: list[Step], session: Session, *, record: bool = False,
-              out: Callable[[str], Any] | None = print, verbose: bool = False) -> RunResult:
+def _frame_crc(session: Session, step: Step) -> int:
+    """The displayed frame's CRC, a failure reported at ``step``'s line."""
+    crc = _call(session, Step(step.line, step.command, "frame_crc"))
+    assert isinstance(crc, int)
+    return crc
+
+
+def run_steps(
+    steps: list[Step],
+    session: Session,
+    *,
+    record: bool = False,
+    out: Callable[[str], object] | None = print,
+    verbose: bool = False,
+) -> RunResult:
     """Carry out ``steps`` on ``session``; a failed step raises ``ScriptError`` with its line.
 
     With ``record``, ``expect frame`` steps are not checked but measured, and so is the
@@ -83,7 +101,7 @@ def run_steps(steps: list[Step], session: Session, *, record: bool = False,
     following = {a.line: b for a, b in zip(steps, steps[1:], strict=False)}
     for step in steps:
         if record and step.method == "expect_frame":
-            crcs.append((step.line, _call(session, Step(step.line, step.command, "frame_crc"))))
+            crcs.append((step.line, _frame_crc(session, step)))
             done += 1
             continue
         if step.method == "expect_refusal":
@@ -100,11 +118,19 @@ def run_steps(steps: list[Step], session: Session, *, record: bool = False,
         if text is not None and out is not None:
             out(text)
         next_step = following.get(step.line)
-        if record and (step.method in FRAME_CHANGING or len(session.updates) > updates_before) \
-                and (next_step is None or next_step.method != "expect_frame"):
-            crcs.append((step.line, _call(session, Step(step.line, step.command, "frame_crc"))))
-    return RunResult(steps=done, stats=session.stats, elapsed_s=time.perf_counter() - started,
-                     crcs=crcs, updates=list(session.updates))
+        if (
+            record
+            and (step.method in FRAME_CHANGING or len(session.updates) > updates_before)
+            and (next_step is None or next_step.method != "expect_frame")
+        ):
+            crcs.append((step.line, _frame_crc(session, step)))
+    return RunResult(
+        steps=done,
+        stats=session.stats,
+        elapsed_s=time.perf_counter() - started,
+        crcs=crcs,
+        updates=list(session.updates),
+    )
 
 
 _CRC = re.compile(r"(crc=)(0x)?[0-9a-fA-F]+")
@@ -126,8 +152,14 @@ def record_script(text: str, steps: list[Step], crcs: list[tuple[int, int]]) -> 
     return "\n".join(lines) + "\n"
 
 
-def run_text(text: str, session: Session, *, record: bool = False,
-             out: Callable[[str], Any] | None = print, verbose: bool = False) -> RunResult:
+def run_text(
+    text: str,
+    session: Session,
+    *,
+    record: bool = False,
+    out: Callable[[str], object] | None = print,
+    verbose: bool = False,
+) -> RunResult:
     """Parse and run a whole script (nothing is sent when a line is malformed)."""
     steps = parse_script(text)
     result = run_steps(steps, session, record=record, out=out, verbose=verbose)
@@ -139,8 +171,9 @@ def run_text(text: str, session: Session, *, record: bool = False,
 def example_names() -> list[str]:
     """The example scripts shipped with the package (``station run example:NAME``)."""
     folder = resources.files(__package__).joinpath("examples")
-    return sorted(p.name.removesuffix(".script") for p in folder.iterdir()
-                  if p.name.endswith(".script"))
+    return sorted(
+        p.name.removesuffix(".script") for p in folder.iterdir() if p.name.endswith(".script")
+    )
 
 
 def load_script(source: str) -> tuple[str, Path]:

@@ -5,11 +5,10 @@ Small, exact integer tables: a replayed script must load the same bytes on every
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 
 from protocol.commands import LutKind
+from protocol.profile import Profile
 from station.errors import ScriptError
 
 __all__ = ["bank_ramp", "lut_function", "lut_range"]
@@ -30,15 +29,23 @@ def bank_ramp(width: int, height: int, axis: str = "x") -> np.ndarray:
     return ramp.astype(np.uint8)
 
 
-def lut_range(kind: LutKind, profile: Any) -> tuple[int, int]:
+def lut_range(kind: LutKind, profile: Profile) -> tuple[int, int]:
     """(lowest, highest) entry of a LUT: signed input entries, ``output_bits`` output levels."""
     if kind == LutKind.INPUT:
         return int(profile.lut_min), int(profile.lut_max)
     return 0, (1 << int(profile.output_bits)) - 1
 
 
-def lut_function(fn: str, kind: LutKind, entries: int, profile: Any, *, const: int = 0,
-                 scale: float = 1.0, bias: float = 0.0) -> np.ndarray:
+def lut_function(
+    fn: str,
+    kind: LutKind,
+    entries: int,
+    profile: Profile,
+    *,
+    const: int = 0,
+    scale: float = 1.0,
+    bias: float = 0.0,
+) -> np.ndarray:
     """A whole LUT from a named generator, ``round(scale * g + bias)`` clipped to its range.
 
     ``identity`` passes values through: an input LUT maps code ``i`` to ``i``, an output LUT

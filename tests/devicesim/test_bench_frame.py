@@ -1,27 +1,140 @@
-"""The frame benchmark runs, measures every figure, and writes its JSON."""
+"""The frame benchmark times what it says it times.
+
+Its figures are speeds, which tests do not judge; what they can judge is the workload: each
+case must compute the frame it claims to (a touched bank really forces a recomputation, the
+cached case really is a cache hit, the LUT and pass cases really change what they name, the
+fast and staged engines compute the same picture, and the float32 baseline computes
+equations (3) and (4)), and the report must hold every column for every size.
+"""
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from devicesim import bench_frame
+from devicesim.core import Device
+from protocol.commands import DisplayMode, Route, Source
+
+SIZE = 24
 
 
-def test_run_reports_every_figure() -> None:
-    results = bench_frame.run([16, 24], quick=True)
-    assert set(results["frame"]) == {"16", "24"}
-    for figures in results["frame"].values():
-        for column in bench_frame.COLUMNS:
-            assert figures[column] > 0, column
-        assert figures["cached_ms"] < figures["staged_ms"]
+def _pair(seed: int = 5) -> tuple[Device, Device]:
+    """The benchmark's program on the fast engine and on the staged reference."""
+    fast = bench_frame._device(SIZE, "fast", np.random.default_rng(seed))
+    staged = bench_frame._device(SIZE, "staged", np.random.default_rng(seed))
+    return fast, staged
 
 
-def test_main_prints_a_table_and_writes_json(tmp_path: Path,
-                                             capsys: pytest.CaptureFixture[str]) -> None:
+def test_the_fast_case_recomputes_the_frame_after_a_touched_bank() -> None:
+    fast, staged = _pair()
+    try:
+        np.testing.assert_array_equal(fast.frame(), staged.frame())
+        before = fast.frame().copy()
+        counters = [[0], [0]]
+        changed = False
+        for _ in range(3):
+            bench_frame._touch_bank(fast, counters[0])
+            bench_frame._touch_bank(staged, counters[1])
+            assert fast.bank(0)[0, 0] == counters[0][0] % 256  # the byte was written
+            np.testing.assert_array_equal(fast.frame(), staged.frame())
+            changed |= not np.array_equal(fast.frame(), before)
+        assert changed  # the picture follows the bank: the case times a new frame
+        bench_frame._rewrite_bank(fast, counters[0])
+        bench_frame._rewrite_bank(staged, counters[1])
+        np.testing.assert_array_equal(fast.frame(), staged.frame())
+    finally:
+        fast.close()
+        staged.close()
+
+
+def test_the_cached_case_is_a_cache_hit() -> None:
+    fast, staged = _pair()
+    try:
+        first = fast.frame_rgbx()
+        assert fast.frame_rgbx() is first  # nothing changed: the same buffer, not recomputed
+        np.testing.assert_array_equal(first[..., :3], staged.frame())
+    finally:
+        fast.close()
+        staged.close()
+
+
+def test_the_lut_case_commits_a_changed_output_lut() -> None:
+    fast, staged = _pair()
+    try:
+        counter_fast, counter_staged = [0], [0]
+        for _ in range(3):
+            bench_frame._touch_lut(fast, counter_fast)
+            bench_frame._touch_lut(staged, counter_staged)
+            np.testing.assert_array_equal(fast.frame(), staged.frame())
+            assert not fast.pending  # committed and shown at the blank: a new frame is due
+    finally:
+        fast.close()
+        staged.close()
+
+
+def test_the_pass_case_writes_a_bank_back() -> None:
+    fast, staged = _pair()
+    try:
+        for dev in (fast, staged):
+            dev.set_routing(0, Route.WRITEBACK, 1, 3)
+            dev.commit()
+            dev.vblank()
+            assert not dev.bank(3).any()
+            dev.trigger_pass(0)
+        assert fast.bank(3).any()  # the green channel of the processor's output
+        np.testing.assert_array_equal(fast.bank(3), staged.bank(3))
+    finally:
+        fast.close()
+        staged.close()
+
+
+def test_the_cascade_case_computes_the_reference_picture() -> None:
+    fast = bench_frame._cascade_device(SIZE, np.random.default_rng(7))
+    staged = bench_frame._device(SIZE, "staged", np.random.default_rng(SIZE))
+    try:
+        rng = np.random.default_rng(7)  # the same program on the reference engine
+        staged.load_bank(2, 0, rng.integers(0, 256, SIZE * SIZE, dtype=np.uint8).tobytes())
+        staged.set_selector(1, 0, Source.PREVIOUS, 1)
+        staged.set_selector(1, 1, Source.BANK, 2)
+        bench_frame._random_luts(staged, 1, rng)
+        staged.set_display(DisplayMode.LIVE, 1)
+        staged.commit()
+        staged.vblank()
+        np.testing.assert_array_equal(fast.frame(), staged.frame())
+    finally:
+        fast.close()
+        staged.close()
+
+
+def test_the_float32_baseline_computes_equations_3_and_4() -> None:
+    frame = bench_frame._Float32Frame(16, np.random.default_rng(3))
+    got = frame().astype(np.float64)
+    n = frame.normals.astype(np.float64)
+    cos = np.maximum(np.einsum("k...,k->...", n, frame.sun.astype(np.float64)), 0.0)
+    for k in range(3):
+        lit = frame.albedo[k] * cos  # (3)
+        t = np.exp(-frame.scatter[k] * frame.depth.astype(np.float64))
+        hazed = frame.horizon[k] + (lit - frame.horizon[k]) * t  # (4)
+        expected = np.clip(hazed * 255.0, 0, 255)
+        assert np.abs(got[..., k] - expected).max() <= 1.0  # truncated to 8 bits
+
+
+def test_the_report_holds_every_column_for_every_size(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     out = tmp_path / "frame.json"
-    assert bench_frame.main(["--sizes", "8", "--quick", "--json", str(out)]) == 0
-    assert "fast_ms" in capsys.readouterr().out
-    assert set(json.loads(out.read_text())["frame"]["8"]) >= set(bench_frame.COLUMNS)
+    assert bench_frame.main(["--sizes", "8", "16", "--quick", "--json", str(out)]) == 0
+    results = json.loads(out.read_text())["frame"]
+    assert set(results) == {"8", "16"}
+    for size, figures in results.items():
+        assert figures["pixels"] == int(size) ** 2
+        assert set(figures) >= set(bench_frame.COLUMNS)
+        assert all(np.isfinite(figures[c]) and figures[c] > 0 for c in bench_frame.COLUMNS)
+    header = capsys.readouterr().out.splitlines()[0].split()
+    assert header == ["size", *bench_frame.COLUMNS]
+    with pytest.raises(SystemExit):
+        bench_frame.main(["--sizes", "0"])

@@ -9,16 +9,16 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import subprocess
 import sys
 import tempfile
 from pathlib import Path
 from typing import Any
 
+from station.apps.bench import faults as faults_bench
 from station.apps.bench import physics as physics_bench
 from station.apps.bench import scene as scene_bench
-from station.apps.bench import write_report
+from station.apps.bench.harness import cell, table, write_json
 from station.apps.bench.link import FULL, QUICK, run_link_bench
 from station.errors import StationError
 
@@ -27,7 +27,7 @@ __all__ = ["register", "run_frame_bench", "format_table"]
 FRAME_BENCH_TIMEOUT_S = 900.0
 
 
-def register(subparsers: Any) -> None:
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     bench = subparsers.add_parser("bench", help="benchmarks", description="Benchmarks.")
     sub = bench.add_subparsers(dest="bench_command", required=True, metavar="BENCHMARK")
     device = sub.add_parser(
@@ -41,17 +41,13 @@ def register(subparsers: Any) -> None:
     device.add_argument("--quick", action="store_true", help="fewer repeats (under a minute)")
     device.add_argument("--json", type=Path, metavar="FILE", help="write the results here")
     device.add_argument("--profile", default="gmr270", help="device profile for the link part")
-    device.add_argument("--skip-frame", action="store_true",
-                        help="only the link part (no device frame benchmark)")
+    device.add_argument(
+        "--skip-frame", action="store_true", help="only the link part (no device frame benchmark)"
+    )
     device.set_defaults(func=_bench_device)
     scene_bench.add_parser(sub)
     physics_bench.add_parser(sub)
-
-
-def _environment() -> dict[str, str]:
-    env = dict(os.environ)
-    env["OPENBLAS_NUM_THREADS"] = "1"  # idle OpenBLAS threads spin on the other core
-    return env
+    faults_bench.add_parser(sub)
 
 
 def run_frame_bench(quick: bool) -> dict[str, Any]:
@@ -62,8 +58,13 @@ def run_frame_bench(quick: bool) -> dict[str, Any]:
         if quick:
             args.append("--quick")
         try:
-            done = subprocess.run(args, capture_output=True, text=True, env=_environment(),
-                                  timeout=FRAME_BENCH_TIMEOUT_S, stdin=subprocess.DEVNULL)
+            done = subprocess.run(
+                args,
+                capture_output=True,
+                text=True,
+                timeout=FRAME_BENCH_TIMEOUT_S,
+                stdin=subprocess.DEVNULL,
+            )
         except (OSError, subprocess.TimeoutExpired) as exc:
             raise StationError(f"frame benchmark did not run: {exc}") from None
         if done.returncode != 0:
@@ -80,58 +81,53 @@ def run_frame_bench(quick: bool) -> dict[str, Any]:
     return frames
 
 
-def _number(value: Any) -> str:
-    if isinstance(value, bool):
-        return "yes" if value else "NO"
-    if isinstance(value, float) and value.is_integer() and abs(value) >= 1000:
-        return f"{int(value):,}"
-    if isinstance(value, float):
-        return f"{value:,.3f}" if abs(value) < 100 else f"{value:,.1f}"
-    return str(value)
-
-
 def format_table(report: dict[str, Any]) -> str:
     """A readable table of ``report`` (the structure written with ``--json``)."""
-    lines: list[str] = []
+    parts: list[str] = []
     frames = {k: v for k, v in (report.get("frame") or {}).items() if isinstance(v, dict)}
     if frames:
         keys: list[str] = []
         for row in frames.values():
             keys += [k for k, v in row.items() if k not in keys and isinstance(v, (int, float))]
-        lines.append("device frame (ms; ratios plain)".ljust(28)
-                     + "".join(f"{size}^2".rjust(12) for size in frames))
-        for key in keys:
-            lines.append(f"  {key:<26}"
-                         + "".join(_number(row.get(key, "")).rjust(12) for row in frames.values()))
+        parts.append(
+            table(
+                ["device frame (ms; ratios plain)", *(f"{n}^2" for n in frames)],
+                [[key, *(row.get(key, "") for row in frames.values())] for key in keys],
+                indent=0,
+            )
+        )
     link = report.get("link")
     if link:
-        lines.append("link")
-        rows = [
-            ("raw pty (baseline)", link["raw_pty_MBps"], "MB/s"),
-            ("bank load, verified", link["bank_load_MBps"], "MB/s"),
-            ("  bank load / raw", link["bank_load_vs_raw"],
-             f"target >= {link['targets']['bank_load_vs_raw_min']:.2f}: "
-             + _number(link["targets"]["bank_load_ok"])),
-            ("LUT round trip, median", link["lut_rtt_us_median"],
-             f"us  target < {link['targets']['lut_rtt_us_max']:.0f}: "
-             + _number(link["targets"]["lut_rtt_ok"])),
-            ("LUT round trip, p99", link["lut_rtt_us_p99"], "us"),
-            ("commit to video, median", link["commit_to_frame_ms_median"], "ms"),
-            ("commit to video, p99", link["commit_to_frame_ms_p99"], "ms"),
-            ("  same, faithful timing", link["commit_to_frame_ms_median_faithful"], "ms"),
+        targets = link["targets"]
+        rows: list[list[object]] = [
+            ["raw pty (baseline)", link["raw_pty_MBps"], "MB/s"],
+            ["bank load, verified", link["bank_load_MBps"], "MB/s"],
+            [
+                "  bank load / raw (paired)",
+                link["bank_load_vs_raw"],
+                f"target >= {targets['bank_load_vs_raw_min']:.2f}: "
+                + cell(targets["bank_load_ok"]),
+            ],
+            [
+                "LUT round trip, median",
+                link["lut_rtt_us_median"],
+                f"us  target < {targets['lut_rtt_us_max']:.0f}: " + cell(targets["lut_rtt_ok"]),
+            ],
+            ["LUT round trip, p99", link["lut_rtt_us_p99"], "us"],
+            ["commit to video, median", link["commit_to_frame_ms_median"], "ms"],
+            ["commit to video, p99", link["commit_to_frame_ms_p99"], "ms"],
+            ["  same, faithful timing", link["commit_to_frame_ms_median_faithful"], "ms"],
         ]
-        for name, value, unit in rows:
-            lines.append(f"  {name:<26}{_number(value):>12}  {unit}")
-    return "\n".join(lines)
+        parts.append(table(["link", "", ""], rows, align="lrl"))
+    return "\n".join(parts)
 
 
 def _bench_device(args: argparse.Namespace) -> int:
-    os.environ["OPENBLAS_NUM_THREADS"] = "1"
     report: dict[str, Any] = {}
     if not args.skip_frame:
         report["frame"] = run_frame_bench(args.quick)
     report["link"] = run_link_bench(QUICK if args.quick else FULL, profile=args.profile)
     report["quick"] = bool(args.quick)
-    write_report(report, args.json)
+    write_json(report, args.json)
     print(format_table(report))
     return 0

@@ -18,7 +18,6 @@ per second.
 from __future__ import annotations
 
 import os
-import statistics
 import subprocess
 import sys
 import time
@@ -29,13 +28,20 @@ from typing import Any
 import numpy as np
 
 from protocol import commands as c
+from station.apps.bench.harness import median, paired_ratio, percentile, take_turns
 from station.errors import StationError
-from station.transport.device_process import DeviceProcess
+from station.transport.connect import connect
 from station.transport.link import Link
 from station.transport.video import VideoReader
 
 __all__ = [
-    "LinkBenchConfig", "QUICK", "FULL", "RawPty", "raw_pty_MBps", "run_link_bench", "TARGETS",
+    "LinkBenchConfig",
+    "QUICK",
+    "FULL",
+    "RawPty",
+    "raw_pty_MBps",
+    "run_link_bench",
+    "TARGETS",
 ]
 
 MB = 1e6
@@ -51,10 +57,12 @@ class LinkBenchConfig:
     commits: int
 
 
-QUICK = LinkBenchConfig(raw_bytes=8 << 20, repeats=5, banks_per_repeat=8,
-                        lut_round_trips=400, commits=20)
-FULL = LinkBenchConfig(raw_bytes=16 << 20, repeats=9, banks_per_repeat=24,
-                       lut_round_trips=3000, commits=60)
+QUICK = LinkBenchConfig(
+    raw_bytes=8 << 20, repeats=5, banks_per_repeat=8, lut_round_trips=400, commits=20
+)
+FULL = LinkBenchConfig(
+    raw_bytes=16 << 20, repeats=9, banks_per_repeat=24, lut_round_trips=3000, commits=60
+)
 
 # The far end of the raw measurement: read exactly N bytes from the pty master it inherits,
 # in large blocks as the device server does, and say when they are all in.
@@ -84,8 +92,11 @@ class RawPty:
         try:
             tty.setraw(slave)
             self._sink = subprocess.Popen(
-                [sys.executable, "-c", _SINK, str(master)], pass_fds=(master,),
-                stdout=subprocess.PIPE, stdin=subprocess.PIPE, text=True,
+                [sys.executable, "-c", _SINK, str(master)],
+                pass_fds=(master,),
+                stdout=subprocess.PIPE,
+                stdin=subprocess.PIPE,
+                text=True,
             )
         except BaseException:
             os.close(master)
@@ -147,23 +158,27 @@ def _bank_load_rate(link: Link, banks: list[np.ndarray], count: int) -> float:
 
 
 def _throughputs(link: Link, config: LinkBenchConfig) -> tuple[list[float], list[float]]:
-    """Raw pty and bank-load rates, measured in turns so that both see the same load."""
+    """Raw pty and bank-load rates (MB/s), measured in turns so that both see the same load."""
     profile = link.profile
     assert profile is not None
     size = profile.width * profile.height
     rng = np.random.default_rng(1)
     banks = [rng.integers(0, 256, size, dtype=np.uint8) for _ in range(profile.banks)]
-    raw_rates, bank_rates = [], []
     with RawPty() as raw:
-        raw.measure(1 << 20)  # warm-up
+        raw.measure(1 << 20)  # warm-up, smaller than a sample
         _bank_load_rate(link, banks, 1)
-        for _ in range(config.repeats):
-            raw_rates.append(raw.measure(config.raw_bytes))
-            bank_rates.append(_bank_load_rate(link, banks, config.banks_per_repeat))
+        rates = take_turns(
+            {
+                "raw": lambda: raw.measure(config.raw_bytes),
+                "bank": lambda: _bank_load_rate(link, banks, config.banks_per_repeat),
+            },
+            config.repeats,
+            warmup=False,
+        )
     for b in range(min(profile.banks, config.banks_per_repeat)):  # the bytes really arrived
         if link.read_bank(b) != banks[b].tobytes():
             raise StationError(f"bank {b} read back differs from what was loaded")
-    return raw_rates, bank_rates
+    return rates["raw"], rates["bank"]
 
 
 def _lut_round_trips(link: Link, count: int) -> list[float]:
@@ -178,11 +193,13 @@ def _lut_round_trips(link: Link, count: int) -> list[float]:
     return times
 
 
-def _commit_to_frame(link: Link, video: str, count: int) -> list[float]:
+def _commit_to_frame(link: Link, reader: VideoReader | None, count: int) -> list[float]:
     """Stage a new red output LUT, commit, poll the video output until the picture shows
     it; milliseconds per commit.  The last picture is checked pixel for pixel."""
     profile = link.profile
     assert profile is not None
+    if reader is None:
+        raise StationError("commit to video needs the device's video output")
     size = profile.width * profile.height
     bank = np.random.default_rng(3).integers(0, 256, size, dtype=np.uint8)
     link.reset()
@@ -196,68 +213,67 @@ def _commit_to_frame(link: Link, video: str, count: int) -> list[float]:
     # commit would always just miss a blank and wait a whole frame in faithful timing.
     phase = np.random.default_rng(4).uniform(0.0, 1.0 / profile.frame_rate, count)
     shown: np.ndarray | None = None
-    with VideoReader(video) as reader:
-        table = entries
-        for i in range(count):
-            table = ((entries * (i + 3)) // 7 % 256).astype(np.uint8)
-            time.sleep(phase[i])
-            link.load_lut(c.LutKind.OUTPUT, 0, 0, table)
-            start = time.perf_counter()
-            shows_at = link.commit()
-            deadline = start + 5.0
-            while True:
-                got = reader.read()
-                if got is not None and got[0] >= shows_at:
-                    shown = got[1]
-                    break
-                if time.perf_counter() > deadline:
-                    raise StationError("the committed frame never reached the video output")
-            times.append((time.perf_counter() - start) * 1e3)
-        expected = table[bank.astype(np.intp) + profile.output_lut_entries // 2]
-        if shown is None or not np.array_equal(shown[..., 0].ravel(), expected):
-            raise StationError("the video output does not show the committed LUT")
+    table = entries
+    for i in range(count):
+        table = ((entries * (i + 3)) // 7 % 256).astype(np.uint8)
+        time.sleep(phase[i])
+        link.load_lut(c.LutKind.OUTPUT, 0, 0, table)
+        start = time.perf_counter()
+        shows_at = link.commit()
+        deadline = start + 5.0
+        while True:
+            got = reader.read()
+            if got is not None and got[0] >= shows_at:
+                shown = got[1]
+                break
+            if time.perf_counter() > deadline:
+                raise StationError("the committed frame never reached the video output")
+        times.append((time.perf_counter() - start) * 1e3)
+    expected = table[bank.astype(np.intp) + profile.output_lut_entries // 2]
+    if shown is None or not np.array_equal(shown[..., 0].ravel(), expected):
+        raise StationError("the video output does not show the committed LUT")
     return times
 
 
-def _percentile(values: list[float], q: float) -> float:
-    return float(np.percentile(np.asarray(values), q))
-
-
 def run_link_bench(config: LinkBenchConfig, profile: str = "gmr270") -> dict[str, Any]:
-    """All link figures, as a JSON-ready dict."""
-    with DeviceProcess.start(profile=profile, timing="fast") as device:
-        with Link.open(device.port) as link:
-            raw, banks = _throughputs(link, config)
-            luts = _lut_round_trips(link, config.lut_round_trips)
-            commits = _commit_to_frame(link, device.video, config.commits)
-    with DeviceProcess.start(profile=profile, timing="faithful") as device:
-        with Link.open(device.port) as link:
-            faithful = _commit_to_frame(link, device.video, max(5, config.commits // 4))
-    raw_median, bank_median = statistics.median(raw), statistics.median(banks)
-    lut_median = statistics.median(luts)
+    """All link figures, as a JSON-ready dict.
+
+    ``bank_load_vs_raw`` is the paired ratio (median over the rounds of bank-load rate to
+    raw rate within a round), the figure the target is checked on.
+    """
+    with connect(profile=profile, timing="fast") as device:
+        raw, banks = _throughputs(device.link, config)
+        luts = _lut_round_trips(device.link, config.lut_round_trips)
+        commits = _commit_to_frame(device.link, device.video, config.commits)
+    with connect(profile=profile, timing="faithful") as device:
+        faithful = _commit_to_frame(device.link, device.video, max(5, config.commits // 4))
+    vs_raw = paired_ratio(banks, raw)
+    lut_median = median(luts)
     return {
-        "raw_pty_MBps": raw_median,
-        "bank_load_MBps": bank_median,
+        "raw_pty_MBps": median(raw),
+        "bank_load_MBps": median(banks),
         "lut_rtt_us_median": lut_median,
-        "lut_rtt_us_p99": _percentile(luts, 99),
-        "commit_to_frame_ms_median": statistics.median(commits),
-        "commit_to_frame_ms_p99": _percentile(commits, 99),
-        "commit_to_frame_ms_median_faithful": statistics.median(faithful),
-        "bank_load_vs_raw": bank_median / raw_median,
-        "bank_load_vs_raw_paired": statistics.median(
-            b / r for b, r in zip(banks, raw, strict=True)
-        ),
+        "lut_rtt_us_p99": percentile(luts, 99),
+        "commit_to_frame_ms_median": median(commits),
+        "commit_to_frame_ms_p99": percentile(commits, 99),
+        "commit_to_frame_ms_median_faithful": median(faithful),
+        "bank_load_vs_raw": vs_raw,
         "targets": {
             **TARGETS,
-            "bank_load_ok": bank_median / raw_median >= TARGETS["bank_load_vs_raw_min"],
+            "bank_load_ok": vs_raw >= TARGETS["bank_load_vs_raw_min"],
             "lut_rtt_ok": lut_median < TARGETS["lut_rtt_us_max"],
         },
         "samples": {
-            "raw_pty_MBps": raw, "bank_load_MBps": banks, "lut_round_trips": len(luts),
-            "commits": len(commits), "commits_faithful": len(faithful),
+            "raw_pty_MBps": raw,
+            "bank_load_MBps": banks,
+            "lut_round_trips": len(luts),
+            "commits": len(commits),
+            "commits_faithful": len(faithful),
         },
         "config": {
-            "profile": profile, "raw_bytes": config.raw_bytes, "repeats": config.repeats,
+            "profile": profile,
+            "raw_bytes": config.raw_bytes,
+            "repeats": config.repeats,
             "banks_per_repeat": config.banks_per_repeat,
         },
     }

@@ -24,33 +24,33 @@ the paired ratios, so it is not exactly the ratio of the medians:
 
 from __future__ import annotations
 
-import os
-import sys
+import argparse
+import math
+import time
+from collections.abc import Callable, Sequence
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
-# Idle OpenBLAS threads spin on the other core. This only takes effect if NumPy is not yet
-# imported (or the variable was already set), which the report says as ``blas_pinned``.
-_BLAS_PINNED = "numpy" not in sys.modules or os.environ.get("OPENBLAS_NUM_THREADS") == "1"
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+import numpy as np
 
-import argparse  # noqa: E402
-import math  # noqa: E402
-import statistics  # noqa: E402
-import time  # noqa: E402
-import timeit  # noqa: E402
-from collections.abc import Callable, Sequence  # noqa: E402
-from datetime import UTC, datetime  # noqa: E402
-from pathlib import Path  # noqa: E402
-from typing import TYPE_CHECKING, Any  # noqa: E402
-
-import numpy as np  # noqa: E402
-
-from station.apps.bench import write_report  # noqa: E402
-from station.physics.atmosphere import Atmosphere  # noqa: E402
-from station.physics.lighting import Lighting  # noqa: E402
-from station.physics.reference import render_reference  # noqa: E402
-from station.physics.sun import sun_position, sun_vector  # noqa: E402
-from station.physics.tone import ToneCurve  # noqa: E402
-from station.scene.orientation import horn_normals  # noqa: E402
+from station.apps.bench.harness import (
+    blas_note,
+    environment,
+    median,
+    paired_ratio,
+    per_call_us,
+    table,
+    take_turns,
+    timed,
+    write_json,
+)
+from station.physics.atmosphere import Atmosphere
+from station.physics.lighting import Lighting
+from station.physics.reference import render_reference
+from station.physics.sun import sun_position, sun_vector
+from station.physics.tone import ToneCurve
+from station.scene.orientation import horn_normals
 
 if TYPE_CHECKING:
     from station.scene.photo import SamplePhoto
@@ -59,8 +59,15 @@ if TYPE_CHECKING:
 # ``station`` builds its whole parser (this module's ``add_parser`` included) for every
 # command.
 
-__all__ = ["PHOTO_CASES", "add_parser", "bench_photo", "bench_reference", "bench_sun",
-           "format_table", "run"]
+__all__ = [
+    "PHOTO_CASES",
+    "add_parser",
+    "bench_photo",
+    "bench_reference",
+    "bench_sun",
+    "format_table",
+    "run",
+]
 
 SOURCE = "sample:jacksboro"
 PHOTO_CASES: tuple[str, ...] = ("known_sun", "estimated_sun")
@@ -72,41 +79,9 @@ _LATITUDES = (-70.0, 70.0)
 _MIN_ELEVATION = 1.0  # degrees: SPA and the sun differ most in refraction near the horizon
 
 
-def _median(values: Sequence[float]) -> float:
-    return float(statistics.median(values))
-
-
-def _per_call_us(fn: Callable[[], object], calls: int, repeats: int) -> float:
-    """Median over ``repeats`` of the time of one call (us), ``calls`` calls per sample."""
-    fn()  # warm caches and imports outside the samples
-    samples = timeit.repeat(fn, number=calls, repeat=repeats)
-    return _median(samples) / calls * 1e6
-
-
-def _frame_ms(fn: Callable[[], object], repeats: int) -> float:
-    fn()
-    samples = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        samples.append((time.perf_counter() - t) * 1e3)
-    return _median(samples)
-
-
-def _interleaved(fns: dict[str, Callable[[], object]], repeats: int) -> dict[str, list[float]]:
+def _times(fns: dict[str, Callable[[], object]], repeats: int) -> dict[str, list[float]]:
     """Per-repeat times (ms) of each function, taken in turn, so all see the same load."""
-    for fn in fns.values():
-        fn()  # warm caches and imports outside the samples
-    samples: dict[str, list[float]] = {name: [] for name in fns}
-    for _ in range(repeats):
-        for name, fn in fns.items():
-            samples[name].append(timeit.Timer(fn).timeit(number=1) * 1e3)
-    return samples
-
-
-def _ratio(a: Sequence[float], b: Sequence[float]) -> float:
-    """Median of the paired ratios a_i / b_i."""
-    return _median([x / y for x, y in zip(a, b, strict=True)])
+    return take_turns({name: timed(fn) for name, fn in fns.items()}, repeats)
 
 
 # ------------------------------------------------------------------ sun
@@ -136,8 +111,9 @@ def _import_pvlib() -> Any | None:
 
 def _spa(pvlib: Any, times: Any, lat: float, lon: float) -> Any:
     # 1010 hPa and 10 C: the standard atmosphere of Bennett's refraction, as sun_position.
-    return pvlib.solarposition.spa_python(times, lat, lon, pressure=101000.0, temperature=10.0,
-                                          delta_t=None)
+    return pvlib.solarposition.spa_python(
+        times, lat, lon, pressure=101000.0, temperature=10.0, delta_t=None
+    )
 
 
 def _angle_deg(az1: float, el1: float, az2: float, el2: float) -> float:
@@ -164,8 +140,13 @@ def spa_accuracy(pvlib: Any, latitudes: int, instants: int, seed: int = 1982) ->
             d_az.append(abs((pos.azimuth - float(az) + 180.0) % 360.0 - 180.0))
     a = np.asarray(angles)
     if a.size == 0:
-        return {"points": 0, "angle_max_deg": None, "angle_rms_deg": None,
-                "elevation_max_deg": None, "azimuth_max_deg": None}
+        return {
+            "points": 0,
+            "angle_max_deg": None,
+            "angle_rms_deg": None,
+            "elevation_max_deg": None,
+            "azimuth_max_deg": None,
+        }
     return {
         "points": int(a.size),
         "latitudes": int(latitudes),
@@ -178,9 +159,15 @@ def spa_accuracy(pvlib: Any, latitudes: int, instants: int, seed: int = 1982) ->
     }
 
 
-def bench_sun(quick: bool, *, calls: int | None = None, latitudes: int | None = None,
-              instants: int | None = None, repeats: int | None = None,
-              seed: int = 1982) -> dict[str, Any]:
+def bench_sun(
+    quick: bool,
+    *,
+    calls: int | None = None,
+    latitudes: int | None = None,
+    instants: int | None = None,
+    repeats: int | None = None,
+    seed: int = 1982,
+) -> dict[str, Any]:
     """Per-call cost of ``sun_position`` against SPA and a Python baseline; SPA accuracy."""
     rng = np.random.default_rng(seed)
     n = calls or (1000 if quick else 5000)
@@ -198,15 +185,15 @@ def bench_sun(quick: bool, *, calls: int | None = None, latitudes: int | None = 
         for w, la, lo in inputs:
             _python_workload(w, la, lo)
 
-    times = _interleaved({"ours": ours, "baseline": python_baseline}, repeats)
-    ours_us = _median(times["ours"]) / n * 1e3
-    base_us = _median(times["baseline"]) / n * 1e3
+    times = _times({"ours": ours, "baseline": python_baseline}, repeats)
+    ours_us = median(times["ours"]) / n * 1e3
+    base_us = median(times["baseline"]) / n * 1e3
     out: dict[str, Any] = {
         "calls": n,
         "sun_position_us": ours_us,
         "python_baseline_us": base_us,
         "python_baseline": "datetime.timestamp() + 30 math.sin/cos/atan2 calls",
-        "vs_python_baseline": _ratio(times["ours"], times["baseline"]),
+        "vs_python_baseline": paired_ratio(times["ours"], times["baseline"]),
         "pvlib": None,
         "spa_us_per_call": None,
         "spa_us_per_point_vectorised": None,
@@ -222,8 +209,8 @@ def bench_sun(quick: bool, *, calls: int | None = None, latitudes: int | None = 
     one = pd.DatetimeIndex([whens[0]])
     many = pd.DatetimeIndex(whens)
     spa_calls = 10 if quick else 40
-    spa_us = _per_call_us(lambda: _spa(pvlib, one, lats[0], lons[0]), spa_calls, repeats)
-    spa_vec = _per_call_us(lambda: _spa(pvlib, many, lats[0], lons[0]), 1, repeats) / n
+    spa_us = per_call_us(lambda: _spa(pvlib, one, lats[0], lons[0]), spa_calls, repeats)
+    spa_vec = per_call_us(lambda: _spa(pvlib, many, lats[0], lons[0]), 1, repeats) / n
     out.update(
         pvlib=str(pvlib.__version__),
         spa_us_per_call=spa_us,
@@ -238,9 +225,16 @@ def bench_sun(quick: bool, *, calls: int | None = None, latitudes: int | None = 
 # ------------------------------------------------------------------ reference renderer
 
 
-def _float32_frame(normals: np.ndarray, mask: np.ndarray, depth: np.ndarray, sun: np.ndarray,
-                   direct: float, zk: np.ndarray | None, horizon: np.ndarray | None,
-                   gain: float) -> np.ndarray:
+def _float32_frame(
+    normals: np.ndarray,
+    mask: np.ndarray,
+    depth: np.ndarray,
+    sun: np.ndarray,
+    direct: float,
+    zk: np.ndarray | None,
+    horizon: np.ndarray | None,
+    gain: float,
+) -> np.ndarray:
     """Equations (3)-(5) in float32 NumPy, constant white albedo: the baseline frame."""
     shade = normals @ sun
     np.clip(shade, 0.0, 1.0, out=shade)
@@ -257,8 +251,9 @@ def _float32_frame(normals: np.ndarray, mask: np.ndarray, depth: np.ndarray, sun
     return lit
 
 
-def bench_reference(quick: bool, *, frames: int | None = None,
-                    source: str = SOURCE) -> dict[str, Any]:
+def bench_reference(
+    quick: bool, *, frames: int | None = None, source: str = SOURCE
+) -> dict[str, Any]:
     """Per-frame time of the float64 reference renderer against a float32 NumPy frame."""
     from station.scene.bundle import build_scene
 
@@ -285,31 +280,51 @@ def bench_reference(quick: bool, *, frames: int | None = None,
             hz = np.asarray(atmosphere.horizon, dtype=np.float32) * np.float32(lighting.sky)
 
         def ref(atmosphere: Atmosphere | None = atmosphere) -> np.ndarray:
-            return render_reference(attrs, lighting, atmosphere, tone, albedo="constant")
+            return render_reference(
+                attrs.normals,
+                None,
+                attrs.depth,
+                attrs.mask,
+                lighting=lighting,
+                atmosphere=atmosphere,
+                tone=tone,
+            )
 
         def f32(zk: np.ndarray | None = zk, hz: np.ndarray | None = hz) -> np.ndarray:
             return _float32_frame(n32, attrs.mask, d32, s32, lighting.direct, zk, hz, tone.gain)
 
-        times = _interleaved({"ref": ref, "f32": f32, "copy": copy}, repeats)
+        times = _times({"ref": ref, "f32": f32, "copy": copy}, repeats)
         copies += times["copy"]
         diff = np.abs(ref() - f32())
         cases[name] = {
-            "reference_ms": _median(times["ref"]),
-            "float32_ms": _median(times["f32"]),
-            "vs_float32": _ratio(times["ref"], times["f32"]),
-            "vs_copyto": _ratio(times["ref"], times["copy"]),
+            "reference_ms": median(times["ref"]),
+            "float32_ms": median(times["f32"]),
+            "vs_float32": paired_ratio(times["ref"], times["f32"]),
+            "vs_copyto": paired_ratio(times["ref"], times["copy"]),
             "float32_max_diff_dn": float(diff.max()),  # the baseline computes the same frame
             "visibility_km": None if atmosphere is None else VISIBILITY_KM,
         }
-    return {"source": source, "shape": [h, w], "sun": list(SUN), "frames": repeats,
-            "copyto_ms": _median(copies), "cases": cases}
+    return {
+        "source": source,
+        "shape": [h, w],
+        "sun": list(SUN),
+        "frames": repeats,
+        "copyto_ms": median(copies),
+        "cases": cases,
+    }
 
 
 # ------------------------------------------------------------------ photo
 
 
-def _photo_case(image: np.ndarray, normals: np.ndarray, mask: np.ndarray, truth: SamplePhoto,
-                sun: tuple[float, float] | None, copy_ms: float) -> dict[str, Any]:
+def _photo_case(
+    image: np.ndarray,
+    normals: np.ndarray,
+    mask: np.ndarray,
+    truth: SamplePhoto,
+    sun: tuple[float, float] | None,
+    copy_ms: float,
+) -> dict[str, Any]:
     from station.scene.photo import albedo_from_photo
 
     t = time.perf_counter()
@@ -325,8 +340,9 @@ def _photo_case(image: np.ndarray, normals: np.ndarray, mask: np.ndarray, truth:
         "sun": list(result.sun),
         "sun_estimated": bool(result.sun_estimated),
         "sun_error_deg": sun_error,
-        "shift_error_px": float(math.hypot(reg.shift[0] - pose.shift[0],
-                                           reg.shift[1] - pose.shift[1])),
+        "shift_error_px": float(
+            math.hypot(reg.shift[0] - pose.shift[0], reg.shift[1] - pose.shift[1])
+        ),
         "rotation_error_deg": abs(reg.rotation_deg - pose.rotation_deg),
         "scale_error": abs(reg.scale - pose.scale),
         "correlation": float(reg.correlation),
@@ -352,14 +368,18 @@ def bench_photo(cases: Sequence[str] = PHOTO_CASES, sample: str = "jacksboro") -
     normals = horn_normals(dem.elevation, dem.cell_x, dem.cell_y)
     mask = ~dem.nodata
     scratch, frame = np.empty(normals.shape), np.zeros(normals.shape)
-    copy_ms = _frame_ms(lambda: np.copyto(scratch, frame), 10)
+    copy_ms = median(_times({"copy": lambda: np.copyto(scratch, frame)}, 10)["copy"])
     pose = truth.transform
     out: dict[str, Any] = {
         "sample": sample,
         "photo_shape": [int(v) for v in truth.image.shape[:2]],
         "dem_shape": [int(v) for v in normals.shape[:2]],
-        "truth": {"shift": list(pose.shift), "rotation_deg": pose.rotation_deg,
-                  "scale": pose.scale, "sun": list(truth.sun)},
+        "truth": {
+            "shift": list(pose.shift),
+            "rotation_deg": pose.rotation_deg,
+            "scale": pose.scale,
+            "sun": list(truth.sun),
+        },
         "make_photo_ms": make_ms,
         "copyto_ms": copy_ms,
         "cases": {},
@@ -373,9 +393,16 @@ def bench_photo(cases: Sequence[str] = PHOTO_CASES, sample: str = "jacksboro") -
 # ------------------------------------------------------------------ report
 
 
-def run(quick: bool, *, sun_calls: int | None = None, sun_repeats: int | None = None,
-        latitudes: int | None = None, instants: int | None = None, frames: int | None = None,
-        photo_cases: Sequence[str] = PHOTO_CASES) -> dict[str, Any]:
+def run(
+    quick: bool,
+    *,
+    sun_calls: int | None = None,
+    sun_repeats: int | None = None,
+    latitudes: int | None = None,
+    instants: int | None = None,
+    frames: int | None = None,
+    photo_cases: Sequence[str] = PHOTO_CASES,
+) -> dict[str, Any]:
     """The whole physics benchmark as a JSON-ready dict.
 
     Parameters
@@ -397,10 +424,10 @@ def run(quick: bool, *, sun_calls: int | None = None, sun_repeats: int | None = 
     report: dict[str, Any] = {
         "benchmark": "physics",
         "quick": bool(quick),
-        "OPENBLAS_NUM_THREADS": os.environ.get("OPENBLAS_NUM_THREADS"),
-        "blas_pinned": _BLAS_PINNED,
-        "sun": bench_sun(quick, calls=sun_calls, latitudes=latitudes, instants=instants,
-                         repeats=sun_repeats),
+        "environment": environment(),
+        "sun": bench_sun(
+            quick, calls=sun_calls, latitudes=latitudes, instants=instants, repeats=sun_repeats
+        ),
         "reference": bench_reference(quick, frames=frames),
     }
     report["photo"] = bench_photo(photo_cases) if photo_cases else None
@@ -415,64 +442,115 @@ def _v(value: float | None, fmt: str = ",.2f") -> str:
 def format_table(report: dict[str, Any]) -> str:
     """The report as readable tables."""
     s = report["sun"]
-    lines = [
-        f"sun position, per call (median of {s['calls']}-call samples)",
-        f"  {'sun_position':<34}{_v(s['sun_position_us']):>12} us",
-        f"  {'pure-Python baseline':<34}{_v(s['python_baseline_us']):>12} us   ratio "
-        f"{_v(s['vs_python_baseline'])}",
-        f"  {'pvlib SPA, one instant':<34}{_v(s['spa_us_per_call']):>12} us   ratio "
-        f"{_v(s['vs_spa'], '.4f')}   (pvlib {s['pvlib'] or 'not installed'})",
-        f"  {'pvlib SPA, vectorised, per point':<34}{_v(s['spa_us_per_point_vectorised']):>12}"
-        f" us   ratio {_v(s['vs_spa_vectorised'])}",
+    parts = [
+        table(
+            ["", "us", "ratio", ""],
+            [
+                ["sun_position", _v(s["sun_position_us"]), "", ""],
+                [
+                    "pure-Python baseline",
+                    _v(s["python_baseline_us"]),
+                    _v(s["vs_python_baseline"]),
+                    "",
+                ],
+                [
+                    "pvlib SPA, one instant",
+                    _v(s["spa_us_per_call"]),
+                    _v(s["vs_spa"], ".4f"),
+                    f"(pvlib {s['pvlib'] or 'not installed'})",
+                ],
+                [
+                    "pvlib SPA, vectorised, per point",
+                    _v(s["spa_us_per_point_vectorised"]),
+                    _v(s["vs_spa_vectorised"]),
+                    "",
+                ],
+            ],
+            title=f"sun position, per call (median of {s['calls']}-call samples)",
+            align="lrrl",
+        )
     ]
     acc = s.get("accuracy")
     if acc and acc["points"]:
-        lines.append(f"  against SPA over {acc['points']} points (1900-2100, lat -70..70, "
-                     f"el > 1 deg): angle max {acc['angle_max_deg']:.4f} deg, RMS "
-                     f"{acc['angle_rms_deg']:.4f} deg; elevation max "
-                     f"{acc['elevation_max_deg']:.4f} deg")
+        parts.append(
+            f"  against SPA over {acc['points']} points (1900-2100, lat -70..70, "
+            f"el > 1 deg): angle max {acc['angle_max_deg']:.4f} deg, RMS "
+            f"{acc['angle_rms_deg']:.4f} deg; elevation max "
+            f"{acc['elevation_max_deg']:.4f} deg"
+        )
     else:
-        lines.append("  against SPA: n/a (pvlib not installed)")
+        parts.append("  against SPA: n/a (pvlib not installed)")
     r = report["reference"]
     h, w = r["shape"]
-    lines.append(f"reference renderer, {r['source']} {w}x{h}, per frame (median of "
-                 f"{r['frames']}); np.copyto of the frame {_v(r['copyto_ms'], '.3f')} ms")
-    lines.append(f"  {'case':<8}{'float64 ref ms':>15}{'float32 ms':>12}{'/float32':>10}"
-                 f"{'/copyto':>9}{'max diff DN':>13}")
-    for name, c in r["cases"].items():
-        lines.append(f"  {name:<8}{_v(c['reference_ms'], '.3f'):>15}"
-                     f"{_v(c['float32_ms'], '.3f'):>12}{_v(c['vs_float32']):>10}"
-                     f"{_v(c['vs_copyto'], '.1f'):>9}{c['float32_max_diff_dn']:>13.2e}")
-    if not report.get("blas_pinned", True):
-        lines.append("note: NumPy was imported before OPENBLAS_NUM_THREADS=1 was set; BLAS may "
-                     "use several threads")
+    parts.append(
+        table(
+            ["case", "float64 ref ms", "float32 ms", "/float32", "/copyto", "max diff DN"],
+            [
+                [
+                    name,
+                    _v(c["reference_ms"], ".3f"),
+                    _v(c["float32_ms"], ".3f"),
+                    _v(c["vs_float32"]),
+                    _v(c["vs_copyto"], ".1f"),
+                    f"{c['float32_max_diff_dn']:.2e}",
+                ]
+                for name, c in r["cases"].items()
+            ],
+            title=f"reference renderer, {r['source']} {w}x{h}, per frame (median of "
+            f"{r['frames']}); np.copyto of the frame {_v(r['copyto_ms'], '.3f')} ms",
+        )
+    )
+    note = blas_note()
+    if note is not None:
+        parts.append(note)
     p = report.get("photo")
     if p:
         t = p["truth"]
-        lines.append(f"photo registration and deshading, sample {p['sample']} "
-                     f"(truth: shift {t['shift'][0]:+.2f},{t['shift'][1]:+.2f} px, rotation "
-                     f"{t['rotation_deg']} deg, scale {t['scale']})")
-        lines.append(f"  {'case':<14}{'run ms':>9}{'/copyto':>9}{'shift px':>10}{'rot deg':>9}"
-                     f"{'scale':>9}{'sun deg':>9}{'albedo med':>12}{'p95':>8}{'cells':>7}")
-        for name, c in p["cases"].items():
-            lines.append(
-                f"  {name:<14}{_v(c['run_ms'], ',.0f'):>9}{_v(c['vs_copyto'], ',.0f'):>9}"
-                f"{c['shift_error_px']:>10.3f}{c['rotation_error_deg']:>9.3f}"
-                f"{c['scale_error']:>9.4f}{c['sun_error_deg']:>9.2f}"
-                f"{_v(c['albedo_rel_error_median'], '.2%'):>12}"
-                f"{_v(c['albedo_rel_error_p95'], '.1%'):>8}{c['albedo_cells_fraction']:>7.0%}"
+        parts.append(
+            table(
+                [
+                    "case",
+                    "run ms",
+                    "/copyto",
+                    "shift px",
+                    "rot deg",
+                    "scale",
+                    "sun deg",
+                    "albedo med",
+                    "p95",
+                    "cells",
+                ],
+                [
+                    [
+                        name,
+                        _v(c["run_ms"], ",.0f"),
+                        _v(c["vs_copyto"], ",.0f"),
+                        f"{c['shift_error_px']:.3f}",
+                        f"{c['rotation_error_deg']:.3f}",
+                        f"{c['scale_error']:.4f}",
+                        f"{c['sun_error_deg']:.2f}",
+                        _v(c["albedo_rel_error_median"], ".2%"),
+                        _v(c["albedo_rel_error_p95"], ".1%"),
+                        f"{c['albedo_cells_fraction']:.0%}",
+                    ]
+                    for name, c in p["cases"].items()
+                ],
+                title=f"photo registration and deshading, sample {p['sample']} "
+                f"(truth: shift {t['shift'][0]:+.2f},{t['shift'][1]:+.2f} px, rotation "
+                f"{t['rotation_deg']} deg, scale {t['scale']})",
             )
-    return "\n".join(lines)
+        )
+    return "\n".join(parts)
 
 
 def _main(args: argparse.Namespace) -> int:
     report = run(args.quick, photo_cases=() if args.skip_photo else PHOTO_CASES)
-    write_report(report, args.json)
+    write_json(report, args.json)
     print(format_table(report))
     return 0
 
 
-def add_parser(bench_subparsers: Any) -> None:
+def add_parser(bench_subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add ``physics`` to the ``station bench`` subcommands."""
     p = bench_subparsers.add_parser(
         "physics",

@@ -43,12 +43,18 @@ def scene_report() -> dict[str, Any]:
 
 @pytest.fixture(scope="module")
 def physics_report() -> dict[str, Any]:
-    return bench_physics.run(True, sun_calls=200, sun_repeats=3, latitudes=5, instants=40,
-                             frames=3, photo_cases=("known_sun",))
+    return bench_physics.run(
+        True,
+        sun_calls=200,
+        sun_repeats=3,
+        latitudes=5,
+        instants=40,
+        frames=3,
+        photo_cases=("known_sun",),
+    )
 
 
-def test_scene_report_times_every_stage_against_the_baselines(
-        scene_report: dict[str, Any]) -> None:
+def test_scene_report_times_every_stage_against_the_baselines(scene_report: dict[str, Any]) -> None:
     r = scene_report
     json.dumps(r, allow_nan=False)  # plain JSON, no NaN or infinity anywhere
     assert (r["benchmark"], r["size"], r["repeats"], r["quick"]) == ("scene", 96, 2, True)
@@ -57,10 +63,9 @@ def test_scene_report_times_every_stage_against_the_baselines(
     assert base["bytes"] == 96 * 96 * 8 and base["samples"] == 2 * 2 * len(BANKS)
     assert list(r["build"]) == list(BANKS)
     for coding, b in r["build"].items():
-        assert list(b["stages_ms"]) == list(bench_scene.STAGES)
+        assert list(b["stages_ms"]) == list(bench_scene.STAGES)  # the build's own stages
         assert all(_positive(v) for v in b["stages_ms"].values())
-        assert _positive(b["total_ms"]) and _positive(b["build_scene_ms"])
-        assert b["total_ms"] >= max(b["stages_ms"].values())
+        assert _positive(b["total_ms"]) and b["total_ms"] >= max(b["stages_ms"].values())
         # Medians of per-build ratios: the copy is the cheaper baseline, so the larger ratio.
         assert _positive(b["vs_uniform_filter3"]) and b["vs_copyto"] > b["vs_uniform_filter3"]
         assert set(b["stages_vs_copyto"]) == set(bench_scene.STAGES)
@@ -95,11 +100,14 @@ def test_scene_table_names_every_coding(scene_report: dict[str, Any]) -> None:
 def test_scene_cli_writes_the_report(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     parser = _parser(bench_scene.add_parser)
     out = tmp_path / "sub" / "scene.json"
-    args = parser.parse_args(["scene", "--size", "48", "--repeats", "1", "--skip-errors",
-                              "--json", str(out)])
+    args = parser.parse_args(
+        ["scene", "--size", "48", "--repeats", "1", "--skip-errors", "--json", str(out)]
+    )
     assert args.func(args) == 0
     report = json.loads(out.read_text())
     assert report["size"] == 48 and "errors" not in report and set(report["build"]) == set(BANKS)
+    for b in report["build"].values():  # one build each: its stages add up to its total
+        assert sum(b["stages_ms"].values()) == pytest.approx(b["total_ms"], rel=1e-6)
     assert "48x48" in capsys.readouterr().out
     with pytest.raises(SystemExit):
         parser.parse_args(["scene", "--size", "2"])
@@ -117,7 +125,8 @@ def test_sun_cost_and_accuracy_against_spa(physics_report: dict[str, Any]) -> No
     assert _positive(s["spa_us_per_call"]) and _positive(s["spa_us_per_point_vectorised"])
     assert s["vs_spa"] == pytest.approx(s["sun_position_us"] / s["spa_us_per_call"])
     assert s["vs_spa_vectorised"] == pytest.approx(
-        s["sun_position_us"] / s["spa_us_per_point_vectorised"])
+        s["sun_position_us"] / s["spa_us_per_point_vectorised"]
+    )
     acc = s["accuracy"]
     assert acc["points"] > 50 and acc["latitudes"] == 5 and acc["instants_per_latitude"] == 40
     assert 0.0 < acc["angle_rms_deg"] <= acc["angle_max_deg"] < 0.02  # sun.py: within 0.01
@@ -128,11 +137,27 @@ def test_sun_bench_reports_null_without_pvlib(monkeypatch: pytest.MonkeyPatch) -
     monkeypatch.setattr(bench_physics, "_import_pvlib", lambda: None)
     s = bench_physics.bench_sun(True, calls=20)
     assert _positive(s["sun_position_us"])
-    for key in ("pvlib", "spa_us_per_call", "spa_us_per_point_vectorised", "vs_spa",
-                "vs_spa_vectorised", "accuracy"):
+    for key in (
+        "pvlib",
+        "spa_us_per_call",
+        "spa_us_per_point_vectorised",
+        "vs_spa",
+        "vs_spa_vectorised",
+        "accuracy",
+    ):
         assert s[key] is None
-    text = bench_physics.format_table({"sun": s, "reference": {
-        "source": "x", "shape": [1, 1], "frames": 1, "copyto_ms": 1.0, "cases": {}}})
+    text = bench_physics.format_table(
+        {
+            "sun": s,
+            "reference": {
+                "source": "x",
+                "shape": [1, 1],
+                "frames": 1,
+                "copyto_ms": 1.0,
+                "cases": {},
+            },
+        }
+    )
     assert "not installed" in text and "n/a" in text
 
 
@@ -161,15 +186,23 @@ def test_photo_registration_and_deshading_errors(physics_report: dict[str, Any])
     assert "known_sun" in text and "SPA" in text
 
 
-def test_physics_cli_writes_the_report(tmp_path: Path, capsys: pytest.CaptureFixture[str],
-                                       monkeypatch: pytest.MonkeyPatch) -> None:
+def test_physics_cli_writes_the_report(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
     real_run = bench_physics.run
     seen: list[tuple[bool, tuple[str, ...]]] = []
 
     def small_run(quick: bool, *, photo_cases: tuple[str, ...]) -> dict[str, Any]:
         seen.append((quick, tuple(photo_cases)))  # the CLI's settings, at the test's size
-        return real_run(quick, sun_calls=50, sun_repeats=2, latitudes=2, instants=10, frames=1,
-                        photo_cases=photo_cases)
+        return real_run(
+            quick,
+            sun_calls=50,
+            sun_repeats=2,
+            latitudes=2,
+            instants=10,
+            frames=1,
+            photo_cases=photo_cases,
+        )
 
     monkeypatch.setattr(bench_physics, "run", small_run)
     parser = _parser(bench_physics.add_parser)

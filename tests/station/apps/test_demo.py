@@ -40,8 +40,9 @@ def test_polar_night_has_no_day() -> None:
 
 
 @pytest.mark.integration
-def test_demo_writes_frames_and_a_summary(tmp_path: Path,
-                                          capsys: pytest.CaptureFixture[str]) -> None:
+def test_demo_writes_frames_and_a_summary(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     # --frames (hidden) caps the day at 3 frames and the hazes at 10 km and clear
     assert main(["demo", "--out", str(tmp_path), "--frames", "3"]) == 0
     summary = json.loads((tmp_path / "summary.json").read_text())
@@ -54,8 +55,9 @@ def test_demo_writes_frames_and_a_summary(tmp_path: Path,
     first, later = updates[0], updates[1:]
     assert first["change"] == "scene" and first["wire"]["banks"] >= 1
     assert all(u["wire"]["banks"] == 0 for u in later[:2])  # sun moves load no bank
-    assert all(u["wire"]["bytes"] < first["wire"]["bytes"] for u in later
-               if u["wire"]["banks"] == 0)  # without a bank, an update is only tables
+    assert all(
+        u["wire"]["bytes"] < first["wire"]["bytes"] for u in later if u["wire"]["banks"] == 0
+    )  # without a bank, an update is only tables
     assert updates[1]["change"] == "time" and updates[-2]["change"] == "haze"
     assert updates[-2]["wire"]["passes"] >= 1 and updates[-1]["wire"]["passes"] == 0
     for f in frames:

@@ -19,8 +19,16 @@ def test_ident_prints_identity_and_profile(capsys: pytest.CaptureFixture[str]) -
     finally:
         server.stop()
     info = json.loads(capsys.readouterr().out)
-    for key in ("width", "height", "banks", "processors", "frame_rate", "device", "version",
-                "timing"):
+    for key in (
+        "width",
+        "height",
+        "banks",
+        "processors",
+        "frame_rate",
+        "device",
+        "version",
+        "timing",
+    ):
         assert key in info
     assert (info["width"], info["height"], info["banks"]) == (64, 32, 4)
     assert info["frame_rate"] == pytest.approx(30.0)

@@ -18,8 +18,7 @@ def test_example_script_runs(name: str, tmp_path: Path) -> None:
     text, folder = load_script(f"example:{name}")
     with Session.open(input_dir=folder, output_dir=tmp_path) as session:
         result = run_text(text, session, out=None)
-    assert result.steps == sum(1 for line in text.splitlines()
-                               if line.split("#", 1)[0].strip())
+    assert result.steps == sum(1 for line in text.splitlines() if line.split("#", 1)[0].strip())
     assert result.stats.bytes_sent > 0
     for line in text.splitlines():
         words = line.split("#", 1)[0].split()
@@ -39,11 +38,13 @@ def test_replay_on_a_fresh_device_is_bit_identical(tmp_path: Path) -> None:
     with Session.open(output_dir=tmp_path, timing="faithful") as second:
         replay = run_text(recorded.recorded, second, out=None)
     assert replay.steps == recorded.steps + sum(
-        line.endswith("# recorded") for line in recorded.recorded.splitlines())
+        line.endswith("# recorded") for line in recorded.recorded.splitlines()
+    )
 
 
-def test_station_run_stops_at_the_failed_line(tmp_path: Path,
-                                              capsys: pytest.CaptureFixture[str]) -> None:
+def test_station_run_stops_at_the_failed_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     script = tmp_path / "bad.script"
     script.write_text("reset 16x16\ncommit\n\nexpect frame crc=0x12345678\nstatus\n")
     assert main(["run", str(script), "--out", str(tmp_path)]) == 2
@@ -51,11 +52,13 @@ def test_station_run_stops_at_the_failed_line(tmp_path: Path,
     assert len(err) == 1 and "line 4:" in err[0] and "crc=12345678" in err[0]
 
 
-def test_station_run_prints_a_summary_and_records(tmp_path: Path,
-                                                  capsys: pytest.CaptureFixture[str]) -> None:
+def test_station_run_prints_a_summary_and_records(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     record = tmp_path / "rec.script"
-    assert main(["run", "example:lowlevel_ramp", "--out", str(tmp_path),
-                 "--record", str(record)]) == 0
+    assert (
+        main(["run", "example:lowlevel_ramp", "--out", str(tmp_path), "--record", str(record)]) == 0
+    )
     out = capsys.readouterr().out
     assert "commands" in out and "bytes sent" in out and "frames read" in out
     assert record.read_text().count("expect frame crc=") >= 5
@@ -63,7 +66,8 @@ def test_station_run_prints_a_summary_and_records(tmp_path: Path,
 
 
 def test_station_run_refuses_a_malformed_script_before_starting(
-        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     script = tmp_path / "bad.script"
     script.write_text("commit\nbank 0 fill=300\n")
     assert main(["run", str(script), "--port", "/nonexistent/port"]) == 2

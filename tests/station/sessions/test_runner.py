@@ -121,9 +121,11 @@ def test_bank_and_lut_files(session: Session, tmp_path: Path) -> None:
     data = (np.arange(32 * 16) % 251).astype(np.uint8).reshape(16, 32)
     np.save(tmp_path / "bank.npy", data)
     (tmp_path / "lut.txt").write_text("# a table\n" + ", ".join(str(255 - i) for i in range(256)))
-    run(session, "reset 32x16\nbank 4 file=bank.npy\nselector 0 0 bank 4\n"
-                 "lut input 0 0 file=lut.txt\n" + IDENTITY.split("commit")[0].split("\n", 3)[3]
-        + "commit\n")
+    run(
+        session,
+        "reset 32x16\nbank 4 file=bank.npy\nselector 0 0 bank 4\n"
+        "lut input 0 0 file=lut.txt\n" + IDENTITY.split("commit")[0].split("\n", 3)[3] + "commit\n",
+    )
     np.testing.assert_array_equal(session.link.device.bank(4), data)
     np.testing.assert_array_equal(session.link.device.frame()[:, :, 1], 255 - data)
 
@@ -176,8 +178,10 @@ def test_record_then_replay_is_bit_identical(fresh: Callable[[], Session]) -> No
     assert recorded is not None
     run_text(recorded, fresh(), out=None)
     # the recorded script checks every frame: a changed table breaks the replay at its line
-    broken = recorded.replace("lut output 0 2 fn=identity scale=-1 bias=255",
-                              "lut output 0 2 fn=identity scale=-1 bias=254")
+    broken = recorded.replace(
+        "lut output 0 2 fn=identity scale=-1 bias=255",
+        "lut output 0 2 fn=identity scale=-1 bias=254",
+    )
     with pytest.raises(ScriptError) as info:
         run_text(broken, fresh(), out=None)
     line = broken.splitlines()[info.value.line - 1]
@@ -220,7 +224,8 @@ def test_unknown_example_is_a_script_error() -> None:
 
 
 def test_a_python_session_is_transcribed_into_a_replayable_script(
-        fresh: Callable[[], Session]) -> None:
+    fresh: Callable[[], Session],
+) -> None:
     s = fresh()
     s.record_frames = True
     s.reset(16, 8)

@@ -29,9 +29,12 @@ def run(session: Session, text: str):
 
 
 def test_a_sun_move_is_one_cheap_update(session: Session, tmp_path: Path) -> None:
-    result = run(session, "scene sample:jacksboro\nsun 315 45\napply\nsnapshot a.png\n"
-                          "expect error-rms<=6 error-max<=18\n"
-                          "sun 135 30\napply\nsnapshot b.png\n")
+    result = run(
+        session,
+        "scene sample:jacksboro\nsun 315 45\napply\nsnapshot a.png\n"
+        "expect error-rms<=6 error-max<=18\n"
+        "sun 135 30\napply\nsnapshot b.png\n",
+    )
     first, second = result.updates
     assert first.change == "scene" and second.change == "sun"
     assert second.wire.banks == 0 and second.wire.bytes < first.wire.bytes / 10
@@ -42,8 +45,10 @@ def test_a_sun_move_is_one_cheap_update(session: Session, tmp_path: Path) -> Non
 
 
 def test_pending_edits_are_applied_by_snapshot_and_expect(session: Session) -> None:
-    result = run(session, "scene sample:jacksboro\nsun 200 30\nexpect error-rms<=6\n"
-                          "haze 20\nsnapshot x.png\n")
+    result = run(
+        session,
+        "scene sample:jacksboro\nsun 200 30\nexpect error-rms<=6\nhaze 20\nsnapshot x.png\n",
+    )
     assert [u.change for u in result.updates] == ["scene", "haze"]
     assert session.station.aspect.visibility_km == 20.0
 
@@ -65,8 +70,10 @@ def test_time_needs_a_place(session: Session) -> None:
 
 
 def test_sun_after_time_wins_and_time_after_sun(session: Session) -> None:
-    run(session, "scene sample:jacksboro\nplace 36.7 -84.4\ntime 2026-06-21T08:00-04:00\n"
-                 "sun 10 20\napply\n")
+    run(
+        session,
+        "scene sample:jacksboro\nplace 36.7 -84.4\ntime 2026-06-21T08:00-04:00\nsun 10 20\napply\n",
+    )
     assert session.station.aspect.sun() == (10.0, 20.0)
     run(session, "time 2026-06-21T08:00-04:00\napply\n")
     assert session.station.aspect.sun()[0] == pytest.approx(73.6, abs=0.5)
