@@ -9,11 +9,14 @@
         or the device restarted, since our IDENTIFY)
     ``DeviceRejectedError`` (the device answered with an error code)
     ``SceneError`` (a DEM, photograph or bundle is unusable)
-    ``PlanError`` (an aspect does not fit the device; the message says what would)
+    ``PlanError`` (an aspect does not fit the device; ``alternatives`` say what would)
     ``ScriptError`` (a session script is malformed or an expectation failed)
 """
 
 from __future__ import annotations
+
+import enum
+from collections.abc import Iterable
 
 
 class StationError(Exception):
@@ -59,7 +62,33 @@ class SceneError(StationError):
 
 
 class PlanError(StationError):
-    """An aspect cannot be compiled for the device's profile (the message says what would)."""
+    """An aspect cannot be compiled for the device's profile.
+
+    The message is one line for a person; the fields hold the same facts for a program
+    (a report, a console offering the next best request, a test).
+
+    Attributes
+    ----------
+    alternatives : tuple of enum members
+        The changes of request that would compile, in the message's order: members of
+        the compiler's ``Alternative`` (typed here as plain enums, the errors sitting
+        below the compiler). Empty when none would, or none is known.
+    banks_needed, banks_available : int or None
+        When the banks ran out: what the smallest plan needs, and what the profile has.
+    """
+
+    def __init__(
+        self,
+        message: str,
+        *,
+        alternatives: Iterable[enum.Enum] = (),
+        banks_needed: int | None = None,
+        banks_available: int | None = None,
+    ) -> None:
+        super().__init__(message)
+        self.alternatives: tuple[enum.Enum, ...] = tuple(alternatives)
+        self.banks_needed = banks_needed
+        self.banks_available = banks_available
 
 
 class ScriptError(StationError):

@@ -34,6 +34,7 @@ from station.compiler.plan import (
 )
 from station.compiler.prepare import PreparedScene, Tuples, prepare_scene
 from station.compiler.program import (
+    Alternative,
     DeviceProgram,
     DisplayConfig,
     PassSpec,
@@ -47,6 +48,7 @@ from station.physics.lighting import Lighting
 from station.physics.reference import render_radiance
 from station.physics.tone import ToneCurve
 from station.scene.bundle import SceneBundle
+from station.scene.codings import OrientationKind
 
 __all__ = ["compile_aspect", "frame_for"]
 
@@ -69,7 +71,8 @@ def frame_for(scene: SceneBundle, profile: Profile) -> tuple[int, int]:
         f"scene of {w}x{h} pixels does not fit profile {profile.name} "
         f"(frame {profile.width}x{profile.height}, at most {profile.max_width}x"
         f"{profile.max_height}): crop or resample the DEM to at most that size, or use a "
-        "profile with a larger frame (extended: up to 4096x4096)"
+        "profile with a larger frame (extended: up to 4096x4096)",
+        alternatives=(Alternative.SMALLER_SCENE, Alternative.LARGER_FRAME),
     )
 
 
@@ -127,12 +130,18 @@ def compile_aspect(
     if photo and not all(f"albedo_{c}" in prep.banks for c in "rgb"):
         raise PlanError(
             "the scene has no albedo banks (it was built with a constant albedo); "
-            "use --albedo constant or build the scene from a photograph"
+            "use --albedo constant or build the scene from a photograph",
+            alternatives=(Alternative.CONSTANT_ALBEDO, Alternative.PHOTO_SCENE),
         )
-    if aspect.shading and prep.kind == "pair" and not profile.bank_pairs:
+    if aspect.shading and prep.kind == OrientationKind.PAIR and not profile.bank_pairs:
         raise PlanError(
             f"coding pair88 needs bank-pair addressing, which profile {profile.name} "
-            "lacks: use the extended profile, or coding palette/linear3"
+            "lacks: use the extended profile, or coding palette/linear3",
+            alternatives=(
+                Alternative.BANK_PAIRS,
+                Alternative.CODING_SINGLE,
+                Alternative.CODING_LINEAR3,
+            ),
         )
     atm = aspect.atmosphere()
     hazy = atm is not None and not atm.is_clear
@@ -183,11 +192,16 @@ def _mask_bank(prep: PreparedScene) -> str:
     """The one bank a constant albedo without shading or haze reads to find the sky."""
     if "depth" in prep.banks:
         return "depth"
-    single = {"single": "orient", "linear3": "nz"}.get(prep.kind)
+    single = {OrientationKind.SINGLE: "orient", OrientationKind.LINEAR3: "nz"}.get(prep.kind)
     if single is None:  # a bank pair reserves its sky address in neither bank alone
         raise PlanError(
             "a constant albedo without shading needs one bank that marks the sky "
-            "(a depth bank, or an orientation coding other than pair88)"
+            "(a depth bank, or an orientation coding other than pair88)",
+            alternatives=(
+                Alternative.DEPTH_BANK,
+                Alternative.CODING_SINGLE,
+                Alternative.CODING_LINEAR3,
+            ),
         )
     return single
 
@@ -498,6 +512,13 @@ def _config(
 
 # ------------------------------------------------------------------ the program
 
+#: The coding a plan names when the bundle's manifest does not (a bundle built by hand).
+_UNNAMED_CODING = {
+    OrientationKind.SINGLE: "single-bank",
+    OrientationKind.PAIR: "pair88",
+    OrientationKind.LINEAR3: "linear3",
+}
+
 
 def _assemble(
     scene: SceneBundle,
@@ -510,10 +531,7 @@ def _assemble(
     hazy: bool,
 ) -> DeviceProgram:
     by_name = {n.name: n for n in nodes}
-    coding_name = str(
-        scene.meta.get("orientation")
-        or {"single": "single-bank", "pair": "pair88"}.get(prep.kind, prep.kind)
-    )
+    coding_name = str(scene.meta.get("orientation") or _UNNAMED_CODING[prep.kind])
     steps: list[Step] = []
     for s in sched.steps:
         procs = {p: configs[name] for p, name in s.procs.items()}

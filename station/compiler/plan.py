@@ -20,7 +20,7 @@ the intermediate 8-bit value and every LUT are the same either way.
 
 Banks are a budget: scene banks (only those the aspect reads: no albedo bank for a constant
 albedo, no depth bank without haze), work banks and display banks must fit the profile; if
-they do not, :class:`~station.errors.PlanError` lists what would.
+they do not, :class:`~station.errors.PlanError` lists what would (``alternatives``).
 """
 
 from __future__ import annotations
@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 from protocol.commands import Source
 from station.compiler.program import Alternative, NotAtomic, PathConfig
 from station.errors import PlanError
+from station.scene.codings import OrientationKind
 
 __all__ = [
     "NodeKind",
@@ -126,7 +127,12 @@ class NodeSpec:
 
 
 def make_graph(
-    kind: str, photo: bool, hazy: bool, mono: bool, shading: bool = True, mask_bank: str = "depth"
+    kind: OrientationKind,
+    photo: bool,
+    hazy: bool,
+    mono: bool,
+    shading: bool = True,
+    mask_bank: str = "depth",
 ) -> list[NodeSpec]:
     """The evaluations of an aspect, in dependency order.
 
@@ -139,9 +145,9 @@ def make_graph(
     if not shading:
         return _visibility_graph(photo, hazy, groups, mask_bank)
     nodes: list[NodeSpec] = []
-    orient: Input = PairInput() if kind == "pair" else BankInput("orient")
+    orient: Input = PairInput() if kind == OrientationKind.PAIR else BankInput("orient")
     front: Input | None = None  # shading source for mult/haze
-    if kind == "linear3":
+    if kind == OrientationKind.LINEAR3:
         nodes.append(NodeSpec("partial", NodeKind.PARTIAL, BankInput("nx"), BankInput("ny")))
         final_last = not photo and not hazy
         nodes.append(
@@ -570,7 +576,7 @@ def _work_peak(
 
 
 def plan_or_explain(
-    kind: str,
+    kind: OrientationKind,
     photo: bool,
     hazy: bool,
     mono: bool,
@@ -584,8 +590,8 @@ def plan_or_explain(
     """Graph and schedule for the request, or PlanError saying what would fit."""
     methods = ["cascade", "multipass"] if method == "auto" else [method]
     nodes = make_graph(kind, photo, hazy, mono, shading, mask_bank)
-    if not shading:
-        kind = "none"  # no orientation bank: the other codings are no alternative
+    # no orientation bank (None): the other codings are no alternative
+    base = kind if shading else None
     needed = None
     for m in methods:
         try:
@@ -595,59 +601,69 @@ def plan_or_explain(
                 needed = exc
             continue
         if not sched.atomic and sched.not_atomic is None:
-            sched.not_atomic = _not_atomic(
-                sched, kind, photo, hazy, methods, processors, banks, shading
-            )
+            sched.not_atomic = _not_atomic(sched, base, photo, hazy, methods, processors, banks)
         return nodes, sched
     assert needed is not None
-    fits: list[str] = []
-    for alt_kind, label in (
-        ("single", "coding paper44 or palette (one orientation bank)"),
-        ("pair", "coding pair88 (two banks, extended profile only)"),
-        ("linear3", "coding linear3"),
-    ):
+    fits: list[Alternative] = []
+    for alt_kind in (OrientationKind.SINGLE, OrientationKind.PAIR, OrientationKind.LINEAR3):
         if (
-            kind != "none"
-            and alt_kind != kind
+            base is not None
+            and alt_kind != base
             and _fits(alt_kind, photo, hazy, mono, methods, processors, banks)
         ):
-            fits.append(label)
-    if not mono and _fits(kind, photo, hazy, True, methods, processors, banks):
-        fits.append("monochrome")
+            fits.append(_CODING[alt_kind])
+    if not mono and _fits(base, photo, hazy, True, methods, processors, banks):
+        fits.append(Alternative.MONOCHROME)
     if method != "auto" and _fits(
-        kind, photo, hazy, mono, ["cascade", "multipass"], processors, banks
+        base, photo, hazy, mono, ["cascade", "multipass"], processors, banks
     ):
-        fits.append("method auto")
-    if _fits(kind, photo, hazy, mono, methods, processors, 16):
-        fits.append("the extended profile (16 banks)")
+        fits.append(Alternative.METHOD_AUTO)
+    if _fits(base, photo, hazy, mono, methods, processors, 16):
+        fits.append(Alternative.EXTENDED_PROFILE)
     what = (
         f"{'colour' if not mono else 'monochrome'} {'photo' if photo else 'constant'} "
         f"albedo{' + haze' if hazy else ''} "
-        + (f"with {kind} orientation" if shading else "without shading")
+        + (f"with {kind.value} orientation" if shading else "without shading")
         + f" ({', '.join(methods)})"
     )
+    words = ", ".join(_FITS_WORDS[a] for a in fits) or "nothing smaller"
     raise PlanError(
         f"{what} needs {needed.needed} banks, profile {profile_name} has {banks}: "
-        f"{needed}; would fit: {', '.join(fits) if fits else 'nothing smaller'}"
+        f"{needed}; would fit: {words}",
+        alternatives=fits,
+        banks_needed=needed.needed,
+        banks_available=banks,
     )
 
 
 _METHOD = {"cascade": Alternative.METHOD_CASCADE, "multipass": Alternative.METHOD_MULTIPASS}
+_CODING = {
+    OrientationKind.SINGLE: Alternative.CODING_SINGLE,
+    OrientationKind.PAIR: Alternative.CODING_PAIR,
+    OrientationKind.LINEAR3: Alternative.CODING_LINEAR3,
+}
+#: How an over-budget PlanError words each alternative (bank counts are its subject).
+_FITS_WORDS = {
+    Alternative.CODING_SINGLE: "coding paper44 or palette (one orientation bank)",
+    Alternative.CODING_PAIR: "coding pair88 (two banks, extended profile only)",
+    Alternative.CODING_LINEAR3: "coding linear3",
+    Alternative.MONOCHROME: "monochrome",
+    Alternative.METHOD_AUTO: "method auto",
+    Alternative.EXTENDED_PROFILE: "the extended profile (16 banks)",
+}
 
 
 def _not_atomic(
     sched: Schedule,
-    kind: str,
+    base: OrientationKind | None,
     photo: bool,
     hazy: bool,
     methods: list[str],
     processors: int,
     banks: int,
-    shading: bool,
 ) -> NotAtomic:
     """Why a plan is not atomic (shows a mixed frame while an update runs), and what would
-    make it atomic."""
-    base = kind if shading else "none"
+    make it atomic (``base`` None: no shading)."""
     alts: list[Alternative] = []
     if sched.live is not None:
         p = sched.live.processor
@@ -675,20 +691,16 @@ def _not_atomic(
             base, photo, hazy, False, [other], processors, banks, atomic=True
         ):
             alts.append(_METHOD[other])
-    for alt_kind, alt in (
-        ("single", Alternative.CODING_SINGLE),
-        ("linear3", Alternative.CODING_LINEAR3),
-        ("pair", Alternative.CODING_PAIR),
-    ):
+    for alt_kind in (OrientationKind.SINGLE, OrientationKind.LINEAR3, OrientationKind.PAIR):
         if (
-            shading
-            and alt_kind != kind
-            and (alt_kind != "pair" or banks >= 16)
+            base is not None
+            and alt_kind != base
+            and (alt_kind != OrientationKind.PAIR or banks >= 16)
             and _fits(alt_kind, photo, hazy, False, methods, processors, banks, atomic=True)
         ):
-            alts.append(alt)
-    if base != "none" and _fits(
-        "none", photo, hazy, False, methods, processors, banks, atomic=True
+            alts.append(_CODING[alt_kind])
+    if base is not None and _fits(
+        None, photo, hazy, False, methods, processors, banks, atomic=True
     ):
         alts.append(Alternative.NO_SHADING)
     if banks < 16 and _fits(base, photo, hazy, False, methods, processors, 16, atomic=True):
@@ -704,7 +716,7 @@ def _not_atomic(
 
 
 def _fits(
-    kind: str,
+    kind: OrientationKind | None,
     photo: bool,
     hazy: bool,
     mono: bool,
@@ -713,8 +725,8 @@ def _fits(
     banks: int,
     atomic: bool = False,
 ) -> bool:
-    shading = kind != "none"
-    nodes = make_graph(kind if shading else "single", photo, hazy, mono, shading)
+    """Whether the request (``kind`` None: without shading) fits ``banks`` (and is atomic)."""
+    nodes = make_graph(kind or OrientationKind.SINGLE, photo, hazy, mono, kind is not None)
     for m in methods:
         try:
             s = schedule(nodes, m, processors, banks)

@@ -26,9 +26,9 @@ import numpy.typing as npt
 
 from station.errors import PlanError, SceneError
 from station.scene.bundle import SceneBundle
-from station.scene.codings import Paper44Coding
+from station.scene.codings import OrientationKind, Paper44Coding
 
-__all__ = ["PreparedScene", "prepare_scene", "orientation_kind", "Tuples"]
+__all__ = ["PreparedScene", "prepare_scene", "Tuples"]
 
 
 @runtime_checkable
@@ -59,18 +59,6 @@ def _values(scene: SceneBundle, name: str) -> npt.NDArray[np.float64]:
     return np.asarray(coding.values(), dtype=np.float64)
 
 
-def orientation_kind(scene: SceneBundle) -> str:
-    """``single`` (paper44/palette), ``pair`` (pair88) or ``linear3``, from the banks."""
-    banks = scene.banks
-    if "orient" in banks:
-        return "single"
-    if "n_hi" in banks and "n_lo" in banks:
-        return "pair"
-    if all(b in banks for b in ("nx", "ny", "nz")):
-        return "linear3"
-    raise SceneError(f"scene has no orientation banks (banks: {', '.join(sorted(banks))})")
-
-
 @dataclass
 class Tuples:
     """Distinct code tuples of some banks: ``codes[name]`` (n,) and terrain ``weight`` (n,)."""
@@ -87,7 +75,7 @@ class PreparedScene:
     height: int  #: scene rows
     width: int  #: scene columns
     frame: tuple[int, int]  #: device frame (height, width)
-    kind: str  #: orientation kind
+    kind: OrientationKind  #: which banks hold the normal
     banks: dict[str, np.ndarray]  #: frame-size uint8 banks, sky code outside the terrain
     sky_code: dict[str, int]  #: reserved code per bank
     values: dict[str, np.ndarray]  #: decoded value per code (normals for orientation banks)
@@ -226,7 +214,7 @@ def _digest(a: np.ndarray) -> str:
 
 
 def _prepare(scene: SceneBundle, frame: tuple[int, int]) -> PreparedScene:
-    kind = orientation_kind(scene)
+    kind = scene.orientation_kind
     # The paper's own coding (paper44) shades its cell centres, as in 1982; the finer
     # codings shade the minimax of their pixels (CodeSpread).
     refine = not isinstance(scene.codings.get("orient"), Paper44Coding)
@@ -270,7 +258,7 @@ def _prepare(scene: SceneBundle, frame: tuple[int, int]) -> PreparedScene:
         if n:
             merged[name] = n
         place(name, codes2, code)
-    if kind == "pair":
+    if kind == OrientationKind.PAIR:
         hi = np.asarray(scene.banks["n_hi"], dtype=np.int64)
         lo = np.asarray(scene.banks["n_lo"], dtype=np.int64)
         used = np.zeros(65536, dtype=bool)
@@ -285,10 +273,10 @@ def _prepare(scene: SceneBundle, frame: tuple[int, int]) -> PreparedScene:
 
         sky_code["pair"] = addr
     spread = None
-    if refine and kind in ("single", "pair"):
+    if refine and kind in (OrientationKind.SINGLE, OrientationKind.PAIR):
         flat = (
             banks["orient"][:h, :w]
-            if kind == "single"
+            if kind == OrientationKind.SINGLE
             else banks["n_hi"][:h, :w].astype(np.intp) * 256 + banks["n_lo"][:h, :w]
         )[mask]
         spread = CodeSpread.build(flat.astype(np.intp), np.asarray(attrs.normals)[mask])

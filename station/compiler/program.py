@@ -126,10 +126,13 @@ class Step:
 
 
 class Alternative(enum.Enum):
-    """A change of request that would make a plan atomic (its ``value`` says it in words)."""
+    """A change of request that would make a plan atomic (:class:`NotAtomic`), or make a
+    request that does not fit compile (``PlanError.alternatives``); its ``value`` says it in
+    words."""
 
     METHOD_CASCADE = "method cascade"
     METHOD_MULTIPASS = "method multipass"
+    METHOD_AUTO = "method auto"
     MORE_PROCESSORS = "a profile with more processors (one step)"
     MONOCHROME = "monochrome (one display bank, written by one pass)"
     CODING_SINGLE = "coding paper44 or palette"
@@ -137,6 +140,12 @@ class Alternative(enum.Enum):
     CODING_PAIR = "coding pair88"
     NO_SHADING = "no shading (case 2)"
     EXTENDED_PROFILE = "the extended profile (16 banks)"
+    BANK_PAIRS = "a profile with bank-pair addressing (extended)"
+    LARGER_FRAME = "a profile with a larger frame (extended: up to 4096x4096)"
+    SMALLER_SCENE = "the scene cropped or resampled to fit the frame"
+    CONSTANT_ALBEDO = "albedo constant"
+    PHOTO_SCENE = "a scene built from a photograph (albedo banks)"
+    DEPTH_BANK = "a scene with a depth bank"
 
 
 @dataclass(frozen=True)

@@ -42,6 +42,7 @@ from station.scene.codings import (
     AlbedoCoding,
     BankCoding,
     DepthCoding,
+    OrientationKind,
     coding_from_json,
     fit_orientation,
 )
@@ -134,7 +135,8 @@ class _Laps:
 class SceneBundle:
     """A scene ready for the compiler: banks (uint8 (H, W)), their codings, attributes, meta.
 
-    ``meta`` keys: ``format``, ``version``, ``orientation`` (the coding's name), ``albedo``
+    ``meta`` keys: ``format``, ``version``, ``orientation`` (the coding's name, as stored;
+    :attr:`orientation_kind` is what the banks hold), ``albedo``
     (``{"mode": "constant"|"photo", ...}``), ``geometry`` (view, cell size, observer or
     camera), ``dem`` (what was read), ``provenance`` (source, sample, photo, built, software).
     ``timings`` are the stage times of the build that made it (None for a loaded bundle);
@@ -150,6 +152,11 @@ class SceneBundle:
     @property
     def shape(self) -> tuple[int, int]:
         return self.attributes.shape
+
+    @property
+    def orientation_kind(self) -> OrientationKind:
+        """Which banks hold the normal (from the bank names; SceneError if none do)."""
+        return OrientationKind.of_banks(self.banks)
 
     def manifest(self) -> dict[str, Any]:
         """The JSON manifest stored in the file."""

@@ -10,14 +10,17 @@ and gives the compiler the decoded value of every code:
 
 An *orientation coding* (:class:`OrientationCoding`) is fitted to a scene's normals
 (``fit``), writes its banks (``encode``) and names the per-bank codings the bundle stores
-(``bank_codings``). Uniform codings are cell-centred: code ``k`` covers
+(``bank_codings``); its :class:`OrientationKind` says which banks hold the normal, which is
+all the compiler needs to know of it to plan. Uniform codings are cell-centred: code ``k`` covers
 ``[lo + k step, lo + (k + 1) step)`` and decodes to the cell centre, i.e. the nearest level.
 """
 
 from __future__ import annotations
 
+import enum
 import math
 from abc import ABC, abstractmethod
+from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -29,6 +32,7 @@ from station.scene.quantise import padded_range, uniform_centres, uniform_codes
 
 __all__ = [
     "BankCoding",
+    "OrientationKind",
     "OrientationCoding",
     "Paper44Coding",
     "PaletteCoding",
@@ -102,10 +106,44 @@ def coding_from_json(data: dict[str, Any]) -> BankCoding:
         raise SceneError(f"invalid bank coding in manifest: {data!r} ({exc})") from exc
 
 
+class OrientationKind(enum.Enum):
+    """Which banks hold a scene's normal; the ``value`` is the name reports print."""
+
+    SINGLE = "single"  #: one bank ``orient`` (paper44, palette): a code per normal
+    PAIR = "pair"  #: the bank pair ``n_hi``, ``n_lo`` (pair88): one 16-bit address
+    LINEAR3 = "linear3"  #: ``nx``, ``ny``, ``nz``: one component per bank
+
+    @property
+    def banks(self) -> tuple[str, ...]:
+        """The banks of this kind, in the order the coding writes them."""
+        return _KIND_BANKS[self]
+
+    @classmethod
+    def of_banks(cls, banks: Iterable[str]) -> OrientationKind:
+        """The kind a scene's bank names hold (SceneError if none).
+
+        Read from the banks rather than from the manifest, so any bundle ever written
+        (whatever its coding's name) is recognised by what it holds.
+        """
+        names = set(banks)
+        for kind in cls:
+            if set(kind.banks) <= names:
+                return kind
+        raise SceneError(f"scene has no orientation banks (banks: {', '.join(sorted(names))})")
+
+
+_KIND_BANKS = {
+    OrientationKind.SINGLE: ("orient",),
+    OrientationKind.PAIR: ("n_hi", "n_lo"),
+    OrientationKind.LINEAR3: ("nx", "ny", "nz"),
+}
+
+
 class OrientationCoding(BankCoding):
     """A coding of the unit normal onto one or more banks."""
 
     name: ClassVar[str]
+    orientation_kind: ClassVar[OrientationKind]  #: which banks ``encode`` writes
 
     @classmethod
     @abstractmethod
@@ -180,6 +218,7 @@ class Paper44Coding(SlopeGridCoding):
 
     kind: ClassVar[str] = "paper44"
     name: ClassVar[str] = "paper44"
+    orientation_kind: ClassVar[OrientationKind] = OrientationKind.SINGLE
     levels: ClassVar[int] = 16
 
     def encode(self, normals: np.ndarray) -> dict[str, np.ndarray]:
@@ -204,6 +243,7 @@ class Pair88Coding(SlopeGridCoding):
 
     kind: ClassVar[str] = "pair88"
     name: ClassVar[str] = "pair88"
+    orientation_kind: ClassVar[OrientationKind] = OrientationKind.PAIR
     levels: ClassVar[int] = 256
 
     def encode(self, normals: np.ndarray) -> dict[str, np.ndarray]:
@@ -242,6 +282,7 @@ class PaletteCoding(OrientationCoding):
     codebook: np.ndarray  # (256, 3) unit normals
     kind: ClassVar[str] = "palette"
     name: ClassVar[str] = "palette"
+    orientation_kind: ClassVar[OrientationKind] = OrientationKind.SINGLE
 
     @classmethod
     def fit(
@@ -344,6 +385,7 @@ class Linear3Coding(OrientationCoding):
     z: ComponentCoding
     kind: ClassVar[str] = "linear3"
     name: ClassVar[str] = "linear3"
+    orientation_kind: ClassVar[OrientationKind] = OrientationKind.LINEAR3
 
     @classmethod
     def fit(cls, normals: np.ndarray, mask: np.ndarray) -> Linear3Coding:

@@ -68,7 +68,6 @@ class Pacer:
         """A new port: measure its rate again and start from the largest chunks (the
         device's service times stay)."""
         self.chunk = MAX_CHUNK
-        self.chunk_min = MAX_CHUNK
         self._rates: deque[float] = deque(maxlen=_RATE_KEEP)
         self._line_free = 0.0
         self._last_delivery = 0.0
@@ -93,7 +92,6 @@ class Pacer:
         if sent < self._last_shrink or self.chunk <= MIN_CHUNK:
             return False
         self.chunk = max(MIN_CHUNK, self.chunk // 2)
-        self.chunk_min = min(self.chunk_min, self.chunk)
         self._last_shrink = now
         return True
 

@@ -35,21 +35,22 @@ def test_pty_station_matches_in_process_device(device, scene_for):
     link, video = device
     scene = scene_for("palette", sky=True)
     st = Station(link, scene, video=video)
-    local = Station(DeviceLink("gmr270", engine="staged"), scene)  # SPEC reference
-    for aspect in (
-        SUN,
-        SUN.with_(sun_azimuth=200.0),
-        SUN.with_(visibility_km=4.0, monochrome=True, method="multipass"),
-        SUN.with_(visibility_km=2.0, monochrome=True, method="multipass"),
-        SUN.with_(visibility_km=2.0, method="cascade"),
-    ):
-        rep = st.apply(aspect)
-        local.apply(aspect)
-        np.testing.assert_array_equal(st.frame(), local.frame())
-        got = video.latest()
-        assert got is not None and got[0] >= rep.frame
-        h, w = np.asarray(scene.attributes.mask).shape
-        np.testing.assert_array_equal(got[1][:h, :w], local.frame())
+    with DeviceLink("gmr270", engine="staged") as reference:
+        local = Station(reference, scene)  # SPEC reference
+        for aspect in (
+            SUN,
+            SUN.with_(sun_azimuth=200.0),
+            SUN.with_(visibility_km=4.0, monochrome=True, method="multipass"),
+            SUN.with_(visibility_km=2.0, monochrome=True, method="multipass"),
+            SUN.with_(visibility_km=2.0, method="cascade"),
+        ):
+            rep = st.apply(aspect)
+            local.apply(aspect)
+            np.testing.assert_array_equal(st.frame(), local.frame())
+            got = video.latest()
+            assert got is not None and got[0] >= rep.frame
+            h, w = np.asarray(scene.attributes.mask).shape
+            np.testing.assert_array_equal(got[1][:h, :w], local.frame())
 
 
 def test_pty_update_costs(device, scene_for):

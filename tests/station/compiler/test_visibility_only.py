@@ -24,6 +24,7 @@ from station.aspect import Aspect
 from station.compiler import PlanError, compile_aspect
 from station.compiler import luts as L
 from station.compiler.metrics import error_stats
+from station.compiler.program import Alternative
 from station.controller import classify_change
 from station.physics.atmosphere import DEFAULT_HORIZON
 
@@ -319,8 +320,11 @@ def test_render_no_shading_option():
 def test_over_budget_says_what_would_fit():
     small = dataclasses.replace(get_profile("gmr270"), banks=5).with_size(64, 64)
     scene = make_scene("paper44", photo=True)
-    with pytest.raises(PlanError, match=r"without shading .* needs 7 banks.*monochrome"):
+    with pytest.raises(PlanError, match="without shading") as info:
         compile_aspect(scene, small, _visibility(visibility_km=3.0, albedo="photo"))
+    assert (info.value.banks_needed, info.value.banks_available) == (7, 5)
+    # no orientation bank is read: another coding is no alternative
+    assert info.value.alternatives == (Alternative.MONOCHROME, Alternative.EXTENDED_PROFILE)
     mono = compile_aspect(
         scene, small, _visibility(visibility_km=3.0, albedo="photo", monochrome=True)
     )
@@ -339,8 +343,13 @@ def test_constant_albedo_without_depth_bank_reads_one_orientation_bank():
         assert set(prog.plan.banks) == {bank}
     scene = make_scene("pair88", sky=True)
     scene = dataclasses.replace(scene, banks={k: v for k, v in scene.banks.items() if k != "depth"})
-    with pytest.raises(PlanError, match="marks the sky"):
+    with pytest.raises(PlanError, match="marks the sky") as info:
         compile_aspect(scene, profile, _visibility())
+    assert info.value.alternatives == (
+        Alternative.DEPTH_BANK,
+        Alternative.CODING_SINGLE,
+        Alternative.CODING_LINEAR3,
+    )
     compile_aspect(scene, profile, Aspect(**SUN))  # shading: the pair marks the sky itself
 
 

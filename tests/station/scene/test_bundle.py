@@ -56,6 +56,8 @@ def test_build_save_load_round_trip(tmp_path: Path, coding: str, banks: set[str]
         )
     assert again.meta["format"] == FORMAT and again.meta["version"] == VERSION
     assert again.meta["orientation"] == coding
+    assert again.orientation_kind is bundle.orientation_kind
+    assert set(again.orientation_kind.banks) == banks - {"depth"}
     assert again.meta["geometry"]["cell"] == [30.0, 30.0]
     assert again.meta["provenance"]["source"] == "test"
     assert "built" in again.meta["provenance"] and "software" in again.meta["provenance"]

@@ -14,6 +14,7 @@ from station.scene.codings import (
     AlbedoCoding,
     DepthCoding,
     Linear3Coding,
+    OrientationKind,
     Pair88Coding,
     PaletteCoding,
     Paper44Coding,
@@ -176,6 +177,34 @@ def test_haze_error_of_log_coding_is_uniform_over_visibility() -> None:
         worst_lin = max(worst_lin, float(np.abs(np.exp(-z * lin) - t).max()))
     assert worst_log < 0.01
     assert worst_log < worst_lin / 3
+
+
+@pytest.mark.parametrize(
+    ("name", "kind"),
+    [
+        ("paper44", OrientationKind.SINGLE),
+        ("palette", OrientationKind.SINGLE),
+        ("pair88", OrientationKind.PAIR),
+        ("linear3", OrientationKind.LINEAR3),
+    ],
+)
+def test_orientation_kind_names_the_banks_written(
+    name: str, kind: OrientationKind, terrain: tuple[np.ndarray, np.ndarray]
+) -> None:
+    n, mask = terrain
+    coding = fit_orientation(name, n, mask)
+    assert coding.orientation_kind is kind
+    assert tuple(coding.encode(n)) == kind.banks == tuple(coding.bank_codings())
+    assert OrientationKind.of_banks([*kind.banks, "depth"]) is kind
+    assert OrientationKind(kind.value) is kind  # the name reports print reads back
+
+
+def test_orientation_kind_of_banks() -> None:
+    # one bank wins over a pair or components left beside it (as the compiler reads it)
+    assert OrientationKind.of_banks(["nx", "ny", "nz", "orient"]) is OrientationKind.SINGLE
+    assert [k.value for k in OrientationKind] == ["single", "pair", "linear3"]
+    with pytest.raises(SceneError, match="no orientation banks"):
+        OrientationKind.of_banks(["nx", "ny", "depth"])
 
 
 def test_unknown_coding() -> None:

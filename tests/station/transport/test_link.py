@@ -39,7 +39,7 @@ def _seqs(device: FakeDevice, kind: type) -> list[int]:
 def test_identify_sets_profile_session_and_generation(link: Link, device: FakeDevice) -> None:
     assert link.profile == TINY
     assert link.identity is not None and link.identity.device == "fake"
-    assert link._conn.max_payload == TINY.max_payload
+    assert link._exchange.max_payload == TINY.max_payload
     assert link.session == device.session != 0
     assert link.generation == device.generation == 0
 
@@ -302,9 +302,9 @@ def test_ack_of_the_wrong_command_is_a_protocol_violation(link: Link, device: Fa
     # A reply whose kind does not fit the command it answers means the peer is broken.
     def wrong(data: bytes) -> bytes:
         device.receive(data)
-        return codec.encode(link._seq, c.Ack(command=c.Opcode.LOAD_BANK))
+        return codec.encode(device.seen[-1][0], c.Ack(command=c.Opcode.LOAD_BANK))
 
-    link._port._far = wrong  # type: ignore[attr-defined]
+    link._exchange.port._far = wrong  # type: ignore[attr-defined]
     with pytest.raises(LinkError, match="protocol violated"):
         link.commit()
 

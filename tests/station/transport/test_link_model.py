@@ -96,7 +96,7 @@ class LinkMachine(RuleBasedStateMachine):
 
     @rule()
     def hang_up(self) -> None:
-        self.link._port.hang_up()  # type: ignore[attr-defined]
+        self.link._exchange.port.hang_up()  # type: ignore[attr-defined]
         try:
             self.link.status()
         except DeviceGoneError:

@@ -82,7 +82,7 @@ def test_a_lost_chunk_cut_again_is_still_predicted(device: FakeDevice) -> None:
 
 def test_device_gone_is_reported_once_then_reconnect(link: Link, device: FakeDevice) -> None:
     link.load_bank(0, _data(4))
-    port = link._port
+    port = link._exchange.port
     assert isinstance(port, PipePort)
     port.hang_up()  # the device process died: EIO on the line
     with pytest.raises(DeviceGoneError, match="Input/output error"):
