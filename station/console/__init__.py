@@ -1,0 +1,1 @@
+"""The operator console (PySide6 + pyqtgraph): the only package that imports Qt."""
