@@ -5,6 +5,7 @@ other program, reads the one JSON line the server prints first (the pty path, th
 segment, the profile) and from then on talks to it only through the serial line and the
 video output, exactly as it would to hardware.  ``LineProcess`` runs ``python -m devicesim
 line`` the same way: a noisy serial line in front of a device, for fault tests and benchmarks.
+``TrackballProcess`` runs ``python -m devicesim trackball``: a simulated serial trackball.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from typing import IO, Any
 
 from station.errors import LinkError
 
-__all__ = ["DeviceProcess", "LineProcess", "DeviceStartError"]
+__all__ = ["DeviceProcess", "LineProcess", "TrackballProcess", "DeviceStartError"]
 
 START_TIMEOUT_S = 30.0
 STOP_TIMEOUT_S = 5.0
@@ -159,6 +160,54 @@ class LineProcess(DeviceProcess):
     def __repr__(self) -> str:
         state = "running" if self.alive else f"exited {self.returncode}"
         return f"LineProcess(pid={self.pid}, port={self.port!r} -> {self.upstream!r}, {state})"
+
+
+class TrackballProcess(DeviceProcess):
+    """A running ``devicesim trackball``: a simulated serial mouse; open ``port`` with
+    ``station.transport.trackball.TrackballReader``.  ``protocol`` is its protocol's name."""
+
+    def __init__(
+        self, proc: subprocess.Popen[bytes], stderr: IO[bytes], info: dict[str, Any]
+    ) -> None:
+        info = {"video": "", "timing": "", **info}
+        super().__init__(proc, stderr, info)
+        self.protocol: str = info["protocol"]
+
+    @classmethod
+    def start_trackball(
+        cls,
+        protocol: str = "ms",
+        *,
+        pattern: str = "circle",
+        script: str | None = None,
+        rate: float | None = None,
+        fast: bool = False,
+        timeout: float = START_TIMEOUT_S,
+    ) -> TrackballProcess:
+        """Run ``devicesim trackball`` (``protocol``: ms, logitech or mousesystems; a
+        ``script`` file instead of the ``pattern``; ``fast``: no 1200-baud pacing).
+
+        Raises
+        ------
+        DeviceStartError
+            The program exited, printed something else, or said nothing within ``timeout``.
+        """
+        args = ["trackball", "--protocol", protocol, "--pattern", pattern]
+        if script is not None:
+            args += ["--script", script]
+        if rate is not None:
+            args += ["--rate", repr(rate)]
+        if fast:
+            args.append("--fast")
+        proc, stderr, info = _launch(args, {"port", "protocol", "pid"}, timeout)
+        return cls(proc, stderr, info)
+
+    def __enter__(self) -> TrackballProcess:
+        return self
+
+    def __repr__(self) -> str:
+        state = "running" if self.alive else f"exited {self.returncode}"
+        return f"TrackballProcess(pid={self.pid}, port={self.port!r}, {self.protocol}, {state})"
 
 
 def _launch(
