@@ -19,8 +19,8 @@ test: $(STAMP)
 	$(BIN)/python -m pytest
 
 lint: $(STAMP)
-	$(BIN)/ruff check protocol devicesim station tests
-	$(BIN)/mypy protocol devicesim station
+	$(BIN)/ruff check protocol dpmodel devicesim station tests
+	$(BIN)/mypy protocol dpmodel devicesim station
 	$(BIN)/lint-imports
 
 bench: $(STAMP)

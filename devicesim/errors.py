@@ -6,15 +6,6 @@ code and message, and the command that raised it changed nothing (SPEC section 1
 
 from __future__ import annotations
 
-from protocol.commands import ErrorCode
+from dpmodel.errors import DeviceFault  # the model raises it; one class for both
 
 __all__ = ["DeviceFault"]
-
-
-class DeviceFault(Exception):
-    """The device refused a command; ``code`` says why in the protocol's terms."""
-
-    def __init__(self, code: ErrorCode, message: str) -> None:
-        super().__init__(f"{code.name}: {message}")
-        self.code = code
-        self.message = message

@@ -46,6 +46,7 @@ from .core import Device
 from .endpoint import HISTORY, MAX_HELD, Endpoint, Timing
 from .pty_link import PtyLink, process_id
 from .video import VideoWriter, segment_name
+from .video_stream import VideoStream, parse_address
 
 __all__ = [
     "Server", "run", "largest_frame", "output_limit", "input_limit", "held_bytes_limit",
@@ -85,7 +86,13 @@ def held_bytes_limit(profile: Profile) -> int:
 class Server:
     """Owns the device, the endpoint, the pty and the video segment of one ``serve`` run."""
 
-    def __init__(self, profile: Profile, timing: Timing = "fast", engine: str = "fast") -> None:
+    def __init__(
+        self,
+        profile: Profile,
+        timing: Timing = "fast",
+        engine: str = "fast",
+        video_stream: str | None = None,
+    ) -> None:
         self.profile = profile
         self.timing: Timing = timing
         self.device = Device(profile, engine=engine)
@@ -98,9 +105,12 @@ class Server:
         self.pid = process_id()
         self.link: PtyLink | None = None
         self.video: VideoWriter | None = None
+        self.stream: VideoStream | None = None
         try:
             self.link = PtyLink()
             self.video = VideoWriter(segment_name(self.pid), profile.max_width, profile.max_height)
+            if video_stream is not None:
+                self.stream = VideoStream(*parse_address(video_stream))
         except BaseException:
             self.close()
             raise
@@ -117,6 +127,7 @@ class Server:
             "timing": self.timing,
             "pid": self.pid,
             "engine": self.device.engine,
+            **({"video_stream": self.stream.url} if self.stream is not None else {}),
         }
 
     # ----------------------------------------------------------------- the loop
@@ -183,6 +194,8 @@ class Server:
             self.log(f"devicesim: internal error computing the video frame: {exc!r}")
             return
         self.video.publish(endpoint.frame_number, frame)
+        if self.stream is not None:
+            self.stream.publish(endpoint.frame_number, frame)
 
     def _queue(self, out: bytes) -> None:
         """Keep ``out`` for the host and send what the line takes now."""
@@ -215,13 +228,18 @@ class Server:
         if self.video is not None:
             self.video.close(unlink=True)
             self.video = None
+        if self.stream is not None:
+            self.stream.close()
+            self.stream = None
         if self.link is not None:
             self.link.close()
             self.link = None
         self.device.close()
 
 
-def run(profile: Profile, timing: Timing, engine: str = "fast") -> int:
+def run(
+    profile: Profile, timing: Timing, engine: str = "fast", video_stream: str | None = None
+) -> int:
     """``devicesim serve``: print the start-up JSON line, serve until SIGINT/SIGTERM."""
     stop = False
 
@@ -230,7 +248,7 @@ def run(profile: Profile, timing: Timing, engine: str = "fast") -> int:
         stop = True
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    server = Server(profile, timing, engine)
+    server = Server(profile, timing, engine, video_stream)
     try:
         sys.stdout.write(json.dumps(server.info()) + "\n")
         sys.stdout.flush()

@@ -14,17 +14,28 @@ mirror's display says which set is), and one last commit switches the display to
 frame mixes old and new channels. The set not shown holds the picture of two updates ago,
 so its banks' signatures decide which passes run (going back to the previous aspect only
 switches the display).
+
+The station also keeps a *shadow* of the device: the display processor's own model
+(``dpmodel``), fed every state-changing command the station sends.  So it knows the frame it
+programmed bit for bit, and ``verify`` checks it against the CRC of the displayed frame that
+STATUS reports (about 40 bytes on the line) instead of reading the frame back (786 KB at
+512 x 512); the error against the float64 reference is then computed on the predicted
+frame, which the CRC has shown to be the device's.  The shadow allocates only the banks
+the station loaded or its passes wrote.  ``frame`` still reads the frame back, when asked.
 """
 
 from __future__ import annotations
 
 import hashlib
+import threading
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
 
+from dpmodel import Device
 from protocol import commands as c
 from station.aspect import Aspect
 from station.compiler.build import compile_aspect, frame_for
@@ -38,9 +49,21 @@ from station.scene.bundle import SceneBundle
 from station.transport.link import Link
 from station.transport.video import VideoReader
 
-__all__ = ["Station", "UpdateReport", "WireCost", "classify_change"]
+__all__ = [
+    "Station",
+    "UpdateReport",
+    "WireCost",
+    "LineCount",
+    "FrameMismatchError",
+    "BAUD_RATES",
+    "line_json",
+    "classify_change",
+]
 
 VIDEO_TIMEOUT_S = 1.0
+STATUS_TIMEOUT_S = 2.0
+#: Line rates a report converts byte counts to (10 bits a byte: start, 8 data, stop).
+BAUD_RATES = (9600, 115200, 1_000_000)
 
 U8 = npt.NDArray[np.uint8]
 Floats = npt.NDArray[np.float64]
@@ -58,8 +81,55 @@ class WireCost:
     bytes_sent: int = 0
 
     def to_json(self) -> dict[str, int]:
-        return {"bytes": self.bytes, "bytes_sent": self.bytes_sent, "luts": self.luts,
-                "banks": self.banks, "passes": self.passes, "commits": self.commits}
+        return {
+            "bytes": self.bytes,
+            "bytes_sent": self.bytes_sent,
+            "luts": self.luts,
+            "banks": self.banks,
+            "passes": self.passes,
+            "commits": self.commits,
+        }
+
+
+@dataclass(frozen=True)
+class LineCount:
+    """Bytes on the line each way (as the link's port wrote and read them)."""
+
+    sent: int = 0
+    received: int = 0
+
+    def __add__(self, other: LineCount) -> LineCount:
+        return LineCount(self.sent + other.sent, self.received + other.received)
+
+    def __sub__(self, other: LineCount) -> LineCount:
+        return LineCount(self.sent - other.sent, self.received - other.received)
+
+    @property
+    def total(self) -> int:
+        return self.sent + self.received
+
+    def seconds(self, baud: int) -> float:
+        """Time the busier direction needs at ``baud`` (10 bits a byte, full duplex)."""
+        return max(self.sent, self.received) * 10 / baud
+
+    def to_json(self) -> dict[str, object]:
+        return {
+            "sent": self.sent,
+            "received": self.received,
+            "seconds": {str(b): round(self.seconds(b), 6) for b in BAUD_RATES},
+        }
+
+
+def line_json(parts: Mapping[str, LineCount]) -> dict[str, object]:
+    """A whole-line account: each part (update, verification, read-back) and their total."""
+    total = LineCount()
+    for part in parts.values():
+        total = total + part
+    return {**{name: part.to_json() for name, part in parts.items()}, "total": total.to_json()}
+
+
+class FrameMismatchError(LinkError):
+    """The device's frame CRC is not that of the frame the station programmed."""
 
 
 @dataclass(frozen=True)
@@ -72,11 +142,18 @@ class UpdateReport:
     frame: int
     plan: Plan
     compile_ms: float = 0.0
+    line: LineCount = LineCount()  #: the update's bytes each way (``wire`` in full)
 
     def to_json(self) -> dict[str, object]:
-        return {"change": self.change, "wire": self.wire.to_json(),
-                "update_ms": round(self.update_ms, 3), "compile_ms": round(self.compile_ms, 3),
-                "frame": self.frame, "plan": self.plan.to_json()}
+        return {
+            "change": self.change,
+            "wire": self.wire.to_json(),
+            "update_ms": round(self.update_ms, 3),
+            "compile_ms": round(self.compile_ms, 3),
+            "frame": self.frame,
+            "plan": self.plan.to_json(),
+            "line": self.line.to_json(),
+        }
 
 
 def classify_change(old: Aspect | None, new: Aspect) -> str:
@@ -115,12 +192,26 @@ class Station:
     tone : ToneCurve
         Radiance to DN; the output LUTs and the reference use the same curve.
     video : VideoReader, optional
-        Used to wait until the new picture is in the video output; without it the frame is
-        read back over the link.
+        Used to wait until the new picture is in the video output; without it STATUS says
+        when the update is on screen (and its frame CRC verifies it at once).
+    readback : bool
+        On a CRC mismatch, read the frame back and say which pixels differ.
+
+    Attributes
+    ----------
+    line : dict of str to LineCount
+        Bytes each way so far, by purpose: ``update``, ``verify`` and ``readback``.
     """
 
-    def __init__(self, link: Link, scene: SceneBundle, tone: ToneCurve | None = None,
-                 video: VideoReader | None = None) -> None:
+    def __init__(
+        self,
+        link: Link,
+        scene: SceneBundle,
+        tone: ToneCurve | None = None,
+        video: VideoReader | None = None,
+        *,
+        readback: bool = False,
+    ) -> None:
         self.link = link
         self.scene = scene
         self.tone = tone or ToneCurve()
@@ -133,39 +224,68 @@ class Station:
         self.aspect: Aspect | None = None
         self.program: DeviceProgram | None = None
         self._mirror: DeviceMirror | None = None
+        self._shadow: Device | None = None
+        self.readback = readback
         self.last_report: UpdateReport | None = None
+        self.line: dict[str, LineCount] = {
+            "update": LineCount(),
+            "verify": LineCount(),
+            "readback": LineCount(),
+        }
+        self._target = -1  #: the frame that shows the last update
+        self._status: c.StatusReply | None = None  #: STATUS once the last update is shown
+        self._verified = False
+        # One update, verification or prediction at a time: the shadow's engine is not
+        # thread-safe, and an error computed from another thread must see a whole update.
+        self._lock = threading.RLock()
 
     # ------------------------------------------------------------------ updates
 
     def apply(self, aspect: Aspect) -> UpdateReport:
         """Show ``aspect``: compile, send the difference, commit, run passes, wait for video."""
+        with self._lock:
+            return self._apply(aspect)
+
+    def _apply(self, aspect: Aspect) -> UpdateReport:
         t0 = time.perf_counter()
         if aspect == self.aspect and self.program is not None and self._mirror is not None:
-            report = UpdateReport("none", WireCost(0, 0, 0, 0), (time.perf_counter() - t0) * 1e3,
-                                  self.last_report.frame if self.last_report else -1,
-                                  self.program.plan)
+            report = UpdateReport(
+                "none",
+                WireCost(0, 0, 0, 0),
+                (time.perf_counter() - t0) * 1e3,
+                self.last_report.frame if self.last_report else -1,
+                self.program.plan,
+            )
             self.last_report = report
             return report
         program = compile_aspect(self.scene, self.profile, aspect, self.tone)
         t_compile = time.perf_counter()
         change = classify_change(self.aspect, aspect)
         seq0 = self._video_seq()
+        line0 = self._count()
+        self._verified, self._status = False, None
         try:
             wire, target, program = self._update(program)
         except BaseException:
-            self._mirror = None  # unknown device state: the next update starts from a reset
+            self.invalidate()  # unknown device state: the next update starts from a reset
             raise
         self.aspect, self.program = aspect, program
+        self._target = max(target, self._target) if wire.bytes == 0 else target
+        line = self._count() - line0
+        self._tally("update", line)
         frame_no = self._wait_for_frame(target, seq0, wire.bytes > 0)
         update_ms = (time.perf_counter() - t0) * 1e3
-        report = UpdateReport(change, wire, update_ms, frame_no, program.plan,
-                              (t_compile - t0) * 1e3)
+        report = UpdateReport(
+            change, wire, update_ms, frame_no, program.plan, (t_compile - t0) * 1e3, line
+        )
         self.last_report = report
         return report
 
     def invalidate(self) -> None:
         """Forget what the device holds (someone else drove it): the next update resets it."""
         self._mirror = None
+        self._shadow = None
+        self._verified, self._status = False, None
 
     def reconnect(self, link: Link | None = None) -> UpdateReport | None:
         """Go on after the device went away: use ``link`` (default: ``self.link``
@@ -192,19 +312,25 @@ class Station:
         sent0, recv0 = stats.bytes_sent, stats.bytes_received
         if self._mirror is None:
             base = self.link.profile
-            if base is None or (self.profile.width, self.profile.height) != (base.width,
-                                                                           base.height):
+            if base is None or (self.profile.width, self.profile.height) != (
+                base.width,
+                base.height,
+            ):
                 self.link.reset(self.profile.width, self.profile.height)
             else:
                 self.link.reset()
             self._mirror = DeviceMirror.after_reset(self.profile)
-        m = self._mirror
+            self._shadow = Device(self.profile, threads=1)  # the reset device
+        m, shadow = self._mirror, self._shadow
+        assert shadow is not None
         banks = luts = passes = commits = 0
         target = -1
         for idx, data in program.banks.items():
             sig = "scene:" + program.bank_digest[idx]
             if m.bank_sig.get(idx) != sig:
-                self.link.load_bank(idx, np.ascontiguousarray(data).reshape(-1))
+                raw = np.ascontiguousarray(data).reshape(-1)
+                self.link.load_bank(idx, raw)
+                shadow.execute(c.LoadBank(idx, 0, raw.tobytes()))
                 m.bank_sig[idx] = sig
                 banks += 1
         program = self._pick_display_set(program, m)
@@ -214,8 +340,11 @@ class Station:
             run, sigs = self._passes_to_run(step, m.bank_sig)
             if not run and si != last:
                 continue
-            involved = {q for p in run for q in ((p.processor - 1, p.processor) if p.cascade
-                                                 else (p.processor,))}
+            involved = {
+                q
+                for p in run
+                for q in ((p.processor - 1, p.processor) if p.cascade else (p.processor,))
+            }
             if si == last and step.display is not None and step.display.mode == c.DisplayMode.LIVE:
                 p = step.display.processor
                 involved |= {p}
@@ -225,21 +354,23 @@ class Station:
             ops = diff_step(step, m, only=involved, display=si == last and not defer)
             luts += self._send(ops)
             if ops:
-                target = max(target, self.link.commit())
+                target = max(target, self._commit())
                 commits += 1
             for spec in run:
                 target = max(target, self.link.trigger_pass(spec.processor))
+                shadow.execute(c.TriggerPass(spec.processor))
                 m.bank_sig[spec.bank] = sigs[id(spec)]
                 passes += 1
         if defer:
             ops = diff_step(Step({}, [], program.display), m)
             if ops:
                 self._send(ops)
-                target = max(target, self.link.commit())
+                target = max(target, self._commit())
                 commits += 1
         wire_sent = stats.bytes_sent - sent0
-        wire = WireCost(wire_sent + stats.bytes_received - recv0, luts, banks, passes, commits,
-                        wire_sent)
+        wire = WireCost(
+            wire_sent + stats.bytes_received - recv0, luts, banks, passes, commits, wire_sent
+        )
         return wire, target, program
 
     def _pick_display_set(self, program: DeviceProgram, m: DeviceMirror) -> DeviceProgram:
@@ -273,8 +404,9 @@ class Station:
                 bank_sig[spec.bank] = sigs[id(spec)]
         return False
 
-    def _passes_to_run(self, step: Step,
-                       have: dict[int, str]) -> tuple[list[PassSpec], dict[int, str]]:
+    def _passes_to_run(
+        self, step: Step, have: dict[int, str]
+    ) -> tuple[list[PassSpec], dict[int, str]]:
         """Passes whose output would differ from what their bank holds (simulated in order;
         ``have``: what each bank holds, by signature)."""
         bank_sig = dict(have)
@@ -284,8 +416,11 @@ class Station:
             cfgs = [step.processors[p.processor]]
             if p.cascade:
                 cfgs.insert(0, step.processors[p.processor - 1])
-            sig = _hash(*(cfg.signature() for cfg in cfgs), str(cfgs[-1].channel),
-                        *(f"{b}={bank_sig.get(b, '')}" for b in p.reads))
+            sig = _hash(
+                *(cfg.signature() for cfg in cfgs),
+                str(cfgs[-1].channel),
+                *(f"{b}={bank_sig.get(b, '')}" for b in p.reads),
+            )
             if bank_sig.get(p.bank) != sig:
                 run.append(p)
                 sigs[id(p)] = sig
@@ -299,13 +434,29 @@ class Station:
         not matter until the COMMIT that follows: they go out as one ``send_many`` batch
         (one round trip of latency instead of one per LUT slice).
         """
-        m = self._mirror
-        assert m is not None
+        m, shadow = self._mirror, self._shadow
+        assert m is not None and shadow is not None
         if diff.commands:
             self.link.send_many(diff.commands)
         for command in diff.commands:
             m.apply(command)
+            shadow.execute(command)
         return diff.lut_slices
+
+    def _commit(self) -> int:
+        frame = self.link.commit()
+        assert self._shadow is not None
+        self._shadow.execute(c.Commit())
+        return frame
+
+    # ------------------------------------------------------------------ line accounting
+
+    def _count(self) -> LineCount:
+        stats = self.link.stats
+        return LineCount(stats.bytes_sent, stats.bytes_received)
+
+    def _tally(self, part: str, count: LineCount) -> None:
+        self.line[part] = self.line[part] + count
 
     # ------------------------------------------------------------------ video
 
@@ -318,11 +469,11 @@ class Station:
             return None
 
     def _wait_for_frame(self, target: int, seq0: int | None, changed: bool) -> int:
-        """Block until the video output shows frame ``target`` (or read the frame back)."""
+        """Block until the video output (without one: STATUS) shows frame ``target``."""
         if self.video is None:
-            if changed:
-                self.link.read_frame()
-            return max(target, self.link.last_frame_number or target)
+            if not changed and self._status is not None:
+                return int(self._status.frame)
+            return int(self._settled_status().frame)
         deadline = time.perf_counter() + VIDEO_TIMEOUT_S
         while True:
             got = self.video.latest()
@@ -333,11 +484,94 @@ class Station:
                 return int(got[0]) if got is not None else target
             time.sleep(0.0002)
 
+    def _settled_status(self) -> c.StatusReply:
+        """STATUS once the last update is on screen (counted as verification: its frame
+        CRC is what ``verify`` compares)."""
+        line0 = self._count()
+        deadline = time.monotonic() + STATUS_TIMEOUT_S
+        try:
+            while True:
+                reply = self.link.status()
+                if (
+                    reply.frame >= self._target and not reply.committing and not reply.pending
+                ) or time.monotonic() > deadline:
+                    self._status = reply
+                    return reply
+                time.sleep(0.001)
+        finally:
+            self._tally("verify", self._count() - line0)
+
     # ------------------------------------------------------------------ pictures
+
+    def verify(self) -> c.StatusReply:
+        """Check that the device shows the frame the station programmed: the CRC-32 of the
+        shadow's frame against STATUS's ``frame_crc`` (one STATUS, none if the update's
+        wait already asked).  Raises ``FrameMismatchError`` (with ``readback``, after
+        reading the frame back to say which pixels differ)."""
+        with self._lock:
+            return self._verify()
+
+    def _verify(self) -> c.StatusReply:
+        if self._shadow is None or self.aspect is None:
+            raise ValueError("no aspect applied yet")
+        status = self._status if self._status is not None else self._settled_status()
+        want = self._shadow.frame_crc()
+        got = int(status.frame_crc)
+        if got != want:
+            self._verified = False
+            detail = ""
+            if self.readback:
+                detail = "; " + self._diagnose()
+            self.invalidate()  # the device holds something else: start again from a reset
+            raise FrameMismatchError(
+                f"the device shows frame crc=0x{got:08X}, the station programmed "
+                f"crc=0x{want:08X}{detail}"
+            )
+        self._verified = True
+        return status
+
+    @property
+    def verified(self) -> bool:
+        """Whether the last update's frame was verified by CRC."""
+        return self._verified
+
+    def _diagnose(self) -> str:
+        """Read the frame back and describe where it differs from the prediction."""
+        assert self._shadow is not None
+        predicted = np.asarray(self._shadow.frame())
+        line0 = self._count()
+        try:
+            got = self.link.read_frame()
+        finally:
+            self._tally("readback", self._count() - line0)
+        differ = np.any(got != predicted, axis=-1)
+        n = int(differ.sum())
+        if not n:
+            return "the frame read back equals the prediction (it changed meanwhile)"
+        y, x = (int(v) for v in np.argwhere(differ)[0])
+        return (
+            f"read back: {n} of {differ.size} pixels differ, the first at (row {y}, "
+            f"column {x}): {got[y, x].tolist()} instead of {predicted[y, x].tolist()}"
+        )
+
+    def predicted_frame(self) -> U8:
+        """The frame the station programmed (the shadow's), cropped to the scene (H, W, 3).
+
+        Bit for bit the device's once ``verify`` passed.
+        """
+        with self._lock:
+            if self._shadow is None:
+                raise ValueError("no aspect applied yet")
+            h, w = self.scene.shape
+            return np.ascontiguousarray(self._shadow.frame()[:h, :w])
 
     def frame(self) -> U8:
         """The displayed frame read back over the link, cropped to the scene (H, W, 3)."""
-        full = self.link.read_frame()
+        line0 = self._count()
+        try:
+            full = self.link.read_frame()
+        finally:
+            self._tally("readback", self._count() - line0)
         h, w = self.scene.shape
         return np.ascontiguousarray(full[:h, :w])
 
@@ -349,10 +583,20 @@ class Station:
         return reference_for(self.scene, aspect, self.tone)
 
     def error(self, frame: U8 | None = None) -> ErrorStats:
-        """Error of the displayed (or given) frame against the reference of the aspect."""
-        if frame is None:
-            frame = self.frame()
-        return error_stats(frame, self.reference())
+        """Error of the displayed (or given) frame against the reference of the aspect.
+
+        Without ``frame``: the predicted frame, verified by CRC first (``verify``; no
+        read-back), so it is the displayed one.
+        """
+        with self._lock:
+            aspect = self.aspect
+            if frame is None:
+                if not self._verified:
+                    self.verify()
+                frame = self.predicted_frame()
+        if aspect is None:
+            raise ValueError("no aspect applied yet")
+        return error_stats(frame, self.reference(aspect))
 
 
 def reference_for(scene: SceneBundle, aspect: Aspect, tone: ToneCurve) -> Floats:
@@ -364,8 +608,14 @@ def reference_for(scene: SceneBundle, aspect: Aspect, tone: ToneCurve) -> Floats
         albedo = np.asarray(attrs.albedo)
         if aspect.monochrome:
             albedo = np.repeat(albedo[..., 1:2], 3, axis=2)
-    return render_reference(attrs.normals, albedo, attrs.depth, attrs.mask,
-                            lighting=aspect.lighting(), atmosphere=aspect.atmosphere(), tone=tone,
-                            constant_albedo=None if albedo is not None else aspect.albedo_colour(),
-                            shading=aspect.shading)
-
+    return render_reference(
+        attrs.normals,
+        albedo,
+        attrs.depth,
+        attrs.mask,
+        lighting=aspect.lighting(),
+        atmosphere=aspect.atmosphere(),
+        tone=tone,
+        constant_albedo=None if albedo is not None else aspect.albedo_colour(),
+        shading=aspect.shading,
+    )

@@ -1,14 +1,22 @@
-"""The display-processor emulation core: a pure library (no I/O, no clock).
+"""The display-processor emulation core: the shared model ``dpmodel``, re-exported.
 
-``Device`` is the facade the endpoint drives, one method per command (SPEC section 1);
-``engine="staged"`` evaluates stage by stage (the reference), ``engine="fast"`` through
-composed tables and caches, with the same bytes.
+The model moved to the top-level ``dpmodel`` package so that the station can run the same
+model as its shadow of the device (see ``dpmodel``); the device's code keeps importing it
+from here.
 """
 
-from .device import ENGINES, Device
-from .fast import FastEngine
-from .reference import ReferenceEngine
-from .state import Alu, Config, DeviceState, Display, Routing, Selector
+from dpmodel import (
+    ENGINES,
+    Alu,
+    Config,
+    Device,
+    DeviceState,
+    Display,
+    FastEngine,
+    ReferenceEngine,
+    Routing,
+    Selector,
+)
 
 __all__ = [
     "Device",

@@ -1,10 +1,14 @@
 """``station render``: show one aspect of a scene on a device and write the picture.
 
 Connects to a device at ``--port`` or starts its own ``devicesim serve`` (with
-``--profile``), compiles the aspect, sends it, reads the frame back, writes the scene region
-as a PNG and (with ``--report``) a JSON report of the error against the float64 reference,
-the plan, the wire cost and the timing.  ``--no-shading`` is the paper's case 2, visibility
-alone: the haze over the unshaded albedo (e.g. an aerial photograph with its own light).
+``--profile``), compiles the aspect, sends it, verifies the picture by the frame CRC that
+STATUS reports against the station's prediction of it (``--readback``: reads the frame back
+instead, 3 bytes a pixel over the line), writes the scene region as a PNG and (with
+``--report``) a JSON report of the error against the float64 reference, the plan, the wire
+cost, the whole line (bytes each way of the update, the verification and any read-back, and
+their time at 9600, 115200 and 1 Mbaud) and the timing.  ``--no-shading`` is the paper's
+case 2, visibility alone: the haze over the unshaded albedo (e.g. an aerial photograph with
+its own light).
 """
 
 from __future__ import annotations
@@ -22,7 +26,7 @@ import numpy as np
 
 from station.apps.sun import parse_time
 from station.aspect import Aspect
-from station.controller import Station
+from station.controller import FrameMismatchError, Station, line_json
 from station.files.atomic import write_text
 from station.transport.connect import connect
 from station.transport.link import Link
@@ -38,8 +42,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p = subparsers.add_parser(
         "render",
         help="render an aspect of a scene on the device and write a PNG",
-        description="Compile an aspect (sun, haze, albedo) for the device, send it, read the "
-        "frame back and compare it with the float64 reference.",
+        description="Compile an aspect (sun, haze, albedo) for the device, send it, verify "
+        "the picture by CRC (or read it back) and compare it with the float64 reference.",
     )
     p.add_argument("--scene", required=True, help="bundle file or sample:NAME")
     p.add_argument(
@@ -84,6 +88,12 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.add_argument("--port", help="device port (path or pyserial URL); default: start one")
     p.add_argument("--out", required=True, help="PNG file to write (the scene region)")
     p.add_argument("--report", help="JSON report file")
+    p.add_argument(
+        "--readback",
+        action="store_true",
+        help="read the frame back over the link (786 KB at 512 x 512) instead of trusting "
+        "the CRC-verified prediction; also checks the two agree pixel for pixel",
+    )
     p.set_defaults(func=_main)
 
 
@@ -113,20 +123,39 @@ def aspect_from_args(args: argparse.Namespace) -> Aspect:
 
 @dataclass(frozen=True)
 class Rendered:
-    """What ``render`` gives: the frame read back and the JSON report of it."""
+    """What ``render`` gives: the frame (verified prediction, or read back) and the report."""
 
     frame: np.ndarray
     report: dict[str, Any]
 
 
 def render(
-    scene: SceneBundle, aspect: Aspect, link: Link, video: VideoReader | None = None
+    scene: SceneBundle,
+    aspect: Aspect,
+    link: Link,
+    video: VideoReader | None = None,
+    *,
+    readback: bool = False,
 ) -> Rendered:
-    """Apply ``aspect`` through a Station; returns the frame and the report."""
-    station = Station(link, scene, video=video)
+    """Apply ``aspect`` through a Station; returns the frame and the report.
+
+    The frame is verified by CRC (``Station.verify``, raising ``FrameMismatchError``);
+    with ``readback`` it is also read back and must equal the prediction pixel for pixel.
+    """
+    station = Station(link, scene, video=video, readback=readback)
     report = station.apply(aspect)
     t0 = time.perf_counter()
-    frame = station.frame()
+    station.verify()
+    frame = station.predicted_frame()
+    if readback:
+        shown = station.frame()
+        if not np.array_equal(shown, frame):
+            differ = int(np.any(shown != frame, axis=-1).sum())
+            raise FrameMismatchError(
+                f"the frame read back differs from the prediction in {differ} pixels "
+                "although their CRCs agreed"
+            )
+        frame = shown
     frame_ms = (time.perf_counter() - t0) * 1e3
     err = station.error(frame)
     out = {
@@ -136,6 +165,8 @@ def render(
         "error": err.to_json(),
         "plan": report.plan.to_json(),
         "wire": report.wire.to_json(),
+        "line": line_json(station.line),
+        "frame_source": "readback" if readback else "prediction (verified by frame CRC)",
         "timing": {
             "update_ms": round(report.update_ms, 3),
             "compile_ms": round(report.compile_ms, 3),
@@ -154,16 +185,17 @@ def _main(args: argparse.Namespace) -> int:
     scene = load_scene(args.scene, coding=args.coding, view=args.view, albedo=args.albedo)
     profile = args.profile or ("extended" if args.coding == "pair88" else "gmr270")
     with connect(args.port, profile=profile) as device:
-        result = render(scene, aspect, device.link, device.video)
+        result = render(scene, aspect, device.link, device.video, readback=args.readback)
     save_image(args.out, result.frame)
     rep = result.report
     if args.report:
         write_text(Path(args.report), json.dumps(rep, indent=2, default=str) + "\n")
-    e, w, t = rep["error"], rep["wire"], rep["timing"]
+    e, t, total = rep["error"], rep["timing"], rep["line"]["total"]
     print(
         f"rendered {args.out}: {rep['plan']['coding']}/{rep['plan']['method']} "
         f"{len(rep['plan']['passes'])} passes, {rep['plan']['banks_used']} banks; error rmse "
-        f"{e['rmse']:.3f} p99 {e['p99']:.2f} max {e['max']:.2f} DN; {w['bytes']} bytes, "
+        f"{e['rmse']:.3f} p99 {e['p99']:.2f} max {e['max']:.2f} DN; line "
+        f"{total['sent']} bytes sent, {total['received']} received; "
         f"update {t['update_ms']:.1f} ms"
     )
     return 0

@@ -3,10 +3,12 @@
 ``station report [--quick] [--json FILE]`` (or ``python -m station.apps.report``) starts
 ``devicesim serve`` (one per profile), renders every case x coding x method through the
 real link and prints two Markdown tables: the error against the float64 reference (DN:
-rmse, p99, max) and what typical updates cost on the wire (bytes, LUT slices, banks,
-passes, milliseconds). The functions take a ``connect(profile_name)`` context-manager
-factory that gives a ``DeviceConnection``, so the same tables can be produced against any
-device.
+rmse, p99, max; computed on the station's prediction of the frame, verified by the
+device's frame CRC) and what typical updates cost on the wire (bytes, LUT slices, banks,
+passes, milliseconds) and on the whole line (bytes each way of the update and of its
+verification, seconds at 9600, 115200 and 1 Mbaud). The functions take a
+``connect(profile_name)`` context-manager factory that gives a ``DeviceConnection``, so the
+same tables can be produced against any device.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ from typing import TYPE_CHECKING, Any
 
 from station.apps.bench.harness import median, table, write_json
 from station.aspect import Aspect
-from station.controller import Station
+from station.controller import BAUD_RATES, Station
 from station.errors import PlanError, StationError
 from station.transport.connect import DeviceConnection, connect
 
@@ -171,16 +173,27 @@ def update_costs(device: Connect = _local, repeats: int = 7) -> list[dict[str, A
         with device(_profile(coding)) as dev:
             station = Station(dev.link, _scene(coding, "constant"), video=dev.video)
             station.apply(first)
+            station.verify()
             reps = []
+            verify0 = station.line["verify"]
+            verify = verify0
             for i in range(repeats):  # back and forth: every update is of the same kind
                 reps.append(station.apply(second if i % 2 == 0 else first))
+                if i == 0:
+                    station.verify()
+                    verify = station.line["verify"] - verify0
             rep = reps[0]
+            line = rep.line + verify
             rows.append(
                 dict(
                     coding=coding,
                     update=label,
                     change=rep.change,
                     **rep.wire.to_json(),
+                    line_sent=line.sent,
+                    line_received=line.received,
+                    verify_bytes=verify.total,
+                    **{f"s_at_{b}": round(line.seconds(b), 4) for b in BAUD_RATES},
                     update_ms=median([r.update_ms for r in reps]),
                     compile_ms=median([r.compile_ms for r in reps]),
                 )
@@ -233,6 +246,10 @@ def _run(args: argparse.Namespace) -> int:
                 "banks",
                 "passes",
                 "commits",
+                "line_sent",
+                "line_received",
+                "verify_bytes",
+                *(f"s_at_{b}" for b in BAUD_RATES),
                 "update_ms",
                 "compile_ms",
             ],

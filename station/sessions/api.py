@@ -602,11 +602,11 @@ class Session:
         return frame
 
     def error_stats(self) -> ErrorStats:
-        """The displayed frame against the float64 reference (``ErrorStats`` in DN)."""
+        """The displayed frame against the float64 reference (``ErrorStats`` in DN): the
+        station's prediction of it, verified by the frame CRC (no read-back; ``readframe``
+        reads the frame back when a script asks)."""
         station = self._need_picture()
-        frame = np.asarray(station.frame())
-        self._frames_read += 1
-        return station.error(frame)
+        return station.error()
 
     @_recorded
     def expect_error_stats(

@@ -255,3 +255,47 @@ def test_alu16_output_index_is_the_top_bits(engine: str, a: int, shift: int, ent
         dev.commit()
         dev.vblank()
         assert int(dev.frame()[0, 0, 0]) == 255
+
+
+def test_command_objects_drive_the_model_as_the_methods_do() -> None:
+    """The host's shadow feeds ``Device.execute`` the commands it sent: same frame, same
+    banks as the method calls the endpoint makes, and only written banks hold memory."""
+    from protocol import commands as c
+
+    prof = get_profile("extended").with_size(32, 16)
+    rng = np.random.default_rng(5)
+    data = rng.integers(0, 256, 32 * 16, dtype=np.uint8).tobytes()
+    lut = rng.integers(0, 256, prof.output_lut_entries, dtype=np.uint8).tobytes()
+    ident = np.arange(256, dtype="<i2").tobytes()
+    commands: list[c.Command] = [
+        c.LoadBank(3, 0, data),
+        c.LoadLut(LutKind.INPUT, 0, 0, 0, ident),
+        c.LoadLut(LutKind.OUTPUT, 0, 1, 0, lut),
+        c.SetSelector(0, 0, Source.BANK, 3),
+        c.SetRouting(0, Route.WRITEBACK, 1, 9),
+        c.Commit(),
+        c.TriggerPass(0),
+        c.SetDisplay(DisplayMode.BANKS, 0, (3, 9, 3)),
+        c.Commit(),
+    ]
+    by_command = Device(prof)
+    for command in commands:
+        by_command.execute(command)
+    by_method = Device(prof, engine="staged")
+    by_method.load_bank(3, 0, data)
+    by_method.load_lut(LutKind.INPUT, 0, 0, 0, ident)
+    by_method.load_lut(LutKind.OUTPUT, 0, 1, 0, lut)
+    by_method.set_selector(0, 0, Source.BANK, 3)
+    by_method.set_routing(0, Route.WRITEBACK, 1, 9)
+    by_method.commit()
+    by_method.vblank()
+    by_method.trigger_pass(0)
+    by_method.set_display(DisplayMode.BANKS, 0, (3, 9, 3))
+    by_method.commit()
+    by_method.vblank()
+    assert by_command.frame_crc() == by_method.frame_crc()
+    np.testing.assert_array_equal(by_command.frame(), by_method.frame())
+    assert by_command.banks_held == (3, 9)  # 2 of 16 banks allocated
+    assert not by_command.bank(0).any()
+    by_command.close()
+    by_method.close()

@@ -13,6 +13,10 @@ per second.
   until the new picture is in the video output (shared memory, polled as the console's
   monitor would); the same in faithful timing is reported beside it for comparison with
   the hardware's one frame.
+- ``line_budget``: what a scene load, a sun move and a haze change carry on the line each
+  way (Jacksboro, paper44), without verification, verified by the frame CRC, and verified
+  by reading the frame back, with the time each takes at 9600, 115200 and 1 Mbaud (10 bits
+  a byte; the busier direction, the line being full duplex).
 """
 
 from __future__ import annotations
@@ -28,7 +32,9 @@ from typing import Any
 import numpy as np
 
 from protocol import commands as c
-from station.apps.bench.harness import median, paired_ratio, percentile, take_turns
+from station.apps.bench.harness import median, paired_ratio, percentile, table, take_turns
+from station.aspect import Aspect
+from station.controller import BAUD_RATES, LineCount, Station
 from station.errors import StationError
 from station.transport.connect import connect
 from station.transport.link import Link
@@ -42,6 +48,8 @@ __all__ = [
     "raw_pty_MBps",
     "run_link_bench",
     "TARGETS",
+    "line_budget",
+    "format_line_budget",
 ]
 
 MB = 1e6
@@ -235,6 +243,69 @@ def _commit_to_frame(link: Link, reader: VideoReader | None, count: int) -> list
     return times
 
 
+_SUN = Aspect(sun_azimuth=315.0, sun_elevation=45.0)
+_HAZE = _SUN.with_(visibility_km=10.0, method="multipass", monochrome=True)
+#: (update, aspect before it or None for a fresh device, aspect after it)
+_BUDGET: tuple[tuple[str, Aspect | None, Aspect], ...] = (
+    ("scene load", None, _SUN),
+    ("sun move", _SUN, _SUN.with_(sun_azimuth=300.0)),
+    ("haze change", _HAZE, _HAZE.with_(visibility_km=4.0)),
+)
+
+
+def _budget_row(update: str, check: str, count: LineCount) -> dict[str, Any]:
+    row: dict[str, Any] = {
+        "update": update,
+        "check": check,
+        "sent": count.sent,
+        "received": count.received,
+    }
+    for baud in BAUD_RATES:
+        row[f"s_at_{baud}"] = round(count.seconds(baud), 4)
+    return row
+
+
+def line_budget(link: Link, video: VideoReader | None = None) -> list[dict[str, Any]]:
+    """Bytes each way of a scene load, a sun move and a haze change on Jacksboro (paper44):
+    the update alone, verified by CRC (+ one STATUS) and verified by read-back."""
+    from station.scene.bundle import load_scene
+
+    scene = load_scene("sample:jacksboro", coding="paper44")
+    rows: list[dict[str, Any]] = []
+    for update, before, after in _BUDGET:
+        station = Station(link, scene, video=video)
+        if before is not None:
+            station.apply(before)
+            station.verify()
+        line0 = dict(station.line)
+        station.apply(after)
+        station.verify()
+        station.frame()
+        part = {k: station.line[k] - line0[k] for k in line0}
+        rows.append(_budget_row(update, "none", part["update"]))
+        rows.append(_budget_row(update, "frame CRC", part["update"] + part["verify"]))
+        rows.append(_budget_row(update, "read-back", part["update"] + part["readback"]))
+    return rows
+
+
+def format_line_budget(rows: list[dict[str, Any]]) -> str:
+    """The line budget as a plain table."""
+    bauds = [f"s at {b}" for b in BAUD_RATES]
+    return table(
+        ["line budget", "check", "bytes sent", "bytes received", *bauds],
+        [
+            [
+                r["update"],
+                r["check"],
+                r["sent"],
+                r["received"],
+                *(r[f"s_at_{b}"] for b in BAUD_RATES),
+            ]
+            for r in rows
+        ],
+    )
+
+
 def run_link_bench(config: LinkBenchConfig, profile: str = "gmr270") -> dict[str, Any]:
     """All link figures, as a JSON-ready dict.
 
@@ -245,6 +316,7 @@ def run_link_bench(config: LinkBenchConfig, profile: str = "gmr270") -> dict[str
         raw, banks = _throughputs(device.link, config)
         luts = _lut_round_trips(device.link, config.lut_round_trips)
         commits = _commit_to_frame(device.link, device.video, config.commits)
+        budget = line_budget(device.link, device.video) if profile == "gmr270" else []
     with connect(profile=profile, timing="faithful") as device:
         faithful = _commit_to_frame(device.link, device.video, max(5, config.commits // 4))
     vs_raw = paired_ratio(banks, raw)
@@ -258,6 +330,7 @@ def run_link_bench(config: LinkBenchConfig, profile: str = "gmr270") -> dict[str
         "commit_to_frame_ms_p99": percentile(commits, 99),
         "commit_to_frame_ms_median_faithful": median(faithful),
         "bank_load_vs_raw": vs_raw,
+        "line_budget": budget,
         "targets": {
             **TARGETS,
             "bank_load_ok": vs_raw >= TARGETS["bank_load_vs_raw_min"],

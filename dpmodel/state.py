@@ -23,7 +23,16 @@ import numpy.typing as npt
 from protocol.commands import AluOp, DisplayMode, Route, Source
 from protocol.profile import Profile
 
-__all__ = ["Selector", "Alu", "Routing", "Display", "Config", "DeviceState", "input_lut_size"]
+__all__ = [
+    "Selector",
+    "Alu",
+    "Routing",
+    "Display",
+    "Config",
+    "Banks",
+    "DeviceState",
+    "input_lut_size",
+]
 
 _WRITE_LOG = 256
 
@@ -117,6 +126,49 @@ def _same_processor(a: Config, b: Config, p: int) -> bool:
     )
 
 
+class Banks:
+    """Bank memory, allocated a bank at a time on its first write.
+
+    A bank never written reads as a shared read-only row of zeros, so a model holding only
+    the banks a host loaded (the station's shadow of an extended device, 16 banks of
+    4096 x 4096 at most) costs the memory of those banks alone.  ``banks[b]`` is the
+    (pixels,) row of bank ``b``; writes go through ``write`` and ``store``.
+    """
+
+    def __init__(self, count: int, pixels: int) -> None:
+        self.count = count
+        self.pixels = pixels
+        self._rows: dict[int, U8] = {}
+        zero: U8 = np.zeros(pixels, dtype=np.uint8)
+        zero.flags.writeable = False
+        self._zero = zero
+
+    def __len__(self) -> int:
+        return self.count
+
+    def __getitem__(self, bank: int) -> U8:
+        return self._rows.get(bank, self._zero)
+
+    def _row(self, bank: int) -> U8:
+        row = self._rows.get(bank)
+        if row is None:
+            row = self._rows[bank] = np.zeros(self.pixels, dtype=np.uint8)
+        return row
+
+    def write(self, bank: int, offset: int, data: U8) -> None:
+        """Bytes ``offset ..`` of bank ``bank`` := ``data``."""
+        self._row(bank)[offset : offset + len(data)] = data
+
+    def store(self, bank: int, row: U8) -> None:
+        """The whole of bank ``bank`` := ``row`` (pixels bytes)."""
+        np.copyto(self._row(bank), row)
+
+    @property
+    def allocated(self) -> tuple[int, ...]:
+        """The banks that hold memory (written at least once since the reset)."""
+        return tuple(sorted(self._rows))
+
+
 class DeviceState:
     """Banks, configurations, commit handshake and the counters engines cache on."""
 
@@ -135,7 +187,7 @@ class DeviceState:
         """Reset: zero banks and tables at the profile's frame size; the frame counter runs on."""
         self.profile = profile
         self.pixels = profile.width * profile.height
-        self.banks: U8 = np.zeros((profile.banks, self.pixels), dtype=np.uint8)
+        self.banks = Banks(profile.banks, self.pixels)
         self.bank_versions: list[int] = [self._next_version() for _ in range(profile.banks)]
         # Recent bank writes (version, bank, lo, hi), complete for versions > log_since, so
         # a cache built from an older version can update just the bytes that changed.
