@@ -48,6 +48,9 @@ def build_parser() -> argparse.ArgumentParser:
                        help="frame size at start-up, within the profile's maximum")
     serve.add_argument("--engine", default="fast", choices=ENGINES,
                        help="emulation engine: fast path or stage-by-stage reference")
+    serve.add_argument("--video-stream", metavar="HOST:PORT",
+                       help="also stream the video output, compressed, to TCP viewers there "
+                            "(port 0: any free one; SPEC.md section 4.4)")
     line = sub.add_parser(
         "line",
         help="a noisy serial line: a pty proxy that flips, drops and duplicates bytes",
@@ -64,7 +67,30 @@ def build_parser() -> argparse.ArgumentParser:
     line.add_argument("--direction", default="both", choices=("both", "to-device", "to-host"),
                       help="which way the damage applies (default both)")
     line.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    _add_trackball(sub)
     return parser
+
+
+def _add_trackball(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    ball = sub.add_parser(
+        "trackball",
+        help="a serial trackball (Microsoft, Logitech or Mouse Systems mouse) on a pty",
+        description=(
+            'Create a pty, print one JSON line {"port", "protocol", ...} on stdout, send the '
+            "identification when a host opens the port, then move in a pattern or as a "
+            "script says (format: devicesim/trackball.py), paced like a 1200-baud line, "
+            "until SIGINT or SIGTERM."
+        ),
+    )
+    ball.add_argument("--protocol", required=True, choices=("ms", "logitech", "mousesystems"))
+    ball.add_argument("--pattern", default="circle", choices=("circle", "sweep", "still"),
+                      help="motion when no --script is given (default circle)")
+    ball.add_argument("--script", metavar="FILE", help="timed moves and buttons")
+    ball.add_argument("--rate", type=float, default=40.0, metavar="HZ",
+                      help="pattern samples per second (default 40)")
+    ball.add_argument("--fast", action="store_true", help="no 1200-baud pacing")
+    ball.add_argument("--no-wait", action="store_true",
+                      help="start moving at once, not when a host opens the port")
 
 
 def _rate(text: str) -> float:
@@ -85,6 +111,10 @@ def _profile(name: str, size: tuple[int, int] | None) -> Profile:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.command == "trackball":
+        from .trackball import run_cli
+
+        return run_cli(args)
     if args.command == "line":
         from .noisy_line import Faults
         from .noisy_line import run as run_line
@@ -103,7 +133,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     timing: Timing = args.timing
     try:
-        return run(profile, timing, args.engine)
+        return run(profile, timing, args.engine, video_stream=args.video_stream)
     except OSError as exc:
         print(f"devicesim: error: {exc}", file=sys.stderr)
         return 2

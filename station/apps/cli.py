@@ -24,7 +24,9 @@ _COMMAND_MODULES = (
     "station.apps.run",  # run
     "station.apps.figures",  # figures
     "station.apps.demo",  # demo
+    "station.apps.console",  # console (Qt imported only when it runs)
     "station.apps.report",  # report
+    "station.apps.trackball",  # trackball
     "station.apps.bench.cli",  # bench device, scene, physics
 )
 

@@ -15,11 +15,12 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+from station.apps.bench import console as console_bench
 from station.apps.bench import faults as faults_bench
 from station.apps.bench import physics as physics_bench
 from station.apps.bench import scene as scene_bench
 from station.apps.bench.harness import cell, table, write_json
-from station.apps.bench.link import FULL, QUICK, run_link_bench
+from station.apps.bench.link import FULL, QUICK, format_line_budget, run_link_bench
 from station.errors import StationError
 
 __all__ = ["register", "run_frame_bench", "format_table"]
@@ -48,6 +49,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     scene_bench.add_parser(sub)
     physics_bench.add_parser(sub)
     faults_bench.add_parser(sub)
+    console_bench.add_parser(sub)
 
 
 def run_frame_bench(quick: bool) -> dict[str, Any]:
@@ -119,6 +121,8 @@ def format_table(report: dict[str, Any]) -> str:
             ["  same, faithful timing", link["commit_to_frame_ms_median_faithful"], "ms"],
         ]
         parts.append(table(["link", "", ""], rows, align="lrl"))
+        if link.get("line_budget"):
+            parts.append(format_line_budget(link["line_budget"]))
     return "\n".join(parts)
 
 

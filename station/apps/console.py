@@ -1,0 +1,113 @@
+"""``station console``: the operator's Qt console on a device (or one screenshot of it).
+
+Takes the aspect flags of ``station render``; starts its own ``devicesim serve`` unless
+``--port`` names a device; ``--trackball PORT`` reads a serial trackball, ``sim`` starts
+the trackball simulator.  Qt is imported only inside the command, so ``station --help``
+and every headless path stay free of it.  Without a display (no ``DISPLAY`` or
+``WAYLAND_DISPLAY``, and ``QT_QPA_PLATFORM`` not ``offscreen``) and without
+``--screenshot`` it says so in one line and exits 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+from datetime import UTC, datetime
+from pathlib import Path
+
+from station.apps.render import aspect_from_args
+from station.aspect import Aspect
+
+__all__ = ["register", "has_display", "default_aspect"]
+
+JACKSBORO = (36.7, -84.4)
+DEFAULT_TIME = datetime(2026, 6, 21, 14, 0, tzinfo=UTC)  #: 10:00 EDT at the solstice
+
+
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = subparsers.add_parser(
+        "console",
+        help="the operator console (Qt): monitor, aspect, link, error view, trackball",
+        description="Open the operator console on a device: the monitor shows the device's "
+        "video output; the panels and a trackball change the aspect. With --screenshot, "
+        "apply the aspect, write a PNG of the whole window and exit.",
+    )
+    p.add_argument("--scene", default="sample:jacksboro", help="bundle file or sample:NAME")
+    p.add_argument(
+        "--coding", default="paper44", choices=("paper44", "palette", "linear3", "pair88")
+    )
+    p.add_argument("--profile", default=None, help="profile of a self-started device")
+    sun = p.add_argument_group("sun (azimuth/elevation, or time and place)")
+    sun.add_argument("--sun-az", type=float, help="sun azimuth, degrees clockwise from north")
+    sun.add_argument("--sun-el", type=float, help="sun elevation, degrees")
+    sun.add_argument("--time", help="ISO 8601 date and time (naive = UTC)")
+    sun.add_argument("--lat", type=float, help="latitude, degrees north")
+    sun.add_argument("--lon", type=float, help="longitude, degrees east")
+    p.add_argument("--visibility", type=float, default=math.inf, help="km (default: no haze)")
+    p.add_argument("--albedo", default="constant", choices=("constant", "photo"))
+    p.add_argument("--colour", type=float, nargs=3, default=(1.0, 1.0, 1.0),
+                   metavar=("R", "G", "B"), help="constant albedo per channel")  # fmt: skip
+    p.add_argument("--monochrome", action="store_true", help="one channel, shown grey")
+    p.add_argument("--no-shading", action="store_true", help="case 2: visibility alone")
+    p.add_argument("--view", default="plan", choices=("plan", "perspective"))
+    p.add_argument("--method", default="auto", choices=("auto", "multipass", "cascade"))
+    p.add_argument("--port", help="device port (path or pyserial URL); default: start one")
+    p.add_argument("--trackball", metavar="PORT|sim", help="serial trackball, or the simulator")
+    p.add_argument("--screenshot", type=Path, metavar="F.png", help="write a PNG and exit")
+    p.add_argument("--frames", type=int, default=1, metavar="N",
+                   help="new pictures to paint before the screenshot (default 1)")  # fmt: skip
+    p.add_argument("--size", type=int, nargs=2, default=(1400, 900), metavar=("W", "H"),
+                   help="window size (default 1400 900)")  # fmt: skip
+    p.set_defaults(func=_main)
+
+
+def has_display() -> bool:
+    """True when Qt can show a window here (or was asked to draw offscreen)."""
+    if os.environ.get("QT_QPA_PLATFORM", "").startswith("offscreen"):
+        return True
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def default_aspect(args: argparse.Namespace) -> Aspect:
+    """The command line's aspect, or 10:00 local time at the solstice at the scene's place."""
+    if args.sun_az is None and args.sun_el is None and args.time is None:
+        lat = JACKSBORO[0] if args.lat is None else args.lat
+        lon = JACKSBORO[1] if args.lon is None else args.lon
+        args = argparse.Namespace(**{**vars(args), "time": DEFAULT_TIME.isoformat(),
+                                     "lat": lat, "lon": lon})  # fmt: skip
+    return aspect_from_args(args)
+
+
+def _main(args: argparse.Namespace) -> int:
+    if args.screenshot is None and not has_display():
+        print(
+            "station console: no display (set DISPLAY or WAYLAND_DISPLAY, or use "
+            "--screenshot F.png with QT_QPA_PLATFORM=offscreen)",
+            file=sys.stderr,
+        )
+        return 2
+    if args.frames < 1:
+        raise ValueError("--frames must be at least 1")
+    if args.screenshot is not None and not has_display():
+        os.environ["QT_QPA_PLATFORM"] = "offscreen"
+    aspect = default_aspect(args)
+    from station.console.app import ConsoleOptions, run_console  # Qt from here on
+
+    options = ConsoleOptions(
+        scene=args.scene,
+        coding=args.coding,
+        view=args.view,
+        albedo=args.albedo,
+        profile=args.profile,
+        port=args.port,
+        trackball=args.trackball,
+        screenshot=args.screenshot,
+        frames=args.frames,
+        size=(args.size[0], args.size[1]),
+        place=(aspect.lat, aspect.lon)
+        if aspect.lat is not None and aspect.lon is not None
+        else JACKSBORO,
+    )
+    return run_console(options, aspect)
