@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/station demo --out out/demo
+	$(BIN)/station start --out out/demo
 
 test: $(STAMP)
 	$(BIN)/python -m pytest

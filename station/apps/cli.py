@@ -24,6 +24,7 @@ _COMMAND_MODULES = (
     "station.apps.run",  # run
     "station.apps.figures",  # figures
     "station.apps.demo",  # demo
+    "station.apps.start",  # start: the console, or the demo without a display
     "station.apps.console",  # console (Qt imported only when it runs)
     "station.apps.report",  # report
     "station.apps.trackball",  # trackball

@@ -36,7 +36,8 @@ class Trackball:
 def open_trackball(
     spec: str, on_event: Callable[[MouseEvent], None], pattern: str = "circle"
 ) -> Trackball:
-    """Open ``spec`` (a port, a pyserial URL or ``sim``), calling ``on_event`` per packet.
+    """Open ``spec`` (a port, a pyserial URL, ``sim`` or ``sim:SCRIPT``: the simulator
+    playing a script file of ``devicesim trackball``), calling ``on_event`` per packet.
 
     Raises
     ------
@@ -45,8 +46,9 @@ def open_trackball(
     """
     process: TrackballProcess | None = None
     port = spec
-    if spec == "sim":
-        process = TrackballProcess.start_trackball("ms", pattern=pattern)
+    if spec == "sim" or spec.startswith("sim:"):
+        script = spec[4:] or None
+        process = TrackballProcess.start_trackball("ms", pattern=pattern, script=script)
         port = process.port
     try:
         reader = TrackballReader.open(port, on_event=on_event)
