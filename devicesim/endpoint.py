@@ -46,7 +46,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from protocol import commands as c
-from protocol.codec import max_data
+from protocol.codec import deflate_frame, max_data
 from protocol.commands import Opcode, Wait
 from protocol.connection import (
     DEFAULT_HISTORY,
@@ -72,7 +72,7 @@ TIMINGS: tuple[Timing, ...] = ("faithful", "fast")
 HISTORY: Final = DEFAULT_HISTORY  #: replies kept for retransmissions (SPEC.md section 2.4)
 MAX_HELD: Final = 64  #: faithful timing: commands held before decoding pauses (SPEC 2.7)
 DEVICE_NAME = "devicesim GMR-270 emulator"
-DEVICE_VERSION = "1.1"
+DEVICE_VERSION = "1.2"  #: 1.2: READ_FRAME_Z
 _MAX_INTERNAL = 32  # internal-error reports kept for the server to log
 _U32 = 0xFFFFFFFF
 
@@ -115,6 +115,8 @@ class Endpoint:
         self._shown: U8 | None = None  # the displayed frame, kept while changes wait
         self._unshown = False  # bank memory or a reset changed since the last blank
         self._rgb: tuple[U8, memoryview, int | None] | None = None  # RGB bytes and CRC
+        self._z: tuple[memoryview, bytes] | None = None  # RGB bytes and their zlib stream
+        self.deflated = 0  #: frames compressed for READ_FRAME_Z (once per picture read)
         self.refused = 0  #: commands answered with an ErrorReply after decoding
         self.vblanks = 0  #: vertical blanks so far (from the clock or, fast, on demand)
         self.generation = 0  #: the state generation (SPEC 2.6), what STATUS reports
@@ -136,6 +138,7 @@ class Endpoint:
             Opcode.COMMIT: self._commit,
             Opcode.TRIGGER_PASS: self._pass_now,
             Opcode.READ_FRAME: self._read_frame,
+            Opcode.READ_FRAME_Z: self._read_frame_z,
         }
 
     # ----------------------------------------------------------------- public interface
@@ -226,6 +229,14 @@ class Endpoint:
             crc = zlib.crc32(data)
             self._rgb = (rgbx, data, crc)
         return crc
+
+    def frame_stream(self) -> bytes:
+        """The displayed frame's zlib stream (READ_FRAME_Z's), made once per picture."""
+        data = self.frame_bytes()
+        if self._z is None or self._z[0] is not data:
+            self._z = (data, deflate_frame(data))
+            self.deflated += 1
+        return self._z[1]
 
     # ----------------------------------------------------------------- scheduling
 
@@ -455,7 +466,17 @@ class Endpoint:
         return c.FrameData(self.device.frame_number & _U32, command.offset,
                            bytes(data[command.offset:end]))
 
-    def _check_reply_size(self, kind: type[c.BankData] | type[c.FrameData], length: int) -> None:
+    def _read_frame_z(self, command: c.Command, event: Received) -> c.Reply:
+        assert isinstance(command, c.ReadFrameZ)
+        self._check_reply_size(c.FrameZData, command.length)
+        stream = self.frame_stream()  # a slice at or past its end is empty (SPEC 3.16)
+        end = command.offset + command.length
+        return c.FrameZData(self.device.frame_number & _U32, self.frame_crc(), len(stream),
+                            command.offset, stream[command.offset:end])
+
+    def _check_reply_size(
+        self, kind: type[c.BankData] | type[c.FrameData] | type[c.FrameZData], length: int
+    ) -> None:
         limit = max_data(kind, self.connection.max_payload)
         if length > limit:
             raise DeviceFault(

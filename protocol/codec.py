@@ -14,11 +14,14 @@ Public functions
     exactly one wire frame back to its message (for tests, tools and SPEC examples).
 ``encode_payload(message, *, reply_to=None) -> (opcode, parts)`` and
 ``decode_payload(opcode, payload, seq=None) -> message``: the layer below.
+``deflate_frame(rgb) -> stream`` and ``inflate_frame(stream, size) -> rgb``
+    the zlib stream READ_FRAME_Z carries; inflating never makes more than ``size`` bytes.
 """
 
 from __future__ import annotations
 
 import struct
+import zlib
 from collections.abc import Callable
 from typing import Any
 
@@ -31,7 +34,8 @@ from .profile import Profile
 __all__ = [
     "REPLY_BIT", "COMMAND_TYPES", "REPLY_TYPES", "DATA_HEADER", "PROFILE_INT_FIELDS",
     "reply_opcode", "encode", "decode", "decode_envelope", "encode_payload", "decode_payload",
-    "encode_profile", "max_data", "is_reply_to",
+    "encode_profile", "max_data", "is_reply_to", "FRAME_Z_LEVEL", "deflate_frame",
+    "inflate_frame",
 ]
 
 #: Command opcode -> command class.
@@ -50,6 +54,7 @@ COMMAND_TYPES: dict[int, type[Command]] = {
     Opcode.COMMIT: c.Commit,
     Opcode.TRIGGER_PASS: c.TriggerPass,
     Opcode.READ_FRAME: c.ReadFrame,
+    Opcode.READ_FRAME_Z: c.ReadFrameZ,
 }
 _OPCODE_OF: dict[type[Command], Opcode] = {t: Opcode(op) for op, t in COMMAND_TYPES.items()}
 
@@ -69,6 +74,7 @@ REPLY_TYPES: dict[int, type[Reply]] = {
     Opcode.COMMIT: c.CommitReply,
     Opcode.TRIGGER_PASS: c.PassReply,
     Opcode.READ_FRAME: c.FrameData,
+    Opcode.READ_FRAME_Z: c.FrameZData,
 }
 #: Reply classes with a single opcode (``Ack`` takes its opcode from the command).
 _UNIQUE_REPLY_OPCODE: dict[type[Reply], int] = {
@@ -77,7 +83,7 @@ _UNIQUE_REPLY_OPCODE: dict[type[Reply], int] = {
 
 #: Bytes in front of the data of each message that carries bulk data.
 DATA_HEADER: dict[type[Command] | type[Reply], int] = {
-    c.LoadBank: 5, c.LoadLut: 7, c.BankData: 5, c.FrameData: 8,
+    c.LoadBank: 5, c.LoadLut: 7, c.BankData: 5, c.FrameData: 8, c.FrameZData: 16,
 }
 
 #: The integer fields of a ``Profile`` in wire order (each a u32; SPEC.md §3, IDENTIFY).
@@ -109,6 +115,49 @@ def max_data(message_type: type[Command] | type[Reply], max_payload: int) -> int
     return max_payload - DATA_HEADER[message_type]
 
 
+# --------------------------------------------------------------------------- compressed frames
+
+#: zlib level of READ_FRAME_Z streams (SPEC.md 3.16).  On a rendered Jacksboro frame
+#: (786,432 bytes) level 1 makes 150 KB in 7 ms, level 6 121 KB in 28 ms, level 9 110 KB in
+#: 80 ms: 6 saves 2.5 s of a 115200-baud line over 1 for 21 ms once per picture.
+FRAME_Z_LEVEL = 6
+
+
+def deflate_frame(rgb: bytes | bytearray | memoryview) -> bytes:
+    """The zlib stream (RFC 1950) of a frame's RGB bytes, as READ_FRAME_Z carries it."""
+    return zlib.compress(rgb, FRAME_Z_LEVEL)
+
+
+def inflate_frame(stream: bytes | bytearray | memoryview, size: int) -> bytes:
+    """The ``size`` RGB bytes a READ_FRAME_Z stream holds; never more are made.
+
+    Raises
+    ------
+    PayloadError
+        The stream is not zlib, would inflate beyond ``size`` bytes (a bomb, or a frame of
+        another size), ends early, or has bytes after its end.
+    """
+    op = Opcode.READ_FRAME_Z | REPLY_BIT
+    inflater = zlib.decompressobj()
+    try:
+        out = inflater.decompress(stream, size)
+    except zlib.error as exc:
+        raise PayloadError(f"compressed frame is not a zlib stream: {exc}", None, op) from None
+    if inflater.unconsumed_tail or (not inflater.eof and len(out) == size and
+                                    inflater.decompress(b"", 1)):
+        raise PayloadError(f"compressed frame inflates beyond {size} bytes: refused", None, op)
+    if not inflater.eof or len(out) != size:
+        raise PayloadError(
+            f"compressed frame holds {len(out)} bytes{'' if inflater.eof else ' so far'} "
+            f"and ends {'there' if inflater.eof else 'early'}; the frame has {size}", None, op,
+        )
+    if inflater.unused_data:
+        raise PayloadError(
+            f"{len(inflater.unused_data)} bytes after the end of the compressed frame", None, op
+        )
+    return out
+
+
 # --------------------------------------------------------------------------- fixed layouts
 
 _Conv = Callable[[int], Any]
@@ -136,6 +185,7 @@ _LAYOUTS: dict[type[Any], tuple[struct.Struct, tuple[tuple[str, _Conv], ...]]] =
     c.Commit: (struct.Struct("<"), ()),
     c.TriggerPass: (struct.Struct("<B"), (("processor", _ident),)),
     c.ReadFrame: (struct.Struct("<II"), (("offset", _ident), ("length", _ident))),
+    c.ReadFrameZ: (struct.Struct("<II"), (("offset", _ident), ("length", _ident))),
     c.ChecksumReply: (struct.Struct("<I"), (("crc", _ident),)),
     c.CommitReply: (struct.Struct("<I"), (("frame", _ident),)),
     c.PassReply: (struct.Struct("<I"), (("frame", _ident),)),
@@ -148,6 +198,8 @@ _DATA_LAYOUTS: dict[type[Any], tuple[struct.Struct, tuple[tuple[str, _Conv], ...
                                           ("index", _ident), ("offset", _ident))),
     c.BankData: (struct.Struct("<BI"), (("bank", _ident), ("offset", _ident))),
     c.FrameData: (struct.Struct("<II"), (("frame", _ident), ("offset", _ident))),
+    c.FrameZData: (struct.Struct("<IIII"), (("frame", _ident), ("frame_crc", _ident),
+                                            ("total", _ident), ("offset", _ident))),
 }
 _DISPLAY = struct.Struct("<BBBBB")
 _STATUS = struct.Struct("<IIBIII")

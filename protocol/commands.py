@@ -25,8 +25,9 @@ __all__ = [
     "Command", "Reply",
     "Identify", "Reset", "Status", "LoadBank", "ReadBank", "BankChecksum", "LoadLut",
     "SetSelector", "SetAlu", "SetRouting", "SetDisplay", "Commit", "TriggerPass", "ReadFrame",
+    "ReadFrameZ",
     "IdentifyReply", "Ack", "StatusReply", "BankData", "ChecksumReply", "CommitReply",
-    "PassReply", "FrameData", "ErrorReply",
+    "PassReply", "FrameData", "FrameZData", "ErrorReply",
     "Wait", "CommandFacts", "FACTS", "facts", "changes_state", "waits_for_vblank",
 ]
 
@@ -48,6 +49,7 @@ class Opcode(IntEnum):
     COMMIT = 0x40
     TRIGGER_PASS = 0x41
     READ_FRAME = 0x50
+    READ_FRAME_Z = 0x51
     ERROR = 0x7F  #: reply only: the command was refused
 
 
@@ -309,6 +311,25 @@ class ReadFrame(Command):
         _u32(self.length, "length")
 
 
+@dataclass(frozen=True)
+class ReadFrameZ(Command):
+    """Read ``length`` bytes from ``offset`` of the zlib stream of the displayed RGB frame.
+
+    The stream is the frame's READ_FRAME bytes compressed once per picture (SPEC.md 3.16),
+    so a host reads it in chunks like any bulk read and a 786 KB picture of a few flat
+    areas crosses the line in a fraction of its size.
+    """
+
+    OPCODE: ClassVar[Opcode] = Opcode.READ_FRAME_Z
+
+    offset: int
+    length: int
+
+    def __post_init__(self) -> None:
+        _u32(self.offset, "offset")
+        _u32(self.length, "length")
+
+
 # --------------------------------------------------------------------------- replies
 
 
@@ -386,6 +407,26 @@ class FrameData(Reply):
 
 
 @dataclass(frozen=True)
+class FrameZData(Reply):
+    """A slice of the displayed frame's zlib stream, with what tells pictures apart.
+
+    ``total`` and ``frame_crc`` name the picture the slice comes from: slices of one
+    stream all carry the same pair, and the inflated stream's CRC-32 is ``frame_crc``.
+    ``data`` is ``stream[offset : offset + length]``, shorter at the stream's end.
+    """
+
+    frame: int  #: number of the frame displayed when the slice was taken
+    frame_crc: int  #: CRC-32 of the frame's RGB bytes (STATUS ``frame_crc``)
+    total: int  #: length of the whole compressed stream, in bytes
+    offset: int
+    data: bytes
+
+    def __post_init__(self) -> None:
+        for name in ("frame", "frame_crc", "total", "offset"):
+            _u32(getattr(self, name), name)
+
+
+@dataclass(frozen=True)
 class ErrorReply(Reply):
     code: ErrorCode
     message: str
@@ -455,6 +496,7 @@ FACTS: dict[Opcode, CommandFacts] = {
         blank_after_in_fast=True,
     ),
     Opcode.READ_FRAME: CommandFacts(reads_picture=True, faithful_wait=Wait.SHOWN),
+    Opcode.READ_FRAME_Z: CommandFacts(reads_picture=True, faithful_wait=Wait.SHOWN),
 }
 
 

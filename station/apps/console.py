@@ -107,7 +107,7 @@ def _main(args: argparse.Namespace) -> int:
         frames=args.frames,
         size=(args.size[0], args.size[1]),
         place=(aspect.lat, aspect.lon)
-        if aspect.lat is not None and aspect.lon is not None
-        else JACKSBORO,
+        if aspect.lat is not None and aspect.lon is not None and args.lat is not None
+        else None,  # the scene's centre, where its DEM says (station.console.app)
     )
     return run_console(options, aspect)

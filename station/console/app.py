@@ -13,6 +13,7 @@ import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from datetime import timedelta
 from pathlib import Path
 
 from PySide6.QtCore import (
@@ -30,6 +31,7 @@ from station.console.trackball import Trackball, open_trackball
 from station.console.window import ConsoleWindow
 from station.errors import StationError
 from station.operator.model import OperatorModel
+from station.operator.place import scene_place
 from station.transport.connect import DeviceConnection, connect
 
 __all__ = ["ConsoleOptions", "run_console", "application", "wait_until", "build_window"]
@@ -52,7 +54,7 @@ class ConsoleOptions:
     screenshot: Path | None = None
     frames: int = 1
     size: tuple[int, int] = WINDOW_SIZE
-    place: tuple[float, float] = (36.7, -84.4)
+    place: tuple[float, float] | None = None  #: None: the scene's centre (geographic DEMs)
 
 
 def _qt_message(mode: QtMsgType, context: QMessageLogContext, message: str) -> None:
@@ -82,6 +84,15 @@ def wait_until(predicate: Callable[[], bool], timeout: float) -> bool:
     return True
 
 
+def at_scene(aspect: Aspect, place: tuple[float, float] | None) -> Aspect:
+    """A dated aspect moved to ``place`` at the same local solar time (the default aspect
+    names a fixed place before the scene is loaded); others unchanged."""
+    if place is None or aspect.time is None or aspect.lat is None or aspect.lon is None:
+        return aspect
+    when = aspect.time - timedelta(hours=(place[1] - aspect.lon) / 15.0)
+    return aspect.with_(time=when, lat=place[0], lon=place[1])
+
+
 def build_window(
     model: OperatorModel, connection: DeviceConnection, options: ConsoleOptions
 ) -> ConsoleWindow:
@@ -97,6 +108,8 @@ def run_console(options: ConsoleOptions, aspect: Aspect) -> int:
 
     scene = load_scene(options.scene, coding=options.coding, view=options.view,
                        albedo=options.albedo)  # fmt: skip
+    if options.place is None:
+        aspect = at_scene(aspect, scene_place(scene))
     profile = options.profile or ("extended" if options.coding == "pair88" else "gmr270")
     app = application()
     with connect(options.port, profile=profile) as device:

@@ -189,6 +189,20 @@ class AspectPanel(QGroupBox):
     def place(self) -> tuple[float, float]:
         return self.lat.value(), self.lon.value()
 
+    def set_place(self, place: tuple[float, float]) -> None:
+        """Where a direct sun's lat/lon boxes point (a new scene's centre); a dated aspect
+        keeps its own place."""
+        self._place = place
+        if not self.by_time.isChecked():
+            for w in (self.lat, self.lon):
+                w.blockSignals(True)
+            try:
+                self.lat.setValue(place[0])
+                self.lon.setValue(place[1])
+            finally:
+                for w in (self.lat, self.lon):
+                    w.blockSignals(False)
+
     # ------------------------------------------------------------------ widgets -> model
     def _send(self, **fields: Any) -> None:
         self._labels()

@@ -1,15 +1,17 @@
 """The link panel: where the device is, its counters, the round trip, what updates cost.
 
-Everything here comes from the model's ``LinkState`` and ``UpdateApplied`` events (the
-panel never touches the link).  Rates are differences of successive snapshots.  The log
-shows the updates (change, bytes, LUT slices, banks, passes, time); a filter box keeps the
-lines that contain its text.
+Everything here comes from the model's ``LinkState`` and ``UpdateApplied`` events and its
+protocol log snapshots (the panel never touches the link).  Rates are differences of
+successive snapshots.  The update log shows the updates (change, bytes, LUT slices, banks,
+passes, time), the protocol log the last frames each way (time, direction, opcode, seq,
+payload size, error code); one filter box keeps the lines of both that contain its text.
 """
 
 from __future__ import annotations
 
 import time
 from collections import deque
+from collections.abc import Sequence
 
 import numpy as np
 import pyqtgraph as pg
@@ -24,9 +26,22 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
-__all__ = ["LinkPanel"]
+from station.transport.stats import LogEntry
+
+__all__ = ["LinkPanel", "protocol_line", "skipped_text"]
 
 LOG_LINES = 500
+PROTOCOL_LINES = 512  #: as many as the link keeps
+
+
+def protocol_line(entry: LogEntry) -> str:
+    """One protocol log line: ``12:00:01.234 > LOAD_BANK seq 17 4101 B`` (``<`` received)."""
+    stamp = time.strftime("%H:%M:%S", time.localtime(entry.time))
+    ms = int((entry.time % 1.0) * 1000)
+    arrow = ">" if entry.direction == "sent" else "<"
+    seq = "-" if entry.seq is None else str(entry.seq)
+    code = "" if entry.code is None else f" {entry.code}"
+    return f"{stamp}.{ms:03d} {arrow} {entry.opcode} seq {seq} {entry.size} B{code}"
 
 
 def _field(event: object, name: str, default: object = None) -> object:
@@ -36,6 +51,39 @@ def _field(event: object, name: str, default: object = None) -> object:
 def _int(event: object, name: str) -> int:
     value = _field(event, name, 0)
     return int(value) if isinstance(value, (int, float)) else 0
+
+
+def _count(value: object) -> int:
+    return len(value) if isinstance(value, (tuple, list, dict)) else 0
+
+
+def skipped_text(report: object) -> str:
+    """What the planner and the incremental update left out of an ``UpdateReport``, and why.
+
+    Passes planned but not run had unchanged inputs (their banks' signatures matched), scene
+    banks not loaded were already on the device, cascade edges are evaluated by PREVIOUS
+    without a pass of their own; the plan's notes say why it is not atomic, what went over
+    budget and which codes were merged.
+    """
+    if _field(report, "change") == "none":
+        return "skipped: everything (the aspect is unchanged, nothing sent)"
+    wire, plan = _field(report, "wire"), _field(report, "plan")
+    parts: list[str] = []
+    planned, ran = _count(_field(plan, "passes", ())), _int(wire, "passes")
+    if planned > ran:
+        parts.append(f"{planned - ran} of {planned} passes (inputs unchanged)")
+    scene_banks, loaded = _count(_field(plan, "scene_banks", {})), _int(wire, "banks")
+    if scene_banks > loaded:
+        parts.append(f"{scene_banks - loaded} of {scene_banks} scene banks (already loaded)")
+    cascade = _field(plan, "cascade", ()) or ()
+    if isinstance(cascade, tuple) and cascade:
+        parts.append(f"no pass for {', '.join(map(str, cascade))} (evaluated by PREVIOUS)")
+    notes_of = _field(plan, "notes")
+    notes = notes_of() if callable(notes_of) else []
+    text = "skipped: " + ("; ".join(parts) if parts else "nothing")
+    if isinstance(notes, list) and notes:
+        text += ". " + "; ".join(str(n) for n in notes)
+    return text
 
 
 class LinkPanel(QGroupBox):
@@ -52,6 +100,8 @@ class LinkPanel(QGroupBox):
         self.wire = QLabel("-")
         self.queue = QLabel("-")
         self.wire.setWordWrap(True)
+        self.skipped = QLabel("-")
+        self.skipped.setWordWrap(True)
         for name, w in (
             ("port", self.port),
             ("profile", self.profile),
@@ -73,14 +123,22 @@ class LinkPanel(QGroupBox):
         self.log.setReadOnly(True)
         self.log.setMaximumBlockCount(LOG_LINES)
         self.lines: deque[str] = deque(maxlen=LOG_LINES)
+        self.protocol = QPlainTextEdit()
+        self.protocol.setReadOnly(True)
+        self.protocol.setMaximumBlockCount(PROTOCOL_LINES)
+        self.protocol_lines: deque[str] = deque(maxlen=PROTOCOL_LINES)
+        self._last_entry: LogEntry | None = None
         self.reconnect = QPushButton("reconnect")
         box = QVBoxLayout(self)
         box.addLayout(form)
         box.addWidget(QLabel("last update"))
         box.addWidget(self.wire)
+        box.addWidget(self.skipped)
         box.addWidget(self.rtt)
         box.addWidget(self.filter)
         box.addWidget(self.log, 1)
+        box.addWidget(QLabel("protocol log"))
+        box.addWidget(self.protocol, 1)
         box.addWidget(self.reconnect)
         self.filter.textChanged.connect(self._refilter)
         self._last: tuple[float, int, int] | None = None
@@ -132,6 +190,9 @@ class LinkPanel(QGroupBox):
             " planned)"
         )
         self.wire.setText(text)
+        skipped = skipped_text(report)
+        self.skipped.setText(skipped)
+        self.skipped.setToolTip(skipped)
         ms = _field(report, "update_ms", 0.0)
         ms_f = float(ms) if isinstance(ms, (int, float)) else 0.0
         self.append(
@@ -143,5 +204,24 @@ class LinkPanel(QGroupBox):
         if self.filter.text() in line:
             self.log.appendPlainText(line)
 
+    def show_protocol(self, entries: Sequence[LogEntry]) -> None:
+        """Add the frames of a protocol log snapshot not shown yet (oldest first)."""
+        start = 0
+        if self._last_entry is not None:
+            for i in range(len(entries) - 1, -1, -1):
+                if entries[i] == self._last_entry:
+                    start = i + 1
+                    break
+        if start >= len(entries):
+            return
+        self._last_entry = entries[-1]
+        text = self.filter.text()
+        fresh = [protocol_line(e) for e in entries[start:]]
+        self.protocol_lines.extend(fresh)
+        shown = [line for line in fresh if text in line]
+        if shown:
+            self.protocol.appendPlainText("\n".join(shown))
+
     def _refilter(self, text: str) -> None:
         self.log.setPlainText("\n".join(line for line in self.lines if text in line))
+        self.protocol.setPlainText("\n".join(line for line in self.protocol_lines if text in line))

@@ -60,7 +60,7 @@ class ConsoleWindow(QMainWindow):
         self,
         model: OperatorModel,
         video: VideoReader | None,
-        place: tuple[float, float] = (36.7, -84.4),
+        place: tuple[float, float] | None = None,
         title: str = "station console",
     ) -> None:
         super().__init__()
@@ -71,7 +71,8 @@ class ConsoleWindow(QMainWindow):
         # model's controller waits on the connection's reader from its thread.
         self._video = None if video is None else VideoReader(video.name)
         self.monitor = Monitor(self._video, self._drag)
-        self.aspect_panel = AspectPanel(self._change, place)
+        # The place of a direct sun: the caller's, else the model's (the scene's centre).
+        self.aspect_panel = AspectPanel(self._change, place or model.state.place)
         self.sun_chart = SunChart(self._point_sun)
         self.link_panel = LinkPanel()
         self.error_view = ErrorView()
@@ -161,6 +162,7 @@ class ConsoleWindow(QMainWindow):
 
     def _poll_link(self) -> None:
         self.link_panel.show_state(self.model.link_state())
+        self.link_panel.show_protocol(self.model.protocol_log())
 
     def _aspect_requested(self, aspect: Aspect) -> None:
         self._due_aspect = aspect
@@ -188,6 +190,7 @@ class ConsoleWindow(QMainWindow):
             self.show_aspect(aspect)
         if update is not None:
             self.link_panel.show_update(update)
+            self.link_panel.show_protocol(self.model.protocol_log())
         if state is not None:
             self.link_panel.show_state(state)
 
@@ -202,6 +205,7 @@ class ConsoleWindow(QMainWindow):
 
     def _scene_loaded(self, name: str) -> None:
         self.progress.hide()
+        self.aspect_panel.set_place(self.model.state.place)
         self.say(f"scene {name} loaded")
 
     def _scene_failed(self, message: str) -> None:

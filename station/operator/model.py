@@ -9,8 +9,9 @@ thread ever drives the station's mirror of the device.
 
 Two more workers keep slow work away from the applier: the *scene worker* builds or loads
 a scene (the bundle has no progress hook, so it reports the start and the end), and the
-*error worker*, once an aspect has settled (no request for ``settle_s``), reads the frame
-back and compares it with the float64 reference for the error view.
+*error worker*, once an aspect has settled (no request for ``settle_s``), compares the frame
+the station programmed (verified by CRC against the device's STATUS, never read back) with
+the float64 reference for the error view.
 
 Subscribers get frozen events (``events``) from these threads; a GUI queues them to its own.
 A recording is a session script (``station/sessions/FORMAT.md``): each update the applier
@@ -48,12 +49,14 @@ from station.operator.events import (
     UpdateFailed,
 )
 from station.operator.mapping import Mode, MouseLike, OperatorState, TrackballMapping
+from station.operator.place import scene_place
 from station.physics.tone import ToneCurve
 from station.scene.bundle import SceneBundle, build_scene, load_scene
 from station.sessions.api import Session
 from station.sessions.runner import load_script, run_text
 from station.sessions.writer import format_step
 from station.transport.connect import DeviceConnection
+from station.transport.stats import LogEntry
 
 __all__ = ["OperatorModel", "OperatorError", "SETTLE_S"]
 
@@ -107,7 +110,8 @@ class OperatorModel:
     settle_s : float
         How long the aspect must stay unchanged before the error view is computed.
     place : (lat, lon), optional
-        Where the date-time mode puts the observer (default: the aspect's, else a fixed one).
+        Where the date-time mode puts the observer (default: the aspect's, else the scene's
+        centre when its DEM is geographic, else a fixed one; a new scene moves it there).
     """
 
     def __init__(
@@ -129,7 +133,7 @@ class OperatorModel:
         self._lock = threading.Lock()
         self._wake = threading.Condition(self._lock)
         self._subscribers: list[Callback] = []
-        self._state = OperatorState.of(aspect, place)
+        self._state = OperatorState.of(aspect, place or scene_place(scene))
         self._pending = True  # the first aspect goes to the device at once
         self._jobs: list[_Job] = []
         self._closing = False
@@ -369,6 +373,10 @@ class OperatorModel:
             queue_depth=depth,
             max_queue_depth=max_depth,
         )
+
+    def protocol_log(self) -> list[LogEntry]:
+        """The link's last frames each way, oldest first (a snapshot: never waits on the link)."""
+        return self.connection.link.protocol_log()
 
     def wait_idle(self, timeout: float = 10.0) -> bool:
         """Wait until the device shows the desired aspect and no job or build is left
@@ -667,6 +675,9 @@ class OperatorModel:
             self._scene_name = name
             self._scene_spec = spec
             self._state = replace(self._state, aspect=aspect)
+            new_place = scene_place(bundle)
+            if self._state.mode is Mode.SUN and new_place is not None:
+                self._state = replace(self._state, place=new_place)  # the new scene's centre
             self._applied = aspect
             self._updates += 1
             if self._recording is not None:
@@ -696,18 +707,23 @@ class OperatorModel:
                 assert self._settle is not None
                 started, station, aspect = self._settle
                 self._settle = None
+            event: ErrorComputed | UpdateFailed
             try:
                 event = self._error_view(station, aspect)
             except Exception as exc:  # noqa: BLE001 - no error view this time
-                self._publish(UpdateFailed(f"error view: {_one_line(exc)}"))
-                continue
-            with self._lock:
+                event = UpdateFailed(f"error view: {_one_line(exc)}")
+            with self._lock:  # an update or replay since then: its own view will follow
                 current = self._started == started and not self._applying
             if current:
                 self._publish(event)
 
     def _error_view(self, station: Station, aspect: Aspect) -> ErrorComputed:
-        frame = station.frame()
+        """Stats and heat map of the frame the station programmed, proved the displayed one
+        by its CRC (one STATUS at most, no 786 KB read-back); a mismatch raises
+        ``FrameMismatchError`` and the station starts over on the next update."""
+        if not station.verified:
+            station.verify()
+        frame = station.predicted_frame()
         reference = station.reference(aspect)
         stats = error_stats(frame, reference)
         heat = np.abs(frame.astype(np.float64) - reference).max(axis=2).astype(np.float32)

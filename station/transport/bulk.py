@@ -1,11 +1,16 @@
 """Bulk commands cut into chunks, and their replies put back together.
 
-A LOAD_BANK, LOAD_LUT, READ_BANK or READ_FRAME may move more data than one frame carries,
-or more than gets through a bad line.  A ``BulkJob`` hands out byte ranges of its command's
-data at whatever chunk size the link asks for at the moment, takes back a range whose chunk
-was given up (to cut it again, smaller), and assembles the read data; the link decides the
-sizes and keeps time.  Loading or reading the same bytes twice has no other effect, which
-is what makes cutting a lost chunk again safe.
+A LOAD_BANK, LOAD_LUT, READ_BANK, READ_FRAME or READ_FRAME_Z may move more data than one
+frame carries, or more than gets through a bad line.  A ``BulkJob`` hands out byte ranges
+of its command's data at whatever chunk size the link asks for at the moment, takes back a
+range whose chunk was given up (to cut it again, smaller), and assembles the read data; the
+link decides the sizes and keeps time.  Loading or reading the same bytes twice has no
+other effect, which is what makes cutting a lost chunk again safe.
+
+A READ_FRAME_Z reads a compressed stream whose length only its replies tell: a slice may
+come back shorter than asked (at the stream's end), and each slice names the picture it
+comes from (``pictures``), so the link can tell a stream read whole from one spliced
+together from two pictures.
 """
 
 from __future__ import annotations
@@ -22,7 +27,7 @@ def bulk_size(command: c.Command) -> int:
     """Bytes of data a command moves that may be cut into chunks (0: sent whole)."""
     if isinstance(command, c.LoadBank | c.LoadLut):
         return len(command.data)
-    if isinstance(command, c.ReadBank | c.ReadFrame):
+    if isinstance(command, c.ReadBank | c.ReadFrame | c.ReadFrameZ):
         return command.length
     return 0
 
@@ -43,14 +48,18 @@ class BulkJob:
             self.kind = c.BankData
         elif isinstance(command, c.ReadFrame):
             self.kind = c.FrameData
+        elif isinstance(command, c.ReadFrameZ):
+            self.kind = c.FrameZData
         self._cursor = 0
         self._whole_sent = False
         self.redo: deque[tuple[int, int]] = deque()
         self.open = 0
         self.reply: c.Reply | None = None
-        reads = isinstance(command, c.ReadBank | c.ReadFrame)
+        reads = isinstance(command, c.ReadBank | c.ReadFrame | c.ReadFrameZ)
         self.buffer = bytearray(self.size) if reads else None
         self.frames: set[int] = set()
+        #: READ_FRAME_Z: the (frame CRC, stream length) of every slice's picture
+        self.pictures: set[tuple[int, int]] = set()
 
     @property
     def has_parts(self) -> bool:
@@ -95,6 +104,8 @@ class BulkJob:
             )
         if isinstance(cmd, c.ReadBank):
             return c.ReadBank(cmd.bank, cmd.offset + start, length)
+        if isinstance(cmd, c.ReadFrameZ):
+            return c.ReadFrameZ(cmd.offset + start, length)
         assert isinstance(cmd, c.ReadFrame)
         return c.ReadFrame(cmd.offset + start, length)
 
@@ -111,7 +122,18 @@ class BulkJob:
         self.reply = self.reply or reply
         if self.buffer is None:
             return
-        if isinstance(part, c.ReadBank):
+        if isinstance(part, c.ReadFrameZ):
+            # a slice is short only at the stream's end (of its own picture's stream)
+            ok = (
+                isinstance(reply, c.FrameZData)
+                and reply.offset == part.offset
+                and (len(reply.data) == min(part.length, max(0, reply.total - part.offset)))
+            )
+            if ok:
+                assert isinstance(reply, c.FrameZData)
+                self.frames.add(reply.frame)
+                self.pictures.add((reply.frame_crc, reply.total))
+        elif isinstance(part, c.ReadBank):
             ok = isinstance(reply, c.BankData) and (reply.bank, reply.offset, len(reply.data)) == (
                 part.bank,
                 part.offset,
@@ -138,5 +160,11 @@ class BulkJob:
             return self.reply
         if isinstance(cmd, c.ReadBank):
             return c.BankData(cmd.bank, cmd.offset, bytes(self.buffer))
+        if isinstance(cmd, c.ReadFrameZ):
+            # the picture of the first slice; ``pictures`` says whether all agree
+            assert isinstance(self.reply, c.FrameZData)
+            crc, total = self.reply.frame_crc, self.reply.total
+            end = min(self.size, max(0, total - cmd.offset))
+            return c.FrameZData(max(self.frames), crc, total, cmd.offset, bytes(self.buffer[:end]))
         assert isinstance(cmd, c.ReadFrame)
         return c.FrameData(max(self.frames), cmd.offset, bytes(self.buffer))

@@ -43,7 +43,7 @@ from station.errors import (
 )
 from station.transport.bulk import BulkJob
 from station.transport.pacing import IN_FLIGHT, MAX_CHUNK, MIN_RTO, Pacer
-from station.transport.stats import LinkStats
+from station.transport.stats import LinkStats, raw_entry
 
 __all__ = ["Exchange", "Gate", "SerialPort", "POLL", "READER_IDLE"]
 
@@ -332,19 +332,27 @@ class Exchange:
 
     def _receive(self, data: bytes) -> None:
         events: list[Received] = []
-        rejected = 0
+        rejected: list[int | None] = []
         with self._conn_lock:
             self._conn.receive_data(data)
             while (event := self._conn.next_event()) is not NEED_DATA:
                 if isinstance(event, Rejected):
-                    rejected += 1
+                    rejected.append(event.seq)
                 elif isinstance(event, Received):
                     events.append(event)
         now = time.perf_counter()
+        wall = time.time()
         with self._lock:
+            log = self.stats.log
+            for seq in rejected:
+                log.append((wall, False, seq, None, 0))
+            for event in events:
+                assert isinstance(event.message, c.Reply)
+                log.append(raw_entry(wall, False, event.seq, event.message))
+            rejected_count = len(rejected)
             self.stats.bytes_received += len(data)
             self._moved += len(data)
-            self.stats.rejected += rejected
+            self.stats.rejected += rejected_count
             self.stats.frames_received += len(events)
             foreign = False
             for event in events:
@@ -583,6 +591,7 @@ class Exchange:
                 self._lose(reason)
                 raise DeviceGoneError(f"device gone: {reason}") from None
             with self._lock:
+                self.stats.log.append(raw_entry(time.time(), True, req.seq, req.command))
                 self.stats.bytes_sent += len(req.wire)
                 self.stats.frames_sent += 1
                 self._moved += len(req.wire)

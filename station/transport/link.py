@@ -46,11 +46,13 @@ import numpy as np
 import serial
 
 from protocol import commands as c
+from protocol.codec import inflate_frame, max_data
+from protocol.errors import PayloadError
 from protocol.profile import Profile
-from station.errors import LinkError, PortBusyError, SessionLostError
+from station.errors import DeviceRejectedError, LinkError, PortBusyError, SessionLostError
 from station.transport.exchange import POLL, READER_IDLE, Exchange, SerialPort
 from station.transport.pacing import CHUNK_STEP, IN_FLIGHT, MAX_CHUNK, MIN_CHUNK
-from station.transport.stats import LinkStats
+from station.transport.stats import LinkStats, LogEntry
 
 __all__ = [
     "Link",
@@ -233,6 +235,10 @@ class Link:
     def generation(self) -> int:
         """The device's generation as we expect it: IDENTIFY's plus our acknowledged changes."""
         return self._exchange.generation
+
+    def protocol_log(self) -> list[LogEntry]:
+        """The last frames sent and received, oldest first (``LinkStats.protocol_log``)."""
+        return self.stats.protocol_log()
 
     def __enter__(self) -> Link:
         return self
@@ -419,15 +425,77 @@ class Link:
         reply = self._expect(self.send(c.ReadBank(bank, offset, length)), c.BankData)
         return bytes(reply.data)
 
-    def read_frame(self) -> np.ndarray:
+    #: the IDENTIFY of a device that refused READ_FRAME_Z (it gets plain READ_FRAMEs)
+    _frame_z_refused_by: c.IdentifyReply | None = None
+
+    def read_frame(self, *, compressed: bool | None = None) -> np.ndarray:
         """The displayed frame as an ``(height, width, 3)`` uint8 array.
 
-        The frame is read in chunks; if the chunks come from different video frames, the
-        result is checked against STATUS's CRC of the displayed frame and read again if the
-        picture changed meanwhile.
+        ``compressed`` reads it as READ_FRAME_Z's zlib stream (SPEC.md 3.16), ``False`` as
+        plain READ_FRAME bytes; ``None`` (the default) compresses whenever the device's
+        IDENTIFY version offers it and it has not refused it.  Either way the frame is read
+        in chunks; if the chunks come from different pictures the frame is read again.
+
+        Raises
+        ------
+        LinkError
+            The picture kept changing while it was read, or the device's compressed frame
+            is not one of this frame's size (a stream that would inflate beyond it is
+            refused, never inflated).
+        DeviceRejectedError
+            ``compressed=True`` and the device does not know READ_FRAME_Z.
         """
         profile = self._profile()
         h, w = profile.height, profile.width
+        length = h * w * 3
+        chosen = compressed is not None
+        if compressed is None:
+            compressed = _offers_frame_z(self.identity) and (
+                self._frame_z_refused_by is not self.identity
+            )
+        if compressed:
+            try:
+                data = self._read_frame_z(length, profile.max_payload)
+            except DeviceRejectedError as exc:
+                if chosen or exc.code not in _NOT_OFFERED:
+                    raise
+                self._frame_z_refused_by = self.identity  # an older device: read it plain
+            else:
+                return np.frombuffer(data, dtype=np.uint8).reshape(h, w, 3)
+        return self._read_frame_plain(h, w)
+
+    def _read_frame_z(self, length: int, max_payload: int) -> bytes:
+        """The frame's RGB bytes read as READ_FRAME_Z slices: one reply's worth first (it
+        tells the stream's length), then the rest; again if slices span two pictures or the
+        inflated frame does not have the CRC the slices name."""
+        first = max_data(c.FrameZData, max_payload)
+        for _ in range(4):
+            (job,) = self._exchange.jobs([c.ReadFrameZ(0, first)], self.window)
+            head = job.result()
+            assert isinstance(head, c.FrameZData)
+            stream, pictures, frames = head.data, set(job.pictures), set(job.frames)
+            if head.total > len(stream):
+                rest = c.ReadFrameZ(len(stream), head.total - len(stream))
+                (tail,) = self._exchange.jobs([rest], self.window)
+                more = tail.result()
+                assert isinstance(more, c.FrameZData)
+                stream += more.data
+                pictures |= tail.pictures
+                frames |= tail.frames
+            if len(pictures) > 1:
+                continue  # the picture changed between slices
+            try:
+                rgb = inflate_frame(stream, length)
+            except PayloadError as exc:
+                raise LinkError(f"bad compressed frame from the device: {exc}") from None
+            if zlib.crc32(rgb) == head.frame_crc:
+                self.last_frame_number = max(frames)
+                return rgb
+        raise LinkError("the displayed frame kept changing (or failed its CRC) while it was read")
+
+    def _read_frame_plain(self, h: int, w: int) -> np.ndarray:
+        """The frame read as plain READ_FRAME chunks, checked against STATUS's CRC of the
+        displayed frame when the chunks come from different video frames."""
         length = h * w * 3
         for _ in range(4):
             (job,) = self._exchange.jobs([c.ReadFrame(0, length)], self.window)
@@ -500,6 +568,20 @@ def _line_rate(port: SerialPort, baudrate: int) -> float | None:
     if not stat.S_ISCHR(info.st_mode) or os.major(info.st_rdev) in _PTY_MAJORS:
         return None
     return baudrate / 10
+
+
+_NOT_OFFERED = (c.ErrorCode.UNKNOWN_OPCODE, c.ErrorCode.UNSUPPORTED)
+
+
+def _offers_frame_z(identity: c.IdentifyReply | None) -> bool:
+    """Whether a device's IDENTIFY version (1.2 on) offers READ_FRAME_Z."""
+    if identity is None:
+        return False
+    try:
+        major, minor = (int(part) for part in identity.version.split(".")[:2])
+    except ValueError:
+        return False
+    return (major, minor) >= (1, 2)
 
 
 def _byte_view(data: bytes | bytearray | memoryview | np.ndarray) -> memoryview:

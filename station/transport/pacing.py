@@ -115,7 +115,7 @@ class Pacer:
     def transfer_time(self, command: c.Command, wire_bytes: int, reply_overhead: int) -> float:
         """Seconds the command's frame and its reply need on the line."""
         reply = reply_overhead
-        if isinstance(command, c.ReadBank | c.ReadFrame):
+        if isinstance(command, c.ReadBank | c.ReadFrame | c.ReadFrameZ):
             reply += command.length + command.length // 254  # COBS adds one in 254
         return (wire_bytes + reply) / self.rate()
 

@@ -198,3 +198,17 @@ def test_console_without_a_display_says_so_and_exits_2() -> None:
     assert done.returncode == 2, done.stderr
     assert len(done.stderr.strip().splitlines()) == 1
     assert "no display" in done.stderr
+
+
+def test_link_panel_shows_the_links_protocol_log(
+    qtbot: QtBot, console: tuple[DeviceConnection, OperatorModel, ConsoleWindow]
+) -> None:
+    _, model, window = console
+    qtbot.waitUntil(lambda: _settled(model, window), timeout=30000)
+    window._poll_link()
+    text = window.link_panel.protocol.toPlainText()
+    assert "> IDENTIFY seq" in text and "< IDENTIFY seq" in text
+    assert any(e.opcode == "COMMIT" for e in model.protocol_log())
+    window.link_panel.filter.setText("COMMIT")
+    shown = window.link_panel.protocol.toPlainText().splitlines()
+    assert shown and all("COMMIT" in line for line in shown)

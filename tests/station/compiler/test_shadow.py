@@ -94,7 +94,7 @@ def test_readback_says_which_pixels_differ(scene_for, station_for):
     st.apply(SUN.with_(sun_azimuth=10.0))  # sends no bank: the zeroed one stays
     with pytest.raises(FrameMismatchError, match=r"pixels differ, the first at"):
         st.verify()
-    assert st.line["readback"].received > 64 * 64 * 3
+    assert st.line["readback"].received > 0  # compressed (READ_FRAME_Z): under 64 * 64 * 3
 
 
 def test_the_line_is_counted_whole(scene_for, station_for):
@@ -111,7 +111,7 @@ def test_the_line_is_counted_whole(scene_for, station_for):
     assert first.line.total >= first.wire.bytes and move.line.total >= move.wire.bytes
     assert move.line.sent < 1024 and move.line.received < 1024
     assert 0 < st.line["verify"].total < 200  # STATUS exchanges, not a frame
-    assert st.line["readback"].received >= 64 * 64 * 3
+    assert st.line["readback"].received > 0  # compressed (READ_FRAME_Z): under 64 * 64 * 3
     assert math.isclose(LineCount(0, 11520).seconds(115200), 1.0)
 
 

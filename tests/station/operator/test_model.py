@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from protocol import commands as c
 from station.aspect import Aspect
 from station.compiler.metrics import error_stats
 from station.controller import reference_for
@@ -122,6 +123,24 @@ def test_the_first_aspect_is_shown_and_settles_into_an_error_view(
     assert err.stats == error_stats(shown, reference)  # the displayed frame, this aspect
     np.testing.assert_allclose(err.heatmap, np.abs(shown - reference).max(axis=2), atol=1e-4)
     assert not err.heatmap.flags.writeable
+
+
+def test_the_error_view_reads_no_frame_back(
+    model: tuple[OperatorModel, Events], device: DeviceLink
+) -> None:
+    m, events = model
+    events.wait(ErrorComputed)
+    m.change(sun_azimuth=200.0)
+    events.wait(ErrorComputed, count=2)
+    assert m.applied is not None and m.applied.sun_azimuth == pytest.approx(200.0)
+    sent = [type(cmd) for cmd in device.commands]
+    assert c.ReadFrame not in sent and c.Status in sent  # the CRC check, not a read-back
+    assert "READ_FRAME" not in {e.opcode for e in m.protocol_log()}
+    err = events.of(ErrorComputed)[-1]
+    assert isinstance(err, ErrorComputed) and err.aspect == m.applied
+    reference = reference_for(m.scene, m.applied, ToneCurve())
+    shown = device.device.frame()[:48, :64].astype(np.float64)
+    assert err.stats == error_stats(shown, reference)  # still the displayed frame
 
 
 def test_mouse_packets_move_the_desired_aspect_and_the_device(
