@@ -3,7 +3,10 @@
 ``run_console`` is what ``station console`` calls once it knows a display (or the
 offscreen platform) is there.  With ``screenshot`` it waits until the model applied the
 aspect, the monitor painted that frame (and ``frames`` new pictures in all), and the error
-view has its figures, then grabs the whole window into the PNG and returns 0.
+view has its figures, then grabs the whole window into the PNG and returns 0.  With
+``video`` (``tcp://HOST:PORT``) the monitor shows that video stream of the device
+(``devicesim serve --video-stream``) instead of the connection's shared memory, which a
+device at a ``socket://`` or ``rfc2217://`` port does not have.
 """
 
 from __future__ import annotations
@@ -27,12 +30,14 @@ from PySide6.QtCore import (
 from PySide6.QtWidgets import QApplication
 
 from station.aspect import Aspect
+from station.console.monitor import VideoFeed
 from station.console.trackball import Trackball, open_trackball
 from station.console.window import ConsoleWindow
 from station.errors import StationError
 from station.operator.model import OperatorModel
 from station.operator.place import scene_place
 from station.transport.connect import DeviceConnection, connect
+from station.transport.video_stream import VideoStreamReader, stream_address
 
 __all__ = ["ConsoleOptions", "run_console", "application", "wait_until", "build_window"]
 
@@ -55,6 +60,11 @@ class ConsoleOptions:
     frames: int = 1
     size: tuple[int, int] = WINDOW_SIZE
     place: tuple[float, float] | None = None  #: None: the scene's centre (geographic DEMs)
+    video: str | None = None  #: a video stream URL; None: the connection's shared memory
+
+    def __post_init__(self) -> None:
+        if self.video is not None:
+            stream_address(self.video)  # a VideoStreamError naming the bad URL
 
 
 def _qt_message(mode: QtMsgType, context: QMessageLogContext, message: str) -> None:
@@ -94,9 +104,13 @@ def at_scene(aspect: Aspect, place: tuple[float, float] | None) -> Aspect:
 
 
 def build_window(
-    model: OperatorModel, connection: DeviceConnection, options: ConsoleOptions
+    model: OperatorModel,
+    connection: DeviceConnection,
+    options: ConsoleOptions,
+    video: VideoFeed | None = None,
 ) -> ConsoleWindow:
-    window = ConsoleWindow(model, connection.video, options.place)
+    """The sized window; its monitor shows ``video``, else the connection's video output."""
+    window = ConsoleWindow(model, connection.video if video is None else video, options.place)
     window.resize(*options.size)
     window.fit_panels()
     return window
@@ -117,8 +131,11 @@ def run_console(options: ConsoleOptions, aspect: Aspect) -> int:
                               place=options.place)  # fmt: skip
         trackball: Trackball | None = None
         window: ConsoleWindow | None = None
+        stream: VideoStreamReader | None = None
         try:
-            window = build_window(model, device, options)
+            if options.video is not None:
+                stream = VideoStreamReader(options.video)
+            window = build_window(model, device, options, stream)
             if options.trackball is not None:
                 trackball = open_trackball(options.trackball, window.trackball)
             window.show()
@@ -133,6 +150,8 @@ def run_console(options: ConsoleOptions, aspect: Aspect) -> int:
                 window.release()
                 window.close()
                 window.deleteLater()
+            if stream is not None:
+                stream.close()
             QCoreApplication.processEvents()
 
 

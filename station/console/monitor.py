@@ -1,9 +1,11 @@
 """The monitor: the device's video output, as the device shows it, never re-rendered here.
 
-A reader thread polls the video segment's sequence counter every millisecond; when it
-moved, the seqlock read of ``VideoReader`` gives one whole frame (its own copy of the RGBX
-slot: a 4096^2 frame is 64 MB, so the copy stays off the GUI thread), and the GUI thread
-lays a ``QImage`` in RGBX8888 over that copy without converting or copying again.  Only
+The picture comes from a ``VideoFeed``: the shared memory of a local device
+(``VideoReader``) or the video stream of a remote one (``VideoStreamReader``).  A reader
+thread polls the feed's sequence counter every millisecond; when it moved, the feed gives
+one whole frame (its own RGBX copy: a 4096^2 frame is 64 MB, so the copy stays off the GUI
+thread), and the GUI thread lays a ``QImage`` in RGBX8888 over that copy without converting
+or copying again.  Only
 the newest frame is kept: a slow paint drops frames, never queues them.  (``poll`` does
 the same read on the calling thread, for benchmarks and tests.)
 ``paintEvent`` draws it north up (row 0 at the top) with square pixels, fitted to the
@@ -20,9 +22,9 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
+from typing import Protocol
 
 import numpy as np
-from numpy.lib.stride_tricks import as_strided
 from numpy.typing import NDArray
 from PySide6.QtCore import QPoint, QPointF, QRectF, Qt, Signal
 from PySide6.QtGui import (
@@ -36,33 +38,38 @@ from PySide6.QtGui import (
 )
 from PySide6.QtWidgets import QSizePolicy, QWidget
 
-from station.transport.video import VideoError, VideoReader
+from station.errors import LinkError
 
-__all__ = ["Monitor", "MouseSink", "FrameSource", "POLL_S"]
+__all__ = ["Monitor", "MouseSink", "FrameSource", "VideoFeed", "POLL_S"]
 
 POLL_S = 0.001  #: video poll period (the device publishes only when the picture changed)
 MouseSink = Callable[[int, int, bool, bool, bool], None]
 
 
-def rgbx_view(rgb: NDArray[np.uint8]) -> NDArray[np.uint8]:
-    """The (H, W, 4) RGBX array under ``VideoReader``'s (H, W, 3) view of its own copy."""
-    h, w, _ = rgb.shape
-    base = rgb.base if isinstance(rgb.base, np.ndarray) else None
-    if base is None or base.size < h * w * 4 or rgb.strides[1] != 4:
-        full = np.zeros((h, w, 4), np.uint8)
-        full[..., :3] = rgb
-        return full
-    return as_strided(rgb, shape=(h, w, 4), strides=(rgb.strides[0], 4, 1), writeable=False)
+class VideoFeed(Protocol):
+    """What the monitor reads a device's video output through (``VideoReader``,
+    ``VideoStreamReader``); a feed that fails raises a ``LinkError``."""
+
+    def sequence(self) -> int:
+        """A counter that changes whenever a new frame arrived: the cheap "anything new?"."""
+        ...
+
+    def read_rgbx(self) -> tuple[int, NDArray[np.uint8]] | None:
+        """``(frame_number, rgbx)``, a consistent (H, W, 4) uint8 RGBX frame that is the
+        caller's to keep, if one arrived since the last call; else ``None``."""
+        ...
+
+    def close(self) -> None: ...
 
 
 class FrameSource:
     """A thread that takes each new frame out of ``video`` and keeps the newest.
 
     ``notify()`` is called (from the thread) when a frame is waiting; ``take()`` hands it
-    over once.  ``error`` is the message of the ``VideoError`` that ended the thread.
+    over once.  ``error`` is the message of the ``LinkError`` that ended the thread.
     """
 
-    def __init__(self, video: VideoReader, notify: Callable[[], None]) -> None:
+    def __init__(self, video: VideoFeed, notify: Callable[[], None]) -> None:
         self.video = video
         self._notify = notify
         self._lock = threading.Lock()
@@ -73,19 +80,23 @@ class FrameSource:
         self._thread.start()
 
     def _run(self) -> None:
+        seen: int | None = None
         while not self._stop.wait(POLL_S):
             try:
-                got = self.video.read()
-            except VideoError as exc:
+                sequence = self.video.sequence()
+                if sequence == seen:
+                    continue
+                got = self.video.read_rgbx()
+            except LinkError as exc:
                 self.error = str(exc)
                 self._notify()
                 return
+            seen = sequence  # a frame of a later sequence can come with this one: read again
             if got is None:
                 continue
-            number, rgb = got
             with self._lock:
                 fresh = self._latest is None
-                self._latest = (number, rgbx_view(rgb))
+                self._latest = got
             if fresh:
                 self._notify()
 
@@ -110,7 +121,7 @@ class Monitor(QWidget):
 
     def __init__(
         self,
-        video: VideoReader | None,
+        video: VideoFeed | None,
         mouse: MouseSink | None = None,
         parent: QWidget | None = None,
         *,
@@ -165,15 +176,14 @@ class Monitor(QWidget):
         if self.video is None:
             return False
         try:
-            got = self.video.read()
-        except VideoError as exc:
+            got = self.video.read_rgbx()
+        except LinkError as exc:
             self.error = str(exc)
             self.update()
             return False
         if got is None:
             return False
-        number, rgb = got
-        self.show_frame(number, rgbx_view(rgb))
+        self.show_frame(*got)
         return True
 
     def show_frame(self, number: int, rgbx: NDArray[np.uint8]) -> None:

@@ -29,7 +29,7 @@ from station.console.aspect_panel import AspectPanel
 from station.console.bridge import ModelBridge
 from station.console.error_view import ErrorView
 from station.console.link_panel import LinkPanel
-from station.console.monitor import Monitor
+from station.console.monitor import Monitor, VideoFeed
 from station.console.sun_chart import SunChart
 from station.operator.events import LinkState, UpdateApplied
 from station.operator.model import OperatorModel
@@ -59,7 +59,7 @@ class ConsoleWindow(QMainWindow):
     def __init__(
         self,
         model: OperatorModel,
-        video: VideoReader | None,
+        video: VideoFeed | None,
         place: tuple[float, float] | None = None,
         title: str = "station console",
     ) -> None:
@@ -67,10 +67,12 @@ class ConsoleWindow(QMainWindow):
         self.model = model
         self.setWindowTitle(title)
         self.bridge = ModelBridge(model, self)
-        # The monitor's own reader: a reader remembers the last sequence it returned, and the
-        # model's controller waits on the connection's reader from its thread.
-        self._video = None if video is None else VideoReader(video.name)
-        self.monitor = Monitor(self._video, self._drag)
+        # The monitor's own shared-memory reader: a reader remembers the last sequence it
+        # returned, and the model's controller waits on the connection's reader from its
+        # thread.  Any other feed (a remote device's video stream) is the monitor's alone,
+        # used as given and closed by the caller after ``release``.
+        self._video = VideoReader(video.name) if isinstance(video, VideoReader) else None
+        self.monitor = Monitor(video if self._video is None else self._video, self._drag)
         # The place of a direct sun: the caller's, else the model's (the scene's centre).
         self.aspect_panel = AspectPanel(self._change, place or model.state.place)
         self.sun_chart = SunChart(self._point_sun)
@@ -281,7 +283,7 @@ class ConsoleWindow(QMainWindow):
         super().closeEvent(event)
 
     def release(self) -> None:
-        """Stop polling and unmap the monitor's video reader (idempotent)."""
+        """Stop polling and unmap the monitor's own video reader (idempotent)."""
         self.monitor.stop()
         self.link_timer.stop()
         self.mirror_timer.stop()

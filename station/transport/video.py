@@ -62,6 +62,11 @@ def _map(name: str) -> mmap.mmap:
         os.close(fd)
 
 
+def _rgb(got: tuple[int, NDArray[np.uint8]] | None) -> tuple[int, NDArray[np.uint8]] | None:
+    """The RGB view ``rgbx[..., :3]`` of a read frame."""
+    return None if got is None else (got[0], got[1][..., :3])
+
+
 class VideoReader:
     """Reads frames that a device server publishes into shared memory ``name``.
 
@@ -106,11 +111,15 @@ class VideoReader:
         (``rgbx[..., :3]``, so not C-contiguous: ``np.ascontiguousarray`` it where packed RGB
         bytes are needed).
         """
+        return _rgb(self._read(only_new=True))
+
+    def read_rgbx(self) -> tuple[int, NDArray[np.uint8]] | None:
+        """Like ``read``, but the whole (H, W, 4) RGBX copy (X = 0): what a QImage lies over."""
         return self._read(only_new=True)
 
     def latest(self) -> tuple[int, NDArray[np.uint8]] | None:
         """The newest frame even if already read; ``None`` only before the first frame."""
-        return self._read(only_new=False)
+        return _rgb(self._read(only_new=False))
 
     def _read(self, only_new: bool) -> tuple[int, NDArray[np.uint8]] | None:
         buf = self._buf
@@ -149,7 +158,7 @@ class VideoReader:
         if layout.read_sequence(buf) != s1:
             return _RETRY  # a new frame was published while we copied: maybe torn
         self._last_seq = s1
-        return int(frame), rgbx.reshape(height, width, CHANNELS)[..., :3]
+        return int(frame), rgbx.reshape(height, width, CHANNELS)
 
     def close(self) -> None:
         """Unmap the segment (the device still owns and removes it)."""
