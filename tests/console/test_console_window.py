@@ -60,7 +60,15 @@ def _shown(window: ConsoleWindow) -> bool:
 
 
 def _settled(model: OperatorModel, window: ConsoleWindow) -> bool:
-    return model.wait_idle(0.0) and _shown(window)
+    """The model is idle, the window has heard of the update of its latest aspect (the
+    signal is queued: an idle model may still have it on its way) and painted it."""
+    update = window.last_update
+    return (
+        model.wait_idle(0.0)
+        and isinstance(update, UpdateApplied)
+        and update.aspect == model.aspect
+        and _shown(window)
+    )
 
 
 def test_panels_mirror_the_model_and_forward_edits(
