@@ -9,8 +9,10 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+import warnings
 from collections.abc import Sequence
 
+from station.apps.arguments import StationParser
 from station.errors import StationError
 
 # Importing ``station.apps`` (this module's package) has pinned OpenBLAS to one thread before
@@ -33,7 +35,7 @@ _COMMAND_MODULES = (
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = StationParser(
         prog="station",
         description="Host of the aspect-simulation station: scenes, physics, device programs.",
     )
@@ -50,11 +52,23 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point; each subcommand sets ``func(args) -> int`` via ``set_defaults``."""
+    """Entry point; each subcommand sets ``func(args) -> int`` via ``set_defaults``.
+
+    Every failure is one line on stderr and an exit status, never a traceback: a refused
+    argument (argparse's error, status 2: returned, not raised), the station's errors, a
+    file or value refused, memory that cannot be had, and a numerical failure.  A
+    RuntimeWarning (NumPy's overflow, invalid value, complex cast) is raised as an error,
+    so a computation that went non-finite fails instead of writing NaN.
+    """
     parser = build_parser()
-    args = parser.parse_args(argv)
     try:
-        return int(args.func(args) or 0)
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # a refused argument (one line, status 2) or --help (0)
+        return 0 if exc.code is None else exc.code if isinstance(exc.code, int) else 2
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", RuntimeWarning)
+            return int(args.func(args) or 0)
     except StationError as exc:
         print(f"station {args.command}: error: {exc}", file=sys.stderr)
         return 2
@@ -63,6 +77,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 130
     except (OSError, ValueError) as exc:
         print(f"station {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except MemoryError as exc:
+        print(f"station {args.command}: error: out of memory ({exc})", file=sys.stderr)
+        return 2
+    except (ArithmeticError, RuntimeWarning) as exc:
+        print(
+            f"station {args.command}: error: numerical failure ({exc}): an input is out of "
+            "the range this computation can take",
+            file=sys.stderr,
+        )
         return 2
 
 

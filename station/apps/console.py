@@ -11,17 +11,18 @@ and every headless path stay free of it.  Without a display (no ``DISPLAY`` or
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import sys
 from datetime import UTC, datetime
-from pathlib import Path
 
-from station.apps.render import aspect_from_args
+from station.apps.arguments import COLOUR, PNG_FILE, Integer
+from station.apps.render import add_aspect_arguments, add_profile, aspect_from_args
 from station.aspect import Aspect
 
 __all__ = ["register", "has_display", "default_aspect"]
 
+FRAMES = Integer("a number of frames in 1..10000", 1, 10_000)
+WINDOW_SIDE = Integer("a window side in 200..16384 pixels", 200, 16_384)
 JACKSBORO = (36.7, -84.4)
 DEFAULT_TIME = datetime(2026, 6, 21, 14, 0, tzinfo=UTC)  #: 10:00 EDT at the solstice
 
@@ -38,16 +39,10 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.add_argument(
         "--coding", default="paper44", choices=("paper44", "palette", "linear3", "pair88")
     )
-    p.add_argument("--profile", default=None, help="profile of a self-started device")
-    sun = p.add_argument_group("sun (azimuth/elevation, or time and place)")
-    sun.add_argument("--sun-az", type=float, help="sun azimuth, degrees clockwise from north")
-    sun.add_argument("--sun-el", type=float, help="sun elevation, degrees")
-    sun.add_argument("--time", help="ISO 8601 date and time (naive = UTC)")
-    sun.add_argument("--lat", type=float, help="latitude, degrees north")
-    sun.add_argument("--lon", type=float, help="longitude, degrees east")
-    p.add_argument("--visibility", type=float, default=math.inf, help="km (default: no haze)")
+    add_profile(p, "gmr270; extended for pair88")
+    add_aspect_arguments(p)
     p.add_argument("--albedo", default="constant", choices=("constant", "photo"))
-    p.add_argument("--colour", type=float, nargs=3, default=(1.0, 1.0, 1.0),
+    p.add_argument("--colour", type=COLOUR, nargs=3, default=(1.0, 1.0, 1.0),
                    metavar=("R", "G", "B"), help="constant albedo per channel")  # fmt: skip
     p.add_argument("--monochrome", action="store_true", help="one channel, shown grey")
     p.add_argument("--no-shading", action="store_true", help="case 2: visibility alone")
@@ -55,10 +50,12 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.add_argument("--method", default="auto", choices=("auto", "multipass", "cascade"))
     p.add_argument("--port", help="device port (path or pyserial URL); default: start one")
     p.add_argument("--trackball", metavar="PORT|sim", help="serial trackball, or the simulator")
-    p.add_argument("--screenshot", type=Path, metavar="F.png", help="write a PNG and exit")
-    p.add_argument("--frames", type=int, default=1, metavar="N",
+    p.add_argument("--video", metavar="URL", help="the device's video stream, tcp://HOST:PORT "
+                   "(devicesim serve --video-stream); default: its shared memory")  # fmt: skip
+    p.add_argument("--screenshot", type=PNG_FILE, metavar="F.png", help="write a PNG and exit")
+    p.add_argument("--frames", type=FRAMES, default=1, metavar="N",
                    help="new pictures to paint before the screenshot (default 1)")  # fmt: skip
-    p.add_argument("--size", type=int, nargs=2, default=(1400, 900), metavar=("W", "H"),
+    p.add_argument("--size", type=WINDOW_SIDE, nargs=2, default=(1400, 900), metavar=("W", "H"),
                    help="window size (default 1400 900)")  # fmt: skip
     p.set_defaults(func=_main)
 
@@ -103,6 +100,7 @@ def _main(args: argparse.Namespace) -> int:
         profile=args.profile,
         port=args.port,
         trackball=args.trackball,
+        video=args.video,
         screenshot=args.screenshot,
         frames=args.frames,
         size=(args.size[0], args.size[1]),

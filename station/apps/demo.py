@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import math
 import time
 from collections.abc import Callable
@@ -22,8 +21,9 @@ from datetime import date, datetime, timedelta, timezone
 from pathlib import Path
 from typing import Any
 
+from station.apps.arguments import Integer, Number
+from station.apps.jsonout import write_json
 from station.apps.recording import Recording, SheetLayout, contact_sheet
-from station.files.atomic import write_text
 from station.files.images import load_image, save_image
 from station.physics.sun import sun_position
 from station.sessions.api import Session
@@ -33,6 +33,9 @@ __all__ = ["register", "run_demo", "day_times", "DemoPlan"]
 JACKSBORO = (36.7, -84.4)  #: the DEM's place (DESIGN section 7)
 SUMMER_SOLSTICE = date(2026, 6, 21)
 EDT = -4.0  #: Eastern Daylight Time, the local time at Jacksboro in June
+UTC_OFFSET = Number("a UTC offset in -14..14 hours", -14.0, 14.0)
+STEP = Number("a step in 1..720 minutes", 1.0, 720.0)
+FRAMES = Integer("a number of frames in 1..1000", 1, 1000)
 SUNRISE_ELEVATION = -0.8333  #: true elevation of the sun's centre at sunrise (upper limb)
 
 
@@ -171,7 +174,7 @@ def run_demo(
     }
     summary["sheet"] = "day.png"
     day_sheet(out, frames, out / "day.png")
-    write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
+    write_json(out / "summary.json", summary)
     if echo is not None:
         echo(format_table(summary))
     return summary
@@ -264,13 +267,13 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     )
     p.add_argument(
         "--utc-offset",
-        type=float,
+        type=UTC_OFFSET,
         default=EDT,
         help="local time zone in hours from UTC (default: %(default)s, EDT)",
     )
-    p.add_argument("--step", type=float, default=30.0, help="minutes of local time per step")
+    p.add_argument("--step", type=STEP, default=30.0, help="minutes of local time per step, 1..720")
     p.add_argument("--coding", help="orientation coding (default: the scene's default)")
-    p.add_argument("--frames", type=int, default=None, help=argparse.SUPPRESS)  # quick tests
+    p.add_argument("--frames", type=FRAMES, default=None, help=argparse.SUPPRESS)  # quick tests
     p.set_defaults(func=_run)
 
 

@@ -15,7 +15,6 @@ are the demo's (``station.apps.recording``).
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import time
 from collections.abc import Callable
@@ -25,8 +24,9 @@ from typing import Any
 
 import numpy as np
 
+from station.apps.arguments import Integer
+from station.apps.jsonout import write_json
 from station.apps.recording import Recording, SheetLayout, contact_sheet, plan_json
-from station.files.atomic import write_text
 from station.sessions.api import Session
 
 __all__ = ["register", "FigureSpec", "FIGURES", "render_figures"]
@@ -190,7 +190,7 @@ def render_figures(
                     f"max {agg['max']:.2f})"
                 )
     result["elapsed_s"] = round(time.perf_counter() - started, 3)
-    write_text(out / "figures.json", json.dumps(result, indent=2) + "\n")
+    write_json(out / "figures.json", result)
     return result
 
 
@@ -214,7 +214,12 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.add_argument(
         "--coding", help="orientation coding (paper44, palette, linear3, ...; default: the scene's)"
     )
-    p.add_argument("--panels", type=int, default=None, help=argparse.SUPPRESS)  # quick tests
+    p.add_argument(
+        "--panels",
+        type=Integer("a number of panels in 1..100", 1, 100),
+        default=None,
+        help=argparse.SUPPRESS,
+    )  # quick tests
     p.set_defaults(func=_run)
 
 

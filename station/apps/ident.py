@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 from typing import Any
 
+from station.apps.arguments import Integer, Number
+from station.apps.jsonout import dumps
 from station.transport.link import DEFAULT_RETRIES, DEFAULT_TIMEOUT, Link
 
 
@@ -32,7 +33,7 @@ def identity_json(link: Link) -> dict[str, Any]:
 
 def _ident(args: argparse.Namespace) -> int:
     with Link.open(args.port, timeout=args.timeout, retries=args.retries) as link:
-        print(json.dumps(identity_json(link), indent=args.indent))
+        print(dumps(identity_json(link), indent=args.indent))
     return 0
 
 
@@ -48,15 +49,17 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     parser.add_argument("--port", required=True, help="serial device path or pyserial URL")
     parser.add_argument(
         "--timeout",
-        type=float,
+        type=Number("a timeout > 0 and at most 3600 s", 0.0, 3600.0, lo_open=True),
         default=DEFAULT_TIMEOUT,
         help=f"seconds to wait for a reply (default {DEFAULT_TIMEOUT})",
     )
     parser.add_argument(
         "--retries",
-        type=int,
+        type=Integer("a number of retries in 0..100", 0, 100),
         default=DEFAULT_RETRIES,
         help=f"resends before giving up (default {DEFAULT_RETRIES})",
     )
-    parser.add_argument("--indent", type=int, default=None, help="pretty-print the JSON")
+    parser.add_argument(
+        "--indent", type=Integer("an indent in 0..16", 0, 16), default=None, help="pretty-print"
+    )
     parser.set_defaults(func=_ident)

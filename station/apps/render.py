@@ -14,8 +14,8 @@ its own light).
 from __future__ import annotations
 
 import argparse
-import json
 import math
+import sys
 import time
 from dataclasses import dataclass
 from datetime import UTC
@@ -24,10 +24,11 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from station.apps import arguments as a
+from station.apps.jsonout import write_json
 from station.apps.sun import parse_time
 from station.aspect import Aspect
 from station.controller import FrameMismatchError, Station, line_json
-from station.files.atomic import write_text
 from station.transport.connect import connect
 from station.transport.link import Link
 from station.transport.video import VideoReader
@@ -35,7 +36,14 @@ from station.transport.video import VideoReader
 if TYPE_CHECKING:  # the scene package (SciPy, scikit-image) is imported when a scene is built
     from station.scene.bundle import SceneBundle
 
-__all__ = ["register", "aspect_from_args", "render", "Rendered"]
+__all__ = [
+    "register",
+    "add_profile",
+    "add_aspect_arguments",
+    "aspect_from_args",
+    "render",
+    "Rendered",
+]
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -52,24 +60,12 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         choices=("paper44", "palette", "linear3", "pair88"),
         help="orientation coding for sample scenes (default paper44)",
     )
-    p.add_argument(
-        "--profile",
-        default=None,
-        help="device profile for a self-started device (default gmr270; extended for pair88)",
-    )
-    sun = p.add_argument_group("sun (azimuth/elevation, or time and place)")
-    sun.add_argument("--sun-az", type=float, help="sun azimuth, degrees clockwise from north")
-    sun.add_argument("--sun-el", type=float, help="sun elevation, degrees")
-    sun.add_argument("--time", help="ISO 8601 date and time (naive = UTC)")
-    sun.add_argument("--lat", type=float, help="latitude, degrees north")
-    sun.add_argument("--lon", type=float, help="longitude, degrees east")
-    p.add_argument(
-        "--visibility", type=float, default=math.inf, help="visibility in km (default: no haze)"
-    )
+    add_profile(p, "gmr270; extended for pair88")
+    add_aspect_arguments(p)
     p.add_argument("--albedo", default="constant", choices=("constant", "photo"))
     p.add_argument(
         "--colour",
-        type=float,
+        type=a.COLOUR,
         nargs=3,
         default=(1.0, 1.0, 1.0),
         metavar=("R", "G", "B"),
@@ -86,8 +82,13 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.add_argument("--view", default="plan", choices=("plan", "perspective"))
     p.add_argument("--method", default="auto", choices=("auto", "multipass", "cascade"))
     p.add_argument("--port", help="device port (path or pyserial URL); default: start one")
-    p.add_argument("--out", required=True, help="PNG file to write (the scene region)")
-    p.add_argument("--report", help="JSON report file")
+    p.add_argument(
+        "--out",
+        type=a.IMAGE_FILE,
+        required=True,
+        help="PNG (or .npy) file to write (the scene region)",
+    )
+    p.add_argument("--report", type=a.JSON_FILE, help="JSON report file (.json)")
     p.add_argument(
         "--readback",
         action="store_true",
@@ -95,6 +96,29 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "the CRC-verified prediction; also checks the two agree pixel for pixel",
     )
     p.set_defaults(func=_main)
+
+
+def add_profile(p: argparse.ArgumentParser, default: str) -> None:
+    """``--profile``: one of the known device profiles, checked before a device starts."""
+    p.add_argument("--profile", default=None, choices=a.PROFILE_NAMES, help=a.profile_help(default))
+
+
+def add_aspect_arguments(p: argparse.ArgumentParser) -> None:
+    """The sun (azimuth/elevation, or time and place) and ``--visibility``, each checked."""
+    sun = p.add_argument_group("sun (azimuth/elevation, or time and place)")
+    sun.add_argument(
+        "--sun-az", type=a.AZIMUTH, help="sun azimuth, degrees clockwise from north (mod 360)"
+    )
+    sun.add_argument("--sun-el", type=a.ELEVATION, help="sun elevation, -90..90 degrees")
+    sun.add_argument("--time", help="ISO 8601 date and time (naive = UTC)")
+    sun.add_argument("--lat", type=a.LATITUDE, help="latitude, -90..90 degrees north")
+    sun.add_argument("--lon", type=a.LONGITUDE, help="longitude, -180..360 degrees east")
+    p.add_argument(
+        "--visibility",
+        type=a.VISIBILITY,
+        default=math.inf,
+        help="visibility in km, > 0 (default inf: no haze)",
+    )
 
 
 def aspect_from_args(args: argparse.Namespace) -> Aspect:
@@ -183,13 +207,15 @@ def _main(args: argparse.Namespace) -> int:
 
     aspect = aspect_from_args(args)
     scene = load_scene(args.scene, coding=args.coding, view=args.view, albedo=args.albedo)
+    for line in scene.warnings:  # a poor coding for this scene, a detected nodata value
+        print(f"station render: warning: {line}", file=sys.stderr)
     profile = args.profile or ("extended" if args.coding == "pair88" else "gmr270")
     with connect(args.port, profile=profile) as device:
         result = render(scene, aspect, device.link, device.video, readback=args.readback)
     save_image(args.out, result.frame)
     rep = result.report
     if args.report:
-        write_text(Path(args.report), json.dumps(rep, indent=2, default=str) + "\n")
+        write_json(Path(args.report), rep)
     e, t, total = rep["error"], rep["timing"], rep["line"]["total"]
     print(
         f"rendered {args.out}: {rep['plan']['coding']}/{rep['plan']['method']} "

@@ -18,9 +18,9 @@ import contextlib
 import math
 import sys
 from collections.abc import Callable, Sequence
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from station.apps.arguments import JSON_FILE, StationParser
 from station.apps.bench.harness import median, table, write_json
 from station.aspect import Aspect
 from station.controller import BAUD_RATES, Station
@@ -208,7 +208,9 @@ def markdown(rows: list[dict[str, Any]], columns: list[str]) -> str:
 
 def _add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quick", action="store_true", help="illumination cases only")
-    parser.add_argument("--json", type=Path, metavar="FILE", help="also write the rows as JSON")
+    parser.add_argument(
+        "--json", type=JSON_FILE, metavar="FILE", help="also write the rows as JSON (.json)"
+    )
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -261,7 +263,7 @@ def _run(args: argparse.Namespace) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m station.apps.report``: the same as ``station report``."""
-    parser = argparse.ArgumentParser(
+    parser = StationParser(
         prog="python -m station.apps.report", description=__doc__.split("\n\n")[0]
     )
     _add_arguments(parser)

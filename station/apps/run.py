@@ -11,6 +11,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from station.apps.arguments import PROFILE_NAMES, profile_help
 from station.files.atomic import write_text
 from station.sessions.api import Session
 from station.sessions.parser import parse_script
@@ -29,7 +30,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     )
     p.add_argument("script", metavar="SCRIPT")
     p.add_argument("--port", help="the device's serial port or URL (default: start a devicesim)")
-    p.add_argument("--profile", default="gmr270", help="profile of a device we start")
+    p.add_argument(
+        "--profile", default="gmr270", choices=PROFILE_NAMES, help=profile_help("gmr270")
+    )
     p.add_argument(
         "--timing", default="fast", choices=("fast", "faithful"), help="timing of a device we start"
     )

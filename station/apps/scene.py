@@ -3,38 +3,23 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from station.errors import SceneError
+from station.apps import arguments as a
+from station.apps.jsonout import dumps
 from station.files.atomic import atomic_write
 from station.files.images import save_image
 
 __all__ = ["register"]
 
-
-def _floats(text: str, n: int, what: str) -> tuple[float, ...]:
-    try:
-        values = tuple(float(v) for v in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{what}: expected {n} comma-separated numbers") from None
-    if len(values) != n:
-        raise argparse.ArgumentTypeError(f"{what}: expected {n} comma-separated numbers")
-    return values
-
-
-def _size(text: str) -> tuple[int, int]:
-    try:
-        w, h = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError("size: expected WxH, e.g. 512x384") from None
-    if w < 1 or h < 1:
-        raise argparse.ArgumentTypeError("size: width and height must be positive")
-    return w, h
+_NODATA_HELP = (
+    "the DEM's nodata value, overriding the file's (as gdaldem -srcnodata); "
+    "nan: only NaN cells (turns off the detection of -32768, -9999, 3.4e38...)"
+)
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -45,9 +30,18 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         description="1 + 254 max(0, S.N) with the outer ring 0 (nodata) unless --compute-edges.",
     )
     shade.add_argument("--dem", required=True, help="DEM file or sample:jacksboro/topobathy")
-    shade.add_argument("--az", type=float, default=315.0, help="sun azimuth, degrees from north")
-    shade.add_argument("--alt", type=float, default=45.0, help="sun elevation, degrees")
-    shade.add_argument("--z", type=float, default=1.0, help="vertical exaggeration")
+    shade.add_argument(
+        "--az", type=a.AZIMUTH, default=315.0, help="sun azimuth, degrees from north"
+    )
+    shade.add_argument(
+        "--alt", type=a.ELEVATION, default=45.0, help="sun elevation, -90..90 degrees"
+    )
+    shade.add_argument(
+        "--z",
+        type=a.Z_FACTOR,
+        default=1.0,
+        help=f"vertical exaggeration, > 0 and at most {a.MAX_Z_FACTOR:g}",
+    )
     shade.add_argument(
         "--compute-edges",
         action="store_true",
@@ -55,11 +49,14 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     )
     shade.add_argument(
         "--cell-size",
-        type=float,
+        type=a.CELL_SIZE,
         default=None,
-        help="cell size in metres for DEMs without georeferencing (.npy)",
+        help="cell size in metres (1e-6..1e7) for DEMs without georeferencing (.npy)",
     )
-    shade.add_argument("--out", required=True, help="FILE.npy (float64 0..255) or FILE.png")
+    shade.add_argument("--nodata", type=float, default=None, metavar="V", help=_NODATA_HELP)
+    shade.add_argument(
+        "--out", type=a.SHADE_FILE, required=True, help="FILE.npy (float64 0..255) or FILE.png"
+    )
     shade.set_defaults(func=_cmd_shade)
 
     scene = subparsers.add_parser("scene", help="build or inspect a scene bundle")
@@ -71,7 +68,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     )
     build.add_argument(
         "--photo-sun",
-        type=lambda t: _floats(t, 2, "--photo-sun"),
+        type=a.PHOTO_SUN,
         default=None,
         metavar="AZ,EL",
         help="sun of the photo (else estimated)",
@@ -82,7 +79,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     build.add_argument("--view", default="plan", choices=("plan", "perspective"))
     build.add_argument(
         "--eye",
-        type=lambda t: _floats(t, 3, "--eye"),
+        type=a.EYE,
         default=None,
         metavar="X,Y,Z",
         help="perspective eye, world metres (x east from the "
@@ -90,23 +87,44 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     )
     build.add_argument(
         "--look",
-        type=lambda t: _floats(t, 2, "--look"),
+        type=a.LOOK,
         default=None,
         metavar="AZ,PITCH",
         help="look azimuth and pitch (negative down), degrees",
     )
-    build.add_argument("--fov", type=float, default=60.0, help="horizontal field of view")
-    build.add_argument("--size", type=_size, default=(512, 384), metavar="WxH")
+    build.add_argument(
+        "--fov",
+        type=a.FIELD_OF_VIEW,
+        default=60.0,
+        help="horizontal field of view, (0, 179) degrees",
+    )
+    build.add_argument(
+        "--size",
+        type=a.SCENE_SIZE,
+        default=(512, 384),
+        metavar="WxH",
+        help="perspective picture size (at most {}x{}, the largest device frame)".format(
+            *a.MAX_PICTURE
+        ),
+    )
     build.add_argument(
         "--observer",
-        type=lambda t: _floats(t, 3, "--observer"),
+        type=a.OBSERVER,
         default=None,
         metavar="X,Y,Z",
         help="plan view observer for depth (world metres)",
     )
     build.add_argument("--albedo", default=None, choices=("constant", "photo"))
-    build.add_argument("--z", type=float, default=1.0, help="vertical exaggeration")
-    build.add_argument("--out", required=True, help="scene bundle file to write")
+    build.add_argument(
+        "--z",
+        type=a.Z_FACTOR,
+        default=1.0,
+        help=f"vertical exaggeration, > 0 and at most {a.MAX_Z_FACTOR:g}",
+    )
+    build.add_argument("--nodata", type=float, default=None, metavar="V", help=_NODATA_HELP)
+    build.add_argument(
+        "--out", type=a.SCENE_FILE, required=True, help="scene bundle file (.scene) to write"
+    )
     build.set_defaults(func=_cmd_build)
     info = sub.add_parser("info", help="describe a scene bundle")
     info.add_argument("scene", help="scene bundle file (or sample:NAME)")
@@ -122,7 +140,9 @@ def _cmd_shade(args: argparse.Namespace) -> int:
     from station.scene.dem import load_dem
     from station.scene.orientation import hillshade
 
-    dem = load_dem(args.dem, cell_size=args.cell_size)
+    dem = load_dem(args.dem, cell_size=args.cell_size, nodata=args.nodata)
+    for line in dem.warnings:
+        print(f"station shade: warning: {line}", file=sys.stderr)
     shaded = hillshade(
         dem.elevation,
         dem.cell_x,
@@ -133,14 +153,12 @@ def _cmd_shade(args: argparse.Namespace) -> int:
         compute_edges=args.compute_edges,
     )
     shaded[dem.nodata] = 0.0
-    out = Path(args.out)
+    out = Path(args.out)  # .npy or .png (arguments.SHADE_FILE)
     if out.suffix.lower() == ".npy":
         with atomic_write(out) as f:
             np.save(f, shaded)
-    elif out.suffix.lower() == ".png":
-        save_image(out, np.clip(np.rint(shaded), 0, 255).astype(np.uint8))
     else:
-        raise SceneError(f"--out {str(out)!r}: use a .npy or .png file")
+        save_image(out, np.clip(np.rint(shaded), 0, 255).astype(np.uint8))
     print(f"{out}: {shaded.shape[1]}x{shaded.shape[0]} hillshade az {args.az} alt {args.alt}")
     return 0
 
@@ -165,7 +183,10 @@ def _cmd_build(args: argparse.Namespace) -> int:
         size=args.size,
         observer=args.observer,
         z_factor=args.z,
+        nodata=args.nodata,
     )
+    for line in bundle.warnings:
+        print(f"station scene build: warning: {line}", file=sys.stderr)
     path = bundle.save(args.out)
     print(f"{path}: {_summary_line(bundle.manifest())}")
     return 0
@@ -204,8 +225,7 @@ def _cmd_info(args: argparse.Namespace) -> int:
         "dem": m.get("dem", {}),
     }
     if args.json:
-        json.dump(info, sys.stdout, indent=1, sort_keys=True)
-        sys.stdout.write("\n")
+        sys.stdout.write(dumps(info, indent=1, sort_keys=True) + "\n")
         return 0
     print(f"{args.scene}: {m['format']} v{m['version']}, {_summary_line(m)}")
     g = m["geometry"]
@@ -236,8 +256,7 @@ def _cmd_quality(args: argparse.Namespace) -> int:
 
     rows = coding_error_table(args.dem)
     if args.json:
-        json.dump(rows, sys.stdout, indent=1)
-        sys.stdout.write("\n")
+        sys.stdout.write(dumps(rows, indent=1) + "\n")
     else:
         print(f"{args.dem}: Lambert error 255 max(0, S.N) over {len(DEFAULT_SUNS)} suns")
         print(format_table(rows))

@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import argparse
-import json
 from datetime import datetime
 
+from station.apps.arguments import LATITUDE, LONGITUDE
+from station.apps.jsonout import dumps
 from station.physics.sun import sun_position
 
 __all__ = ["parse_time", "register"]
@@ -25,7 +26,7 @@ def _run(args: argparse.Namespace) -> int:
     when = parse_time(args.time)
     pos = sun_position(when, args.lat, args.lon)
     if args.json:
-        print(json.dumps({"azimuth": pos.azimuth, "elevation": pos.elevation}))
+        print(dumps({"azimuth": pos.azimuth, "elevation": pos.elevation}))
     else:
         print(
             f"azimuth {pos.azimuth:.4f} deg (clockwise from north), elevation "
@@ -41,8 +42,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         help="sun azimuth and apparent elevation for a place and time",
         description="Sun position (NOAA/Meeus formulas with refraction), valid 1900-2100.",
     )
-    p.add_argument("--lat", type=float, required=True, help="latitude, degrees north")
-    p.add_argument("--lon", type=float, required=True, help="longitude, degrees east")
+    p.add_argument("--lat", type=LATITUDE, required=True, help="latitude, -90..90 degrees north")
+    p.add_argument("--lon", type=LONGITUDE, required=True, help="longitude, -180..360 degrees east")
     p.add_argument(
         "--time",
         required=True,

@@ -9,7 +9,6 @@ The tool a person runs to see that a trackball works (as ``evtest`` is for input
 from __future__ import annotations
 
 import argparse
-import json
 import queue
 import signal
 import sys
@@ -18,6 +17,8 @@ from collections.abc import Callable
 from types import FrameType
 
 from protocol.trackball import MouseEvent, MouseProtocol
+from station.apps.arguments import Integer
+from station.apps.jsonout import dumps
 from station.transport.device_process import TrackballProcess
 from station.transport.trackball import TrackballGoneError, TrackballReader
 
@@ -65,7 +66,7 @@ def _trackball(args: argparse.Namespace) -> int:
                 item = inbox.get()
                 if isinstance(item, TrackballGoneError):
                     raise item
-                line = json.dumps(event_json(item)) if args.json else format_event(item)
+                line = dumps(event_json(item)) if args.json else format_event(item)
                 sys.stdout.write(line + "\n")
                 sys.stdout.flush()
                 seen += 1
@@ -110,7 +111,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     )
     parser.add_argument(
         "--count",
-        type=int,
+        type=Integer("a packet count in 1..1000000000", 1, 10**9),
         default=None,
         metavar="N",
         help="stop after N packets (default: run until Ctrl-C)",

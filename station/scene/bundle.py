@@ -6,12 +6,19 @@ uint8 (H, W) arrays, the float64 attributes (``attr_normals``, ``attr_albedo``,
 ``format: "aspect-scene"``, ``version: 1``, the per-bank codings, the geometry (cell size,
 view parameters) and the provenance (source, sample, photo, date built, software version).
 
-``SceneBundle.load`` validates all of it, so a wrong or truncated file is a
-:class:`SceneError`, not a crash, and it trusts none of the sizes the file declares: the
-manifest's picture size is checked against a limit, and every array's header against the
-shape and dtype the manifest implies, before anything is decompressed or allocated
-(``station.files.arrays``). A file is written whole or not at all
-(``station.files.atomic``).
+``SceneBundle.load`` validates all of it, so a wrong, truncated or tampered file is a
+:class:`SceneError` in one line naming what is wrong, not a crash or a garbage picture. It
+trusts none of the sizes the file declares: the manifest's picture size is checked against
+a limit, and every array's header against the shape and dtype the manifest implies, before
+anything is decompressed or allocated (``station.files.arrays``). Then the values: the
+manifest holds no NaN or infinity, normals are finite and of unit length, depth finite and
+non-negative, albedo finite in 0..1, every coding range finite with ``lo < hi``. A file is
+written whole or not at all (``station.files.atomic``), and never with a non-finite number.
+
+``build_scene`` records one line per doubtful result in ``SceneBundle.warnings`` (stored
+in the manifest, so a loaded bundle has them too): a nodata sentinel guessed in the DEM,
+an orientation coding whose predicted error on this scene is far above its usual level
+(``station.scene.quality.coding_warning``).
 
 ``build_scene`` times its own stages and returns them with the bundle
 (``SceneBundle.timings``, see :data:`BUILD_STAGES`).
@@ -27,6 +34,7 @@ import threading
 import time
 import zipfile
 import zlib
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
@@ -50,6 +58,7 @@ from station.scene.dem import Dem, load_dem
 from station.scene.grid import MAX_CELLS
 from station.scene.orientation import horn_normals
 from station.scene.photo import albedo_from_photo, read_photo, sample_photo
+from station.scene.quality import coding_warning
 from station.scene.views import Camera, default_camera, perspective_view, plan_view
 
 __all__ = [
@@ -138,9 +147,10 @@ class SceneBundle:
     ``meta`` keys: ``format``, ``version``, ``orientation`` (the coding's name, as stored;
     :attr:`orientation_kind` is what the banks hold), ``albedo``
     (``{"mode": "constant"|"photo", ...}``), ``geometry`` (view, cell size, observer or
-    camera), ``dem`` (what was read), ``provenance`` (source, sample, photo, built, software).
-    ``timings`` are the stage times of the build that made it (None for a loaded bundle);
-    they are not stored in the file.
+    camera), ``dem`` (what was read), ``provenance`` (source, sample, photo, built, software),
+    ``warnings`` (one-line warnings about the result, optional). ``timings`` are the stage
+    times of the build that made it (None for a loaded bundle); they are not stored in the
+    file.
     """
 
     attributes: SceneAttributes
@@ -152,6 +162,12 @@ class SceneBundle:
     @property
     def shape(self) -> tuple[int, int]:
         return self.attributes.shape
+
+    @property
+    def warnings(self) -> tuple[str, ...]:
+        """One line per doubtful result of the build (a nodata sentinel guessed, a coding
+        far worse than usual on this scene), for the programs to print; () when none."""
+        return tuple(str(w) for w in self.meta.get("warnings", ()))
 
     @property
     def orientation_kind(self) -> OrientationKind:
@@ -175,7 +191,12 @@ class SceneBundle:
         }
         for name in _ATTRS:
             arrays[f"attr_{name}"] = getattr(self.attributes, name)
-        text = json.dumps(self.manifest(), indent=1, sort_keys=True)
+        try:
+            text = json.dumps(self.manifest(), indent=1, sort_keys=True, allow_nan=False)
+        except ValueError:
+            raise SceneError(
+                f"scene {str(path)!r}: not written: the manifest holds a NaN or infinite number"
+            ) from None
         arrays["manifest"] = np.frombuffer(text.encode("utf-8"), dtype=np.uint8)
         out = Path(path)
         # What np.savez_compressed writes: one deflated .npy member per array.
@@ -243,12 +264,48 @@ class SceneBundle:
             attributes = SceneAttributes(**attrs)
         except ValueError as exc:
             raise SceneError(f"scene {where}: {exc}") from exc
-        codings = {name: coding_from_json(c) for name, c in manifest["codings"].items()}
+        _check_attributes(attributes, where)
+        codings: dict[str, BankCoding] = {}
+        for name, c in manifest["codings"].items():
+            try:
+                codings[name] = coding_from_json(c)
+            except SceneError as exc:
+                raise SceneError(f"scene {where}: bank {name!r}: {exc}") from None
         missing = set(banks) - set(codings)
         if missing:
             raise SceneError(f"scene {where}: banks without a coding: {sorted(missing)}")
         meta = {k: v for k, v in manifest.items() if k not in ("banks", "codings")}
-        return cls(attributes=attributes, banks=banks, codings=codings, meta=meta)
+        bundle = cls(attributes=attributes, banks=banks, codings=codings, meta=meta)
+        try:
+            bundle.orientation_kind  # noqa: B018 (raises when no bank holds the normal)
+        except SceneError as exc:
+            raise SceneError(f"scene {where}: {exc}") from None
+        return bundle
+
+
+#: Largest departure of a stored normal's length from 1 (they are float64 unit vectors).
+UNIT_TOLERANCE = 1e-6
+
+
+def _check_attributes(a: SceneAttributes, where: str) -> None:
+    """Refuse attribute values no build writes: the renderer would shade garbage."""
+    if not np.isfinite(a.normals).all():
+        raise SceneError(f"scene {where}: attribute 'normals' holds NaN or infinite values")
+    length = np.sqrt(np.einsum("...i,...i->...", a.normals, a.normals))
+    worst = float(np.abs(length - 1.0).max())
+    if worst > UNIT_TOLERANCE:
+        raise SceneError(
+            f"scene {where}: attribute 'normals' are not unit vectors "
+            f"(a length is off by {worst:.3g})"
+        )
+    if not np.isfinite(a.depth).all():
+        raise SceneError(f"scene {where}: attribute 'depth' holds NaN or infinite values")
+    if float(a.depth.min()) < 0:
+        raise SceneError(f"scene {where}: attribute 'depth' is negative ({a.depth.min():g})")
+    if not np.isfinite(a.albedo).all():
+        raise SceneError(f"scene {where}: attribute 'albedo' holds NaN or infinite values")
+    if float(a.albedo.min()) < 0 or float(a.albedo.max()) > 1:
+        raise SceneError(f"scene {where}: attribute 'albedo' is outside 0..1")
 
 
 def _read_manifest(npz: NpzArchive, where: str) -> dict[str, Any]:
@@ -263,10 +320,17 @@ def _read_manifest(npz: NpzArchive, where: str) -> dict[str, Any]:
             f"limit of {MAX_MANIFEST_BYTES}"
         )
     raw = npz.read("manifest", max_bytes=MAX_MANIFEST_BYTES)
-    manifest = json.loads(raw.tobytes().decode("utf-8"))
+    manifest = json.loads(raw.tobytes().decode("utf-8"), parse_constant=_non_finite(where))
     if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
         raise SceneError(f"scene {where}: not an {FORMAT!r} manifest")
     return manifest
+
+
+def _non_finite(where: str) -> Callable[[str], float]:
+    def refuse(name: str) -> float:
+        raise SceneError(f"scene {where}: the manifest holds a non-finite number ({name})")
+
+    return refuse
 
 
 def _check_manifest(m: dict[str, Any], where: str, max_cells: int) -> tuple[int, int]:
@@ -296,6 +360,9 @@ def _check_manifest(m: dict[str, Any], where: str, max_cells: int) -> tuple[int,
         raise SceneError(f"scene {where}: manifest banks {m['banks']!r} are not names")
     if not isinstance(m["codings"], dict):
         raise SceneError(f"scene {where}: manifest codings are not a mapping")
+    notes = m.get("warnings", [])
+    if not (isinstance(notes, list) and all(isinstance(n, str) for n in notes)):
+        raise SceneError(f"scene {where}: manifest warnings are not a list of lines")
     return h, w
 
 
@@ -377,6 +444,7 @@ def build_scene(
     size: tuple[int, int] = (512, 384),
     observer: tuple[float, float, float] | None = None,
     z_factor: float = 1.0,
+    nodata: float | None = None,
     out: str | os.PathLike[str] | None = None,
 ) -> SceneBundle:
     """Build a scene bundle from a DEM (and optionally an aerial photograph).
@@ -397,13 +465,15 @@ def build_scene(
         A constant-albedo scene has no albedo banks (``constant_albedo`` in the attributes).
     observer : plan view observer (world metres); default overhead, 3x the relief up.
     z_factor : vertical exaggeration applied to the elevations.
+    nodata : the DEM's nodata value, overriding the file's (see :func:`load_dem`).
     out : path, optional
         Also write the bundle there (:meth:`SceneBundle.save`), timed as stage ``write``.
 
     Returns
     -------
     SceneBundle
-        With ``timings``: the seconds of each stage (:data:`BUILD_STAGES`) and the total.
+        With ``timings``: the seconds of each stage (:data:`BUILD_STAGES`) and the total,
+        and ``warnings``: the DEM reader's and the coding check's one-line warnings.
 
     Examples
     --------
@@ -417,7 +487,11 @@ def build_scene(
     mode = albedo or ("photo" if photo is not None else "constant")
     if mode not in ("constant", "photo"):
         raise SceneError(f"unknown albedo mode {mode!r}; use 'constant' or 'photo'")
-    dem = dem_source if isinstance(dem_source, Dem) else load_dem(dem_source)
+    dem = dem_source if isinstance(dem_source, Dem) else load_dem(dem_source, nodata=nodata)
+    if not (np.isfinite(z_factor) and z_factor > 0):
+        raise SceneError(f"z factor {z_factor} must be a positive finite number")
+    if observer is not None and not all(np.isfinite(v) for v in observer):
+        raise SceneError(f"observer {tuple(observer)} must be finite")
     source = dem.meta.get("source", "array") if isinstance(dem_source, Dem) else str(dem_source)
     laps.lap("read_dem")
     elevation = dem.elevation * z_factor if z_factor != 1.0 else dem.elevation
@@ -454,6 +528,10 @@ def build_scene(
     geometry.update(cell=[dem.cell_x, dem.cell_y], z_factor=z_factor)
     laps.lap("view")
     orient = fit_orientation(coding, attrs.normals, attrs.mask)
+    warnings = list(dem.warnings)
+    poor = coding_warning(attrs.normals, attrs.mask, orient)
+    if poor is not None:
+        warnings.append(poor)
     laps.lap("coding_fit")
     banks = dict(orient.encode(attrs.normals))
     codings: dict[str, BankCoding] = dict(orient.bank_codings())
@@ -483,6 +561,8 @@ def build_scene(
         "format": FORMAT,
         "version": VERSION,
     }
+    if warnings:
+        meta["warnings"] = warnings
     bundle = SceneBundle(attributes=attrs, banks=banks, codings=codings, meta=meta)
     laps.lap("manifest")
     if out is not None:

@@ -71,8 +71,16 @@ def _slopes(normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _pair(value: Any) -> tuple[float, float]:
-    """Two floats from a JSON list (ValueError otherwise)."""
+    """A coding range: two finite floats ``lo < hi`` from a JSON list (ValueError otherwise)."""
     lo, hi = (float(v) for v in value)
+    return _range(lo, hi)
+
+
+def _range(lo: float, hi: float, what: str = "range") -> tuple[float, float]:
+    """``(lo, hi)`` if both are finite and ``lo < hi`` (a degenerate range decodes to
+    garbage); ValueError naming ``what`` otherwise."""
+    if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+        raise ValueError(f"{what} [{lo}, {hi}] is not a finite interval with lo < hi")
     return (lo, hi)
 
 
@@ -99,11 +107,12 @@ class BankCoding(ABC):
 
 def coding_from_json(data: dict[str, Any]) -> BankCoding:
     """The coding described by ``data`` (its ``type`` picks the class); SceneError if unknown."""
+    kind = data.get("type") if isinstance(data, dict) else None
     try:
         cls = BankCoding._registry[data["type"]]
         return cls.from_json(data)
     except (KeyError, TypeError, ValueError) as exc:
-        raise SceneError(f"invalid bank coding in manifest: {data!r} ({exc})") from exc
+        raise SceneError(f"invalid {kind!r} bank coding in manifest: {exc}") from exc
 
 
 class OrientationKind(enum.Enum):
@@ -340,6 +349,8 @@ class PaletteCoding(OrientationCoding):
         cb = np.asarray(data["codebook"], dtype=np.float64)
         if cb.shape != (256, 3):
             raise ValueError(f"palette codebook must be (256, 3), got {cb.shape}")
+        if not (np.isfinite(cb).all() and np.allclose(np.linalg.norm(cb, axis=1), 1.0, atol=1e-3)):
+            raise ValueError("palette codebook holds non-finite or non-unit normals")
         return cls(cb)
 
 
@@ -369,7 +380,8 @@ class ComponentCoding(BankCoding):
     def from_json(cls, data: dict[str, Any]) -> ComponentCoding:
         if data["component"] not in ("x", "y", "z"):
             raise ValueError(f"bad component {data['component']!r}")
-        return cls(str(data["component"]), float(data["lo"]), float(data["hi"]))
+        lo, hi = _range(float(data["lo"]), float(data["hi"]), f"n{data['component']} range")
+        return cls(str(data["component"]), lo, hi)
 
 
 @dataclass(frozen=True)
@@ -527,9 +539,15 @@ class DepthCoding(BankCoding):
     @classmethod
     def from_json(cls, data: dict[str, Any]) -> DepthCoding:
         sky = data.get("sky_code")
+        lo, hi = _range(float(data["lo"]), float(data["hi"]), "depth range")
+        if lo <= 0:
+            raise ValueError(f"depth range [{lo}, {hi}] must be positive (log coding)")
+        sky_depth = float(data.get("sky_depth", 1e9))
+        if not (math.isfinite(sky_depth) and sky_depth > 0):
+            raise ValueError(f"sky depth {sky_depth} is not a positive finite number")
         return cls(
-            float(data["lo"]),
-            float(data["hi"]),
+            lo,
+            hi,
             None if sky is None else int(sky),
-            float(data.get("sky_depth", 1e9)),
+            sky_depth,
         )

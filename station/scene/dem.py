@@ -3,7 +3,7 @@
 Every reader returns a :class:`Dem` on a north-up grid (row 0 north, column 0 west) with
 cell sizes in metres, whatever the source's coordinate system: a geographic grid (degrees)
 is scaled to metres at its central latitude on the WGS 84 ellipsoid. Nodata cells and NaN
-holes are filled so later stages never see them (small holes by biharmonic inpainting,
+holes are filled so later stages never see them (small holes by harmonic interpolation,
 large ones from the nearest valid cell) and are reported explicitly in ``Dem.nodata``.
 The size of a file is checked from its header before its data are read, so an absurd file
 fails fast instead of exhausting memory.
@@ -30,15 +30,39 @@ __all__ = [
     "Dem",
     "MAX_CELLS",
     "MIN_SIDE",
+    "MAX_ELEVATION",
+    "MAX_SLOPE",
     "SAMPLES",
+    "SENTINELS",
     "load_dem",
     "fill_holes",
     "geographic_cell_size",
 ]
 
-#: Holes of at most this many cells are inpainted (biharmonic); larger ones take the
-#: nearest valid value (biharmonic inpainting of a large hole is slow and no better).
+#: Holes of at most this many cells are interpolated (harmonic); larger ones take the
+#: nearest valid value (a smooth fill of a large hole is slow and no better).
 SMALL_HOLE = 1024
+
+#: Largest elevation magnitude accepted, in the file's unit (nothing on Earth exceeds 1e4 m;
+#: 1e9 leaves room for millimetres). Beyond it the slopes' squares overflow float64.
+MAX_ELEVATION = 1e9
+#: Steepest neighbour-to-neighbour slope accepted (rise per unit run): a wall to within
+#: 1e-9 radians; beyond it Horn's normals lose all precision and then overflow.
+MAX_SLOPE = 1e9
+#: Nodata values looked for when the source declares none: GDAL's and ESRI's usual
+#: integer sentinels, and the float32 extremes (3.4e38 as written in headers, and
+#: ``np.finfo(np.float32).max`` exactly). One counts only if it lies outside the range of
+#: every other value of the grid (below them if negative, above them if positive).
+SENTINELS: tuple[float, ...] = (
+    -32768.0,
+    -32767.0,
+    32767.0,
+    -9999.0,
+    3.4e38,
+    -3.4e38,
+    float(np.finfo(np.float32).max),
+    -float(np.finfo(np.float32).max),
+)
 
 #: Built-in DEMs: ``sample:NAME``.
 SAMPLES = ("jacksboro", "topobathy")
@@ -75,6 +99,7 @@ def load_dem(
     *,
     cell_size: float | None = None,
     max_cells: int = MAX_CELLS,
+    nodata: float | None = None,
 ) -> Dem:
     """Read a DEM from a file or a built-in sample.
 
@@ -88,15 +113,22 @@ def load_dem(
         Cell size in metres for sources that carry none (a bare ``.npy`` array); default 1.
     max_cells : int
         Refuse larger grids (checked from the header, before reading the data).
+    nodata : float, optional
+        The value marking missing cells, overriding what the file declares (as gdaldem's
+        ``-srcnodata``); NaN means "only NaN cells", which also turns off the detection of
+        :data:`SENTINELS` that happens when neither this nor the file declares one.
 
     Returns
     -------
     Dem
+        ``Dem.warnings`` holds one line per doubtful guess (a detected sentinel).
 
     Raises
     ------
     SceneError
-        Unreadable, truncated, not 2-D, smaller than 3x3, too large, or all nodata.
+        Unreadable, truncated, not 2-D, smaller than 3x3, too large, all nodata, not real
+        numbers (bool, complex, text and other dtypes are refused in every format), or
+        elevations beyond :data:`MAX_ELEVATION` or slopes beyond :data:`MAX_SLOPE`.
 
     Examples
     --------
@@ -145,7 +177,7 @@ def load_dem(
     if raw.cell is None and cell_size is not None:
         raw.cell = (float(cell_size), float(cell_size))
         raw.meta["cell_source"] = "argument"
-    return _finish(text, raw)
+    return _finish(text, raw, nodata)
 
 
 # --------------------------------------------------------------------------- readers
@@ -236,8 +268,7 @@ def _check_tiff_data(page: Any, path: Path, shape: tuple[int, ...]) -> None:
     """Refuse a page whose strips or tiles cannot hold the data its header declares."""
     where = repr(str(path))
     dtype = np.dtype(page.dtype) if page.dtype is not None else None
-    if dtype is None or dtype.kind not in "iuf" or dtype.itemsize > 8:
-        raise SceneError(f"DEM {where}: not a numeric grid ({page.dtype})")
+    dtype = _check_dtype(dtype, where)
     declared = math.prod(shape) * dtype.itemsize
     size = path.stat().st_size
     offsets = [int(v) for v in page.dataoffsets]
@@ -429,8 +460,17 @@ def _read_values(f: IO[bytes], count: int, where: str) -> np.ndarray:
 
 
 def _numeric(header: ArrayHeader, where: str) -> None:
-    if header.dtype.kind not in "iuf" or header.dtype.itemsize > 8:
-        raise SceneError(f"DEM {where}: not a numeric array ({header.dtype})")
+    _check_dtype(header.dtype, where)
+
+
+def _check_dtype(dtype: np.dtype[Any] | None, where: str) -> np.dtype[Any]:
+    """Refuse any grid but integers and reals of at most 8 bytes, the same in every format
+    (bool is a mask, not elevations; complex would lose its imaginary part)."""
+    if dtype is None or dtype.kind not in "iuf" or dtype.itemsize > 8:
+        raise SceneError(
+            f"DEM {where}: not a numeric grid ({dtype}): elevations are integers or reals"
+        )
+    return dtype
 
 
 def _read_npy(path: Path, max_cells: int) -> _Raw:
@@ -509,15 +549,19 @@ def _read_npz(path: Path, max_cells: int) -> _Raw:
 def fill_holes(elevation: np.ndarray, holes: np.ndarray) -> np.ndarray:
     """Fill ``holes`` of ``elevation``: small ones smoothly, large ones from the nearest cell.
 
-    Holes of at most ``SMALL_HOLE`` cells are inpainted with
-    ``skimage.restoration.inpaint_biharmonic`` (smooth, so no false slopes reach the
-    orientation stage); larger ones take the value of the nearest valid cell (a flat fill:
-    its orientation is "up", never a spike). Returns a new array.
+    Every hole of at most :data:`SMALL_HOLE` cells is filled with the discrete harmonic
+    (Laplace) interpolant of its surroundings, all of them in one sparse solve, so tens of
+    thousands of scattered holes cost well under a second per megapixel (inpainting them one
+    by one took seconds per thousand). A harmonic fill is smooth and reproduces a plane
+    exactly, so no false slope reaches the orientation stage. Larger holes take the value
+    of the nearest valid cell (a flat fill: its orientation is "up", never a spike).
+    Returns a new array.
     """
     out = np.array(elevation, dtype=np.float64, copy=True)
+    holes = np.asarray(holes, dtype=bool)
     if not holes.any():
         return out
-    # SciPy and scikit-image are imported here for start-up speed (not a cycle).
+    # SciPy is imported here for start-up speed (not a cycle).
     from scipy import ndimage
 
     labels, count = ndimage.label(holes)
@@ -525,36 +569,190 @@ def fill_holes(elevation: np.ndarray, holes: np.ndarray) -> np.ndarray:
     small_label = sizes <= SMALL_HOLE
     small_label[0] = False
     small = small_label[labels]
-    # Nearest valid cell for every hole cell (the large holes keep it).
+    # Nearest valid cell for every hole cell: the large holes keep it; for the small ones
+    # it is where the harmonic solve starts (and keeps NaN out of it).
     _, (ri, ci) = ndimage.distance_transform_edt(holes, return_indices=True)
     out[holes] = out[ri[holes], ci[holes]]
     if small.any():
-        from skimage.restoration import inpaint_biharmonic  # as SciPy above
-
-        # Inpaint each small hole in a window around it; the window's other cells are
-        # known (valid or already nearest-filled), so windows are independent.
-        for sl in ndimage.find_objects(np.where(small, labels, 0)):
-            if sl is None:
-                continue
-            r0, r1 = max(sl[0].start - 3, 0), min(sl[0].stop + 3, out.shape[0])
-            c0, c1 = max(sl[1].start - 3, 0), min(sl[1].stop + 3, out.shape[1])
-            window = out[r0:r1, c0:c1]
-            m = small[r0:r1, c0:c1]
-            if m.all():
-                continue
-            out[r0:r1, c0:c1] = inpaint_biharmonic(window, m)
+        out[small] = _harmonic_fill(out, small)
     return out
 
 
-def _finish(source: str, raw: _Raw) -> Dem:
+_ANCHOR = 1e-9  # weight of a hole cell's own starting value in its equation
+
+
+def _harmonic_fill(z: np.ndarray, unknown: np.ndarray) -> np.ndarray:
+    """Values at ``unknown`` cells solving the 5-point Laplace equation, the other cells
+    fixed (4-connected hole components never touch each other, so their 4-neighbours are
+    all known).
+
+    Along an axis a cell uses both neighbours or neither, which keeps a plane exact at the
+    grid's border; a corner cell, with no complete axis, completes the parallelogram of its
+    two neighbours and the diagonal cell (``u = a + b - d``), which a plane also satisfies.
+    Some hole shapes (a component spanning a grid's side) leave these equations singular,
+    so each also pulls, with weight :data:`_ANCHOR`, towards the cell's current value in
+    ``z`` (its nearest valid value): negligible where the equations decide, the answer
+    where they do not.
+    """
+    from scipy import sparse  # as in fill_holes
+    from scipy.sparse.linalg import spsolve
+
+    h, w = z.shape
+    idx = np.flatnonzero(unknown.ravel())
+    n = idx.size
+    number = np.full(h * w, -1, dtype=np.int64)
+    number[idx] = np.arange(n)
+    r, c = np.divmod(idx, w)
+    flat = z.ravel()
+    axes = [
+        (dr, dc, (r - dr >= 0) & (r + dr < h) & (c - dc >= 0) & (c + dc < w))
+        for dr, dc in ((1, 0), (0, 1))
+    ]
+    corner = ~(axes[0][2] | axes[1][2])
+    rows: list[np.ndarray] = []
+    cols: list[np.ndarray] = []
+    vals: list[np.ndarray] = []
+    rhs = np.zeros(n)
+    diag = np.zeros(n)
+
+    def term(cells: np.ndarray, rr: np.ndarray, cc: np.ndarray, weight: float) -> None:
+        """Add ``weight * value(rr, cc)`` to the equations of ``cells`` (a bool mask)."""
+        j = rr[cells] * w + cc[cells]
+        other = number[j]
+        eq = np.flatnonzero(cells)
+        coupled = other >= 0
+        rows.append(eq[coupled])
+        cols.append(other[coupled])
+        vals.append(np.full(int(coupled.sum()), weight))
+        np.add.at(rhs, eq[~coupled], -weight * flat[j[~coupled]])
+
+    for dr, dc, complete in axes:
+        diag += 2.0 * complete
+        for sign in (-1, 1):
+            term(complete, r + sign * dr, c + sign * dc, -1.0)
+    if corner.any():  # u = a + b - d: a, b its two neighbours and d the diagonal cell
+        down = np.where(r == 0, 1, -1)
+        right = np.where(c == 0, 1, -1)
+        diag += 1.0 * corner
+        term(corner, r + down, c, -1.0)
+        term(corner, r, c + right, -1.0)
+        term(corner, r + down, c + right, 1.0)
+    rows.append(np.arange(n))
+    cols.append(np.arange(n))
+    vals.append(diag + _ANCHOR)
+    rhs += _ANCHOR * flat[idx]
+    matrix = sparse.csc_matrix(
+        (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n)
+    )
+    solved: np.ndarray = np.asarray(spsolve(matrix, rhs), dtype=np.float64)
+    return solved
+
+
+def _nodata_cells(z: np.ndarray, value: float) -> np.ndarray:
+    """Cells equal to ``value`` (to 1e-6 relative, as a float32 file stores it); NaN: none."""
+    if math.isnan(value):
+        return np.zeros(z.shape, dtype=bool)
+    if value == 0 or not math.isfinite(value):
+        out: np.ndarray = z == value
+        return out
+    near: np.ndarray = np.isclose(z, value, rtol=0, atol=abs(value) * 1e-6)
+    return near
+
+
+def _detect_sentinels(source: str, z: np.ndarray) -> tuple[list[float], np.ndarray, str | None]:
+    """Those of :data:`SENTINELS` that some cells hold and that lie outside the range of
+    all the other finite cells (-32767 and 32767 can both be found), the cells holding
+    them, and a one-line warning naming them (None if none)."""
+    taken = np.zeros(z.shape, dtype=bool)
+    values: list[float] = []
+    lines: list[str] = []
+    finite = np.isfinite(z)
+    found = True
+    while found:
+        found = False
+        rest_mask = finite & ~taken
+        if not rest_mask.any():
+            break
+        lo, hi = float(z[rest_mask].min()), float(z[rest_mask].max())
+        for value in SENTINELS:
+            if value in values or not math.isclose(lo if value < 0 else hi, value, rel_tol=1e-6):
+                continue
+            cells = _nodata_cells(z, value) & rest_mask
+            rest = z[rest_mask & ~cells]
+            if (
+                rest.size == 0
+                or (value < 0 and rest.min() <= value)
+                or (value > 0 and rest.max() >= value)
+            ):
+                continue
+            lines.append(f"{int(cells.sum())} cells of {value:g}")
+            values.append(value)
+            taken |= cells
+            found = True
+            break
+    if not values:
+        return values, taken, None
+    rest = z[finite & ~taken]
+    line = (
+        f"DEM {source!r}: {', '.join(lines)} (outside the range of the others, "
+        f"{float(rest.min()):g} to {float(rest.max()):g}) taken as nodata; declare the "
+        "nodata value to override"
+    )
+    return values, taken, line
+
+
+def _check_values(source: str, z: np.ndarray, valid: np.ndarray) -> None:
+    """Refuse elevations whose magnitude exceeds :data:`MAX_ELEVATION` (their slopes, and
+    the squares Horn's normals take of them, would overflow)."""
+    if not valid.any():
+        return
+    peak = float(np.abs(z[valid]).max())
+    if peak > MAX_ELEVATION:
+        raise SceneError(
+            f"DEM {source!r}: elevation {peak:.3g} is beyond +-{MAX_ELEVATION:g}; its slopes "
+            "would overflow (rescale the grid, or declare the value as nodata)"
+        )
+
+
+def _check_slopes(source: str, z: np.ndarray, cell_x: float, cell_y: float) -> None:
+    """Refuse a grid whose neighbour-to-neighbour slope exceeds :data:`MAX_SLOPE`."""
+    with np.errstate(over="ignore"):
+        steepest = max(
+            float(np.abs(np.diff(z, axis=1)).max()) / cell_x,
+            float(np.abs(np.diff(z, axis=0)).max()) / cell_y,
+        )
+    if not steepest <= MAX_SLOPE:
+        raise SceneError(
+            f"DEM {source!r}: a slope of {steepest:.3g} (rise per run; cells "
+            f"{cell_x:g} x {cell_y:g} m) is beyond {MAX_SLOPE:g}; check the cell size "
+            "and the elevation unit"
+        )
+
+
+def _finish(source: str, raw: _Raw, nodata: float | None = None) -> Dem:
     z = np.asarray(raw.z, dtype=np.float64)
+    meta = dict(raw.meta)
+    warnings: list[str] = []
     holes = ~np.isfinite(z)
-    if raw.invalid is not None:
+    if nodata is not None:
+        value = float(nodata)
+        holes |= _nodata_cells(z, value)
+        meta.update(nodata_value=None if math.isnan(value) else value, nodata_source="argument")
+    elif raw.invalid is not None:
         holes |= np.asarray(raw.invalid, dtype=bool)
+        meta["nodata_source"] = "file"
+    else:
+        values, cells, line = _detect_sentinels(source, z)
+        if line is not None:
+            holes |= cells
+            warnings.append(line)
+            meta.update(nodata_value=values[0], nodata_source="detected")
+            if len(values) > 1:
+                meta["nodata_values"] = values
     if holes.all():
         raise SceneError(f"DEM {source!r}: every cell is nodata")
+    _check_values(source, z, ~holes)
     cell = raw.cell
-    meta = dict(raw.meta)
     if cell is None:
         cell = (1.0, 1.0)
         meta["cell_source"] = "default (no georeferencing; pass a cell size)"
@@ -562,6 +760,7 @@ def _finish(source: str, raw: _Raw) -> Dem:
     if not (cell_x > 0 and cell_y > 0 and math.isfinite(cell_x) and math.isfinite(cell_y)):
         raise SceneError(f"DEM {source!r}: invalid cell size {cell_x} x {cell_y}")
     filled = fill_holes(z, holes)
+    _check_slopes(source, filled, cell_x, cell_y)
     meta.update(
         source=source,
         shape=[int(z.shape[0]), int(z.shape[1])],
@@ -574,4 +773,5 @@ def _finish(source: str, raw: _Raw) -> Dem:
         cell_x=cell_x,
         cell_y=cell_y,
         meta=meta,
+        warnings=tuple(warnings),
     )

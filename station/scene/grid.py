@@ -27,7 +27,9 @@ class Dem:
 
     ``elevation`` (H, W) float64, holes filled; ``nodata`` (H, W) bool, True where the source
     had no value; ``cell_x``/``cell_y`` the east-west and north-south spacing in metres;
-    ``meta`` what was read (source, coordinate system, latitude, original cell size...).
+    ``meta`` what was read (source, coordinate system, latitude, original cell size...);
+    ``warnings`` one line per doubtful guess made in reading it (a nodata sentinel taken
+    as such), for the program to print.
     """
 
     elevation: np.ndarray
@@ -35,6 +37,7 @@ class Dem:
     cell_x: float
     cell_y: float
     meta: dict[str, Any] = field(default_factory=dict)
+    warnings: tuple[str, ...] = ()
 
     @property
     def shape(self) -> tuple[int, int]:

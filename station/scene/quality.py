@@ -17,7 +17,14 @@ from station.scene.codings import ORIENTATION_CODINGS, OrientationCoding, fit_or
 from station.scene.dem import load_dem
 from station.scene.orientation import horn_normals
 
-__all__ = ["DEFAULT_SUNS", "coding_error", "coding_error_table", "format_table"]
+__all__ = [
+    "DEFAULT_SUNS",
+    "USUAL_SHADE_RMS_DN",
+    "coding_error",
+    "coding_error_table",
+    "coding_warning",
+    "format_table",
+]
 
 #: Sun positions (azimuth, elevation) in degrees: az 0..315 step 45 x el 15..75 step 15.
 DEFAULT_SUNS: tuple[tuple[float, float], ...] = tuple(
@@ -64,6 +71,53 @@ def coding_error(
         "pixels": int(sel.sum()),
         "suns": len(suns),
     }
+
+
+#: Shading error (DN rms over :data:`DEFAULT_SUNS`) each coding stays below on ordinary
+#: terrain: the rounded-up largest of ``scene quality`` on the two sample DEMs and a
+#: rough synthetic one (paper44 1.9-11.7, palette 0.8-5.7, linear3 0.1-0.4, pair88
+#: 0.1-0.7).
+USUAL_SHADE_RMS_DN: dict[str, float] = {
+    "paper44": 12.0,
+    "palette": 6.0,
+    "linear3": 0.5,
+    "pair88": 1.0,
+}
+#: A scene warns when its coding's predicted error exceeds this many times the usual one.
+WARN_FACTOR = 2.0
+_WARN_PIXELS = 1 << 14  # terrain pixels the prediction samples (evenly spread)
+_WARN_SUNS: tuple[tuple[float, float], ...] = DEFAULT_SUNS[::3]
+
+
+def coding_warning(normals: np.ndarray, mask: np.ndarray, coding: OrientationCoding) -> str | None:
+    """One line when ``coding``'s predicted shading error on this scene is far above its
+    usual level (:data:`USUAL_SHADE_RMS_DN` times :data:`WARN_FACTOR`), naming the coding
+    that does best here; None when it is ordinary.
+
+    The prediction samples at most 16384 terrain pixels and 14 suns, so it costs a few
+    tens of milliseconds whatever the picture size; the alternatives are fitted on the
+    same sample (only when a warning is due).
+    """
+    usual = USUAL_SHADE_RMS_DN.get(coding.name)
+    n = normals.reshape(-1, 3)[np.asarray(mask, dtype=bool).ravel()]
+    if usual is None or n.shape[0] == 0:
+        return None
+    step = max(1, n.shape[0] // _WARN_PIXELS)
+    sample = np.ascontiguousarray(n[::step][:, None, :])
+    every = np.ones(sample.shape[:2], dtype=bool)
+    here = coding_error(sample, every, coding, _WARN_SUNS)["shade_rms_dn"]
+    if here <= WARN_FACTOR * usual:
+        return None
+    others = {
+        name: coding_error(sample, every, name, _WARN_SUNS)["shade_rms_dn"]
+        for name in ORIENTATION_CODINGS
+        if name != coding.name
+    }
+    best = min(others, key=lambda k: others[k])
+    return (
+        f"coding {coding.name}: predicted shading error {here:.1f} DN rms on this scene "
+        f"(usually below {usual:g}); {best} would give {others[best]:.1f} DN rms"
+    )
 
 
 def coding_error_table(

@@ -22,6 +22,7 @@ import numpy as np
 from scipy import ndimage
 
 from station.scene.attributes import SceneAttributes
+from station.scene.grid import MAX_CELLS
 
 __all__ = [
     "Camera",
@@ -104,6 +105,12 @@ class Camera:
             raise ValueError(f"field of view must be in (0, 179) degrees, got {self.fov}")
         if self.width < 1 or self.height < 1:
             raise ValueError(f"picture size must be positive, got {self.width}x{self.height}")
+        if self.width * self.height > MAX_CELLS:
+            raise ValueError(
+                f"picture size {self.width}x{self.height} exceeds the limit of {MAX_CELLS} pixels"
+            )
+        if not all(math.isfinite(float(v)) for v in (*self.eye, self.azimuth)):
+            raise ValueError(f"eye {self.eye} and azimuth {self.azimuth} must be finite")
         if not -90.0 < self.pitch < 90.0:
             raise ValueError(f"pitch must be in (-90, 90) degrees, got {self.pitch}")
 

@@ -15,6 +15,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+from station.apps.arguments import JSON_FILE, PROFILE_NAMES
 from station.apps.bench import console as console_bench
 from station.apps.bench import faults as faults_bench
 from station.apps.bench import physics as physics_bench
@@ -40,8 +41,13 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         ),
     )
     device.add_argument("--quick", action="store_true", help="fewer repeats (under a minute)")
-    device.add_argument("--json", type=Path, metavar="FILE", help="write the results here")
-    device.add_argument("--profile", default="gmr270", help="device profile for the link part")
+    device.add_argument("--json", type=JSON_FILE, metavar="FILE", help="write the results here")
+    device.add_argument(
+        "--profile",
+        default="gmr270",
+        choices=PROFILE_NAMES,
+        help="device profile for the link part (default gmr270)",
+    )
     device.add_argument(
         "--skip-frame", action="store_true", help="only the link part (no device frame benchmark)"
     )

@@ -12,7 +12,6 @@ that took effect.
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import platform
@@ -24,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from station.apps import BLAS_PINNED, BLAS_THREADS_VARIABLE
-from station.files.atomic import write_text
+from station.apps.jsonout import write_json as write_json_file
 
 __all__ = [
     "Samples",
@@ -199,8 +198,9 @@ def table(
 def write_json(report: Mapping[str, Any], path: Path | None) -> None:
     """Write ``report`` as indented JSON at ``path`` (``--json``; nothing when None).
 
-    The folder is created; the file appears whole or not at all (``station.files.atomic``).
+    The folder is created; the file appears whole or not at all (``station.files.atomic``);
+    a non-finite figure is written as ``null``.
     """
     if path is None:
         return
-    write_text(path, json.dumps(report, indent=2, default=str) + "\n")
+    write_json_file(path, report)  # non-finite figures as null, never NaN (station.apps.jsonout)

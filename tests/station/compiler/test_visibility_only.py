@@ -297,7 +297,7 @@ def test_render_no_shading_option():
                 "--scene",
                 "s",
                 "--out",
-                "o",
+                "o.png",
                 "--no-shading",
                 "--sun-az",
                 "10",
@@ -309,11 +309,11 @@ def test_render_no_shading_option():
     assert given_sun.shading is False and given_sun.sun() == (10.0, 20.0)
     assert aspect_from_args(
         parser.parse_args(
-            ["render", "--scene", "s", "--out", "o", "--sun-az", "1", "--sun-el", "2"]
+            ["render", "--scene", "s", "--out", "o.png", "--sun-az", "1", "--sun-el", "2"]
         )
     ).shading
     with pytest.raises(ValueError):  # with shading the sun is still required
-        aspect_from_args(parser.parse_args(["render", "--scene", "s", "--out", "o"]))
+        aspect_from_args(parser.parse_args(["render", "--scene", "s", "--out", "o.png"]))
     assert "case 2" in sub.choices["render"].format_help()
 
 

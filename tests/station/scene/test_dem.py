@@ -155,16 +155,21 @@ def test_npy_and_npz(tmp_path: Path) -> None:
 
 def test_nan_hole_is_filled_and_masked(tmp_path: Path) -> None:
     y, x = np.mgrid[0:40, 0:50].astype(float)
-    z = 2.0 * x + 3.0 * y
-    z[10:14, 10:15] = np.nan
-    z[25:40, 30:50] = np.nan  # a large hole at the border: nearest fill
+    plane = 2.0 * x + 3.0 * y
+    z = plane.copy()
+    z[30:34, 5:10] = np.nan  # small: the plane back
+    z[25:40, 30:50] = np.nan  # at the border and a corner: the plane continued
+    z[0:22, :] = np.nan  # 1100 cells, more than SMALL_HOLE: nearest fill
     np.save(tmp_path / "h.npy", z)
     dem = load_dem(tmp_path / "h.npy")
-    assert dem.nodata.sum() == 20 + 300
+    assert dem.nodata.sum() == 20 + 300 + 1100
     assert np.isfinite(dem.elevation).all()
-    np.testing.assert_allclose(dem.elevation[10:14, 10:15], (2 * x + 3 * y)[10:14, 10:15], atol=0.5)
+    np.testing.assert_allclose(dem.elevation[30:34, 5:10], plane[30:34, 5:10], atol=1e-3)
+    np.testing.assert_allclose(dem.elevation[25:40, 30:50], plane[25:40, 30:50], atol=1e-3)
     valid = ~dem.nodata
-    assert dem.elevation[~valid].max() <= z[valid].max() + 1e-9
+    big = dem.elevation[0:22]
+    assert z[valid].min() - 1e-9 <= big.min() and big.max() <= z[valid].max() + 1e-9
+    np.testing.assert_array_equal(big, np.broadcast_to(plane[22], big.shape))  # nearest
 
 
 def test_fill_holes_leaves_valid_cells() -> None:

@@ -38,7 +38,7 @@ def test_npy_declaring_512mb_with_1kb_of_data(tmp_path: Path) -> None:
 
 def test_npy_non_numeric_and_bad_headers(tmp_path: Path) -> None:
     np.save(tmp_path / "s.npy", np.array([["a"] * 4] * 4))
-    with pytest.raises(SceneError, match="not a numeric array"):
+    with pytest.raises(SceneError, match="not a numeric grid"):
         load_dem(tmp_path / "s.npy")
     huge_header = tmp_path / "h.npy"
     huge_header.write_bytes(b"\x93NUMPY\x02\x00" + (1 << 30).to_bytes(4, "little") + b"{")
