@@ -16,14 +16,16 @@ from __future__ import annotations
 
 import argparse
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import NoReturn
+from typing import Any, NoReturn
 
 from protocol.profile import PROFILES
 
 __all__ = [
     "StationParser",
+    "StationHelpFormatter",
     "Number",
     "Integer",
     "Numbers",
@@ -57,11 +59,64 @@ __all__ = [
 ]
 
 
+class StationHelpFormatter(argparse.HelpFormatter):
+    """Help lines that state the default, unless the text already does or there is none."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        text = action.help or ""
+        default = action.default
+        if (
+            "default" in text
+            or default in (None, False, argparse.SUPPRESS)
+            or not action.option_strings
+        ):
+            return text
+        shown = " ".join(str(v) for v in default) if isinstance(default, tuple) else "%(default)s"
+        return f"{text} (default {shown})" if text else f"default {shown}"
+
+
 class StationParser(argparse.ArgumentParser):
-    """An ArgumentParser whose errors are one line (no usage block), exit status 2."""
+    """An ArgumentParser whose errors are one line (no usage block), exit status 2.
+
+    Its help states every default; an :class:`OutputFile` option brings ``--mkdir``, and
+    an output file whose folder is missing is refused unless ``--mkdir`` is given (one
+    rule for every command: nothing is created where the user did not ask).
+    """
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("formatter_class", StationHelpFormatter)
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str) -> NoReturn:
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+    def add_argument(self, *args: Any, **kwargs: Any) -> argparse.Action:
+        """As ``ArgumentParser.add_argument``; the first output file adds ``--mkdir``."""
+        action = super().add_argument(*args, **kwargs)
+        if isinstance(action.type, OutputFile) and "--mkdir" not in self._option_string_actions:
+            super().add_argument(
+                "--mkdir",
+                action="store_true",
+                help="create the output file's missing folders (else a missing folder is an error)",
+            )
+        return action
+
+    def parse_known_args(  # type: ignore[override]
+        self, args: Sequence[str] | None = None, namespace: argparse.Namespace | None = None
+    ) -> tuple[argparse.Namespace, list[str]]:
+        ns, rest = super().parse_known_args(args, namespace)
+        if not getattr(ns, "mkdir", False):
+            for action in self._actions:
+                value = getattr(ns, action.dest, None)
+                if isinstance(action.type, OutputFile) and isinstance(value, Path):
+                    folder = value.parent
+                    if not folder.is_dir():
+                        why = "is not a folder" if folder.exists() else "does not exist"
+                        self.error(
+                            f"argument {'/'.join(action.option_strings)}: the folder "
+                            f"'{folder}' {why} (create it, or pass --mkdir)"
+                        )
+        return ns, rest
 
 
 def _num(v: float) -> str:

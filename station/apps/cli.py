@@ -51,6 +51,13 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def command_name(args: argparse.Namespace) -> str:
+    """``station scene build``: the program, its command and the command's action, if any."""
+    words = ["station", str(args.command)]
+    words += [str(v) for k, v in vars(args).items() if k.endswith("_command") and v]
+    return " ".join(words)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point; each subcommand sets ``func(args) -> int`` via ``set_defaults``.
 
@@ -65,25 +72,26 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # a refused argument (one line, status 2) or --help (0)
         return 0 if exc.code is None else exc.code if isinstance(exc.code, int) else 2
+    where = command_name(args)
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("error", RuntimeWarning)
             return int(args.func(args) or 0)
     except StationError as exc:
-        print(f"station {args.command}: error: {exc}", file=sys.stderr)
+        print(f"{where}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"station {args.command}: interrupted", file=sys.stderr)
+        print(f"{where}: interrupted", file=sys.stderr)
         return 130
     except (OSError, ValueError) as exc:
-        print(f"station {args.command}: error: {exc}", file=sys.stderr)
+        print(f"{where}: error: {exc}", file=sys.stderr)
         return 2
     except MemoryError as exc:
-        print(f"station {args.command}: error: out of memory ({exc})", file=sys.stderr)
+        print(f"{where}: error: out of memory ({exc})", file=sys.stderr)
         return 2
     except (ArithmeticError, RuntimeWarning) as exc:
         print(
-            f"station {args.command}: error: numerical failure ({exc}): an input is out of "
+            f"{where}: error: numerical failure ({exc}): an input is out of "
             "the range this computation can take",
             file=sys.stderr,
         )

@@ -15,8 +15,16 @@ import os
 import sys
 from datetime import UTC, datetime
 
-from station.apps.arguments import COLOUR, PNG_FILE, Integer
-from station.apps.render import add_aspect_arguments, add_profile, aspect_from_args
+from station.apps.arguments import PNG_FILE, Integer
+from station.apps.render import (
+    add_aspect_arguments,
+    add_look_options,
+    add_profile,
+    add_scene_options,
+    aspect_from_args,
+    load_scene_arg,
+    scene_spec,
+)
 from station.aspect import Aspect
 
 __all__ = ["register", "has_display", "default_aspect"]
@@ -35,19 +43,15 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "video output; the panels and a trackball change the aspect. With --screenshot, "
         "apply the aspect, write a PNG of the whole window and exit.",
     )
-    p.add_argument("--scene", default="sample:jacksboro", help="bundle file or sample:NAME")
     p.add_argument(
-        "--coding", default="paper44", choices=("paper44", "palette", "linear3", "pair88")
+        "--scene",
+        default="sample:jacksboro",
+        help="scene bundle file (.scene, made by station scene build) or sample:NAME",
     )
+    add_scene_options(p)
     add_profile(p, "gmr270; extended for pair88")
     add_aspect_arguments(p)
-    p.add_argument("--albedo", default="constant", choices=("constant", "photo"))
-    p.add_argument("--colour", type=COLOUR, nargs=3, default=(1.0, 1.0, 1.0),
-                   metavar=("R", "G", "B"), help="constant albedo per channel")  # fmt: skip
-    p.add_argument("--monochrome", action="store_true", help="one channel, shown grey")
-    p.add_argument("--no-shading", action="store_true", help="case 2: visibility alone")
-    p.add_argument("--view", default="plan", choices=("plan", "perspective"))
-    p.add_argument("--method", default="auto", choices=("auto", "multipass", "cascade"))
+    add_look_options(p)
     p.add_argument("--port", help="device port (path or pyserial URL); default: start one")
     p.add_argument("--trackball", metavar="PORT|sim", help="serial trackball, or the simulator")
     p.add_argument("--video", metavar="URL", help="the device's video stream, tcp://HOST:PORT "
@@ -89,13 +93,16 @@ def _main(args: argparse.Namespace) -> int:
         raise ValueError("--frames must be at least 1")
     if args.screenshot is not None and not has_display():
         os.environ["QT_QPA_PLATFORM"] = "offscreen"
+    spec = str(args.scene)
+    if not spec.startswith("sample:") and (args.coding or args.view):
+        load_scene_arg(spec, args)  # refuses a --coding/--view the bundle was not built with
     aspect = default_aspect(args)
     from station.console.app import ConsoleOptions, run_console  # Qt from here on
 
     options = ConsoleOptions(
         scene=args.scene,
-        coding=args.coding,
-        view=args.view,
+        coding=scene_spec(args)[0],
+        view=scene_spec(args)[1],
         albedo=args.albedo,
         profile=args.profile,
         port=args.port,

@@ -12,7 +12,11 @@ from station.transport.link import DEFAULT_RETRIES, DEFAULT_TIMEOUT, Link
 
 
 def identity_json(link: Link) -> dict[str, Any]:
-    """One flat JSON object: the device's identity, every profile field and the frame rate."""
+    """One flat JSON object: the device's identity, every profile field and the frame rate.
+
+    The protocol's ``frame_rate_mhz`` (millihertz: 30000 is 30 frames/s) is kept as the
+    device sent it; ``frame_rate_hz`` beside it is the same rate in frames a second.
+    """
     identity = link.identity
     profile = link.profile
     assert identity is not None and profile is not None
@@ -25,7 +29,7 @@ def identity_json(link: Link) -> dict[str, Any]:
     fields = dataclasses.asdict(profile)
     out["profile"] = fields.pop("name")
     out.update(fields)
-    out["frame_rate"] = profile.frame_rate
+    out["frame_rate_hz"] = float(profile.frame_rate)  # frame_rate_mhz is in millihertz
     out["bank_pairs"] = profile.bank_pairs
     out["round_trip_ms"] = link.stats.as_dict()["rtt_median_ms"]
     return out

@@ -40,6 +40,14 @@ __all__ = [
     "register",
     "add_profile",
     "add_aspect_arguments",
+    "add_scene_options",
+    "add_look_options",
+    "scene_spec",
+    "check_scene_options",
+    "load_scene_arg",
+    "plan_summary",
+    "plural",
+    "wire_json",
     "aspect_from_args",
     "render",
     "Rendered",
@@ -53,34 +61,15 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         description="Compile an aspect (sun, haze, albedo) for the device, send it, verify "
         "the picture by CRC (or read it back) and compare it with the float64 reference.",
     )
-    p.add_argument("--scene", required=True, help="bundle file or sample:NAME")
     p.add_argument(
-        "--coding",
-        default="paper44",
-        choices=("paper44", "palette", "linear3", "pair88"),
-        help="orientation coding for sample scenes (default paper44)",
+        "--scene",
+        default="sample:jacksboro",
+        help="scene bundle file (.scene, made by station scene build) or sample:NAME",
     )
+    add_scene_options(p)
     add_profile(p, "gmr270; extended for pair88")
     add_aspect_arguments(p)
-    p.add_argument("--albedo", default="constant", choices=("constant", "photo"))
-    p.add_argument(
-        "--colour",
-        type=a.COLOUR,
-        nargs=3,
-        default=(1.0, 1.0, 1.0),
-        metavar=("R", "G", "B"),
-        help="constant albedo per channel",
-    )
-    p.add_argument("--monochrome", action="store_true", help="one channel, shown grey")
-    p.add_argument(
-        "--no-shading",
-        action="store_true",
-        help="case 2, visibility alone: no sun term, the intensity is the albedo "
-        "itself (I' = R), hazed by --visibility; loads no orientation bank; "
-        "the sun options may then be omitted (they do not change the picture)",
-    )
-    p.add_argument("--view", default="plan", choices=("plan", "perspective"))
-    p.add_argument("--method", default="auto", choices=("auto", "multipass", "cascade"))
+    add_look_options(p)
     p.add_argument("--port", help="device port (path or pyserial URL); default: start one")
     p.add_argument(
         "--out",
@@ -96,6 +85,115 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "the CRC-verified prediction; also checks the two agree pixel for pixel",
     )
     p.set_defaults(func=_main)
+
+
+CODINGS = ("paper44", "palette", "linear3", "pair88")
+VIEWS = ("plan", "perspective")
+#: What ``--coding`` and ``--view`` mean when none is given (a sample scene is built so).
+DEFAULT_CODING, DEFAULT_VIEW = "paper44", "plan"
+
+
+def add_scene_options(p: argparse.ArgumentParser) -> None:
+    """``--coding`` and ``--view``: how a sample scene is built (a bundle keeps its own)."""
+    p.add_argument(
+        "--coding",
+        default=None,
+        choices=CODINGS,
+        help=f"orientation coding a sample scene is built with (default {DEFAULT_CODING}; "
+        "a bundle file has its own, and another one is an error)",
+    )
+    p.add_argument(
+        "--view",
+        default=None,
+        choices=VIEWS,
+        help=f"view a sample scene is built with (default {DEFAULT_VIEW}; a bundle file "
+        "has its own, and another one is an error)",
+    )
+
+
+def add_look_options(p: argparse.ArgumentParser) -> None:
+    """``--albedo``, ``--colour``, ``--monochrome``, ``--no-shading`` and ``--method``."""
+    p.add_argument(
+        "--albedo",
+        default="constant",
+        choices=("constant", "photo"),
+        help="the surface's albedo: constant (--colour) or the deshaded aerial photo "
+        "(a sample scene's own, or a bundle built with --photo)",
+    )
+    p.add_argument(
+        "--colour",
+        type=a.COLOUR,
+        nargs=3,
+        default=(1.0, 1.0, 1.0),
+        metavar=("R", "G", "B"),
+        help="constant albedo per channel, each 0..1",
+    )
+    p.add_argument("--monochrome", action="store_true", help="one channel, shown grey")
+    p.add_argument(
+        "--no-shading",
+        action="store_true",
+        help="case 2, visibility alone: no sun term, the intensity is the albedo "
+        "itself (I' = R), hazed by --visibility; loads no orientation bank; "
+        "the sun options may then be omitted (they do not change the picture)",
+    )
+    p.add_argument(
+        "--method",
+        default="auto",
+        choices=("auto", "multipass", "cascade"),
+        help="how the processors combine the terms: multipass (one pass per term, "
+        "written back), cascade (processors chained in one frame) or auto (the "
+        "compiler picks the cheaper)",
+    )
+
+
+def scene_spec(args: argparse.Namespace) -> tuple[str, str]:
+    """The (coding, view) to build a sample scene with: the options, or the defaults."""
+    return args.coding or DEFAULT_CODING, args.view or DEFAULT_VIEW
+
+
+def check_scene_options(spec: str, bundle: SceneBundle, args: argparse.Namespace) -> None:
+    """Refuse ``--coding``/``--view`` that a bundle file was not built with (ValueError)."""
+    if spec.startswith("sample:"):
+        return
+    m = bundle.manifest()
+    own = {"coding": str(m["orientation"]), "view": str(m["geometry"]["view"])}
+    for name in ("coding", "view"):
+        asked = getattr(args, name, None)
+        if asked is not None and asked != own[name]:
+            raise ValueError(
+                f"--{name} {asked} does not apply to {spec}: a scene bundle keeps the "
+                f"{name} it was built with ({own[name]}); rebuild it with station scene "
+                f"build --{name} {asked}, or leave --{name} out"
+            )
+
+
+def load_scene_arg(spec: str, args: argparse.Namespace) -> SceneBundle:
+    """``--scene``: a bundle file (with a hint when it is a DEM), or a sample built now."""
+    from station.errors import SceneError
+    from station.scene.bundle import load_scene
+
+    coding, view = scene_spec(args)
+    try:
+        scene = load_scene(spec, coding=coding, view=view, albedo=args.albedo)
+    except SceneError as exc:
+        if "not a scene bundle" not in str(exc):
+            raise
+        raise SceneError(
+            f"{exc}; to make one from a DEM: station scene build --dem {spec} "
+            f"--out {Path(spec).with_suffix('.scene').name}"
+        ) from None
+    check_scene_options(spec, scene, args)
+    return scene
+
+
+def check_sample(spec: str) -> None:
+    """A ``sample:NAME`` that names no sample fails now, before the sun is looked at."""
+    from station.errors import SceneError
+    from station.scene.dem import SAMPLES
+
+    name = spec.removeprefix("sample:")
+    if spec.startswith("sample:") and name not in SAMPLES:
+        raise SceneError(f"unknown sample scene {name!r}; known: {', '.join(SAMPLES)}")
 
 
 def add_profile(p: argparse.ArgumentParser, default: str) -> None:
@@ -188,7 +286,7 @@ def render(
         "sun": dict(zip(("azimuth", "elevation"), aspect.sun(), strict=True)),
         "error": err.to_json(),
         "plan": report.plan.to_json(),
-        "wire": report.wire.to_json(),
+        "wire": wire_json(report.wire.to_json()),
         "line": line_json(station.line),
         "frame_source": "readback" if readback else "prediction (verified by frame CRC)",
         "timing": {
@@ -201,15 +299,44 @@ def render(
     return Rendered(frame, out)
 
 
+def plural(n: int, word: str) -> str:
+    """``1 bank``, ``2 banks``, ``0 passes``."""
+    return f"{n} {word}" if n == 1 else f"{n} {word}es" if word.endswith("s") else f"{n} {word}s"
+
+
+def plan_summary(plan: dict[str, Any]) -> str:
+    """``paper44/cascade 2 passes, 1 bank``; the method only when passes ran."""
+    passes, banks = len(plan["passes"]), int(plan["banks_used"])
+    how = (
+        f"{plan['coding']}/{plan['method']} {plural(passes, 'pass')}"
+        if passes
+        else (f"{plan['coding']}, no passes")
+    )
+    return f"{how}, {plural(banks, 'bank')}"
+
+
+def wire_json(wire: dict[str, Any]) -> dict[str, Any]:
+    """The update's wire cost with its byte counts named by direction."""
+    total, sent = int(wire["bytes"]), int(wire["bytes_sent"])
+    rest = {k: v for k, v in wire.items() if k not in ("bytes", "bytes_sent")}
+    return {"bytes_total": total, "bytes_sent": sent, "bytes_received": total - sent, **rest}
+
+
 def _main(args: argparse.Namespace) -> int:
     from station.files.images import save_image
-    from station.scene.bundle import load_scene
 
-    aspect = aspect_from_args(args)
-    scene = load_scene(args.scene, coding=args.coding, view=args.view, albedo=args.albedo)
+    spec = str(args.scene)
+    if spec.startswith("sample:"):
+        check_sample(spec)  # the scene's problems first, then the sun's
+        aspect = aspect_from_args(args)
+        scene = load_scene_arg(spec, args)
+    else:
+        scene = load_scene_arg(spec, args)
+        aspect = aspect_from_args(args)
     for line in scene.warnings:  # a poor coding for this scene, a detected nodata value
         print(f"station render: warning: {line}", file=sys.stderr)
-    profile = args.profile or ("extended" if args.coding == "pair88" else "gmr270")
+    coding = str(scene.manifest()["orientation"])
+    profile = args.profile or ("extended" if coding == "pair88" else "gmr270")
     with connect(args.port, profile=profile) as device:
         result = render(scene, aspect, device.link, device.video, readback=args.readback)
     save_image(args.out, result.frame)
@@ -218,8 +345,7 @@ def _main(args: argparse.Namespace) -> int:
         write_json(Path(args.report), rep)
     e, t, total = rep["error"], rep["timing"], rep["line"]["total"]
     print(
-        f"rendered {args.out}: {rep['plan']['coding']}/{rep['plan']['method']} "
-        f"{len(rep['plan']['passes'])} passes, {rep['plan']['banks_used']} banks; error rmse "
+        f"rendered {args.out}: {plan_summary(rep['plan'])}; error rmse "
         f"{e['rmse']:.3f} p99 {e['p99']:.2f} max {e['max']:.2f} DN; line "
         f"{total['sent']} bytes sent, {total['received']} received; "
         f"update {t['update_ms']:.1f} ms"

@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 from station.apps.arguments import PROFILE_NAMES, profile_help
+from station.errors import ScriptError
 from station.files.atomic import write_text
 from station.sessions.api import Session
 from station.sessions.parser import parse_script
@@ -28,7 +29,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
         "path or example:NAME for a shipped example "
         f"({', '.join(example_names())}).",
     )
-    p.add_argument("script", metavar="SCRIPT")
+    p.add_argument("script", metavar="SCRIPT", help="script file, or example:NAME")
     p.add_argument("--port", help="the device's serial port or URL (default: start a devicesim)")
     p.add_argument(
         "--profile", default="gmr270", choices=PROFILE_NAMES, help=profile_help("gmr270")
@@ -46,7 +47,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
         "--record",
         type=Path,
         metavar="FILE",
-        help="write the script with the measured frame CRCs as expect lines",
+        help="write the script with the measured frame CRCs as expect lines (a replaced "
+        "expectation's comment becomes '# recorded')",
     )
     p.add_argument("-v", "--verbose", action="store_true", help="print each command")
     p.set_defaults(func=_run)
@@ -54,11 +56,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
 
 def _run(args: argparse.Namespace) -> int:
     text, folder = load_script(args.script)
-    parse_script(text)  # a malformed script fails before a device is started
-    with Session.open(
-        args.port, profile=args.profile, timing=args.timing, input_dir=folder, output_dir=args.out
-    ) as session:
-        result = run_text(text, session, record=args.record is not None, verbose=args.verbose)
+    try:
+        parse_script(text)  # a malformed script fails before a device is started
+        with Session.open(
+            args.port,
+            profile=args.profile,
+            timing=args.timing,
+            input_dir=folder,
+            output_dir=args.out,
+        ) as session:
+            result = run_text(text, session, record=args.record is not None, verbose=args.verbose)
+    except ScriptError as exc:  # "line 7: ..." becomes "demo.script line 7: ..."
+        raise ScriptError(f"{args.script} {exc}" if exc.line else f"{args.script}: {exc}") from None
     if args.record is not None and result.recorded is not None:
         write_text(args.record, result.recorded)
     print(f"{args.script}: {result.summary()}", file=sys.stdout)

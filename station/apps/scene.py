@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -14,7 +14,10 @@ from station.apps.jsonout import dumps
 from station.files.atomic import atomic_write
 from station.files.images import save_image
 
-__all__ = ["register"]
+if TYPE_CHECKING:  # the scene package (SciPy, scikit-image) is imported when a command runs
+    from station.scene.dem import Dem
+
+__all__ = ["register", "add_cell_size"]
 
 _NODATA_HELP = (
     "the DEM's nodata value, overriding the file's (as gdaldem -srcnodata); "
@@ -31,10 +34,20 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     )
     shade.add_argument("--dem", required=True, help="DEM file or sample:jacksboro/topobathy")
     shade.add_argument(
-        "--az", type=a.AZIMUTH, default=315.0, help="sun azimuth, degrees from north"
+        "--sun-az",
+        "--az",
+        dest="sun_az",
+        type=a.AZIMUTH,
+        default=315.0,
+        help="sun azimuth, degrees clockwise from north (mod 360)",
     )
     shade.add_argument(
-        "--alt", type=a.ELEVATION, default=45.0, help="sun elevation, -90..90 degrees"
+        "--sun-el",
+        "--alt",
+        dest="sun_el",
+        type=a.ELEVATION,
+        default=45.0,
+        help="sun elevation, -90..90 degrees",
     )
     shade.add_argument(
         "--z",
@@ -47,12 +60,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         action="store_true",
         help="shade the border cells too (extrapolated neighbours)",
     )
-    shade.add_argument(
-        "--cell-size",
-        type=a.CELL_SIZE,
-        default=None,
-        help="cell size in metres (1e-6..1e7) for DEMs without georeferencing (.npy)",
-    )
+    add_cell_size(shade)
     shade.add_argument("--nodata", type=float, default=None, metavar="V", help=_NODATA_HELP)
     shade.add_argument(
         "--out", type=a.SHADE_FILE, required=True, help="FILE.npy (float64 0..255) or FILE.png"
@@ -74,9 +82,17 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         help="sun of the photo (else estimated)",
     )
     build.add_argument(
-        "--coding", default="paper44", choices=("paper44", "palette", "linear3", "pair88")
+        "--coding",
+        default="paper44",
+        choices=("paper44", "palette", "linear3", "pair88"),
+        help="orientation coding of the bundle's normal banks",
     )
-    build.add_argument("--view", default="plan", choices=("plan", "perspective"))
+    build.add_argument(
+        "--view",
+        default="plan",
+        choices=("plan", "perspective"),
+        help="plan: the DEM raster itself; perspective: seen from --eye",
+    )
     build.add_argument(
         "--eye",
         type=a.EYE,
@@ -114,41 +130,75 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         metavar="X,Y,Z",
         help="plan view observer for depth (world metres)",
     )
-    build.add_argument("--albedo", default=None, choices=("constant", "photo"))
+    build.add_argument(
+        "--albedo",
+        default=None,
+        choices=("constant", "photo"),
+        help="albedo banks from the deshaded --photo, or none (constant); default photo "
+        "when --photo is given, else constant",
+    )
     build.add_argument(
         "--z",
         type=a.Z_FACTOR,
         default=1.0,
         help=f"vertical exaggeration, > 0 and at most {a.MAX_Z_FACTOR:g}",
     )
+    add_cell_size(build)
     build.add_argument("--nodata", type=float, default=None, metavar="V", help=_NODATA_HELP)
     build.add_argument(
         "--out", type=a.SCENE_FILE, required=True, help="scene bundle file (.scene) to write"
     )
     build.set_defaults(func=_cmd_build)
     info = sub.add_parser("info", help="describe a scene bundle")
-    info.add_argument("scene", help="scene bundle file (or sample:NAME)")
+    info.add_argument("scene", nargs="?", help="scene bundle file (or sample:NAME)")
+    info.add_argument(
+        "--scene",
+        dest="scene_option",
+        metavar="SCENE",
+        help="the same, as the other commands spell it",
+    )
     info.add_argument("--json", action="store_true", help="machine-readable output")
     info.set_defaults(func=_cmd_info)
     quality = sub.add_parser("quality", help="measured error of every orientation coding")
     quality.add_argument("--dem", default="sample:jacksboro", help="DEM (plan view)")
+    add_cell_size(quality)
+    quality.add_argument("--nodata", type=float, default=None, metavar="V", help=_NODATA_HELP)
     quality.add_argument("--json", action="store_true", help="machine-readable output")
     quality.set_defaults(func=_cmd_quality)
 
 
-def _cmd_shade(args: argparse.Namespace) -> int:
+def add_cell_size(p: argparse.ArgumentParser) -> None:
+    """``--cell-size``: the cells of a DEM that carries no georeferencing."""
+    p.add_argument(
+        "--cell-size",
+        type=a.CELL_SIZE,
+        default=None,
+        metavar="M",
+        help="cell size in metres (1e-6..1e7) of a DEM without georeferencing (.npy, a "
+        "bare TIFF); default: the file's own, else 1 m with a warning",
+    )
+
+
+def _read_dem(args: argparse.Namespace, command: str) -> Dem:
+    """The ``--dem`` of a command, its warnings (e.g. no georeferencing) printed."""
     from station.scene.dem import load_dem
-    from station.scene.orientation import hillshade
 
     dem = load_dem(args.dem, cell_size=args.cell_size, nodata=args.nodata)
     for line in dem.warnings:
-        print(f"station shade: warning: {line}", file=sys.stderr)
+        print(f"station {command}: warning: {line}", file=sys.stderr)
+    return dem
+
+
+def _cmd_shade(args: argparse.Namespace) -> int:
+    from station.scene.orientation import hillshade
+
+    dem = _read_dem(args, "shade")
     shaded = hillshade(
         dem.elevation,
         dem.cell_x,
         dem.cell_y,
-        args.az,
-        args.alt,
+        args.sun_az,
+        args.sun_el,
         args.z,
         compute_edges=args.compute_edges,
     )
@@ -159,7 +209,9 @@ def _cmd_shade(args: argparse.Namespace) -> int:
             np.save(f, shaded)
     else:
         save_image(out, np.clip(np.rint(shaded), 0, 255).astype(np.uint8))
-    print(f"{out}: {shaded.shape[1]}x{shaded.shape[0]} hillshade az {args.az} alt {args.alt}")
+    print(
+        f"{out}: {shaded.shape[1]}x{shaded.shape[0]} hillshade az {args.sun_az} alt {args.sun_el}"
+    )
     return 0
 
 
@@ -170,8 +222,9 @@ def _cmd_build(args: argparse.Namespace) -> int:
     photo = args.photo
     if albedo == "photo" and photo is None:
         photo = "sample"
+    dem = _read_dem(args, "scene build")
     bundle = build_scene(
-        args.dem,
+        dem,
         coding=args.coding,
         view=args.view,
         photo=photo,
@@ -185,7 +238,7 @@ def _cmd_build(args: argparse.Namespace) -> int:
         z_factor=args.z,
         nodata=args.nodata,
     )
-    for line in bundle.warnings:
+    for line in bundle.warnings[len(dem.warnings) :]:  # the DEM's were printed already
         print(f"station scene build: warning: {line}", file=sys.stderr)
     path = bundle.save(args.out)
     print(f"{path}: {_summary_line(bundle.manifest())}")
@@ -203,6 +256,9 @@ def _summary_line(m: dict[str, Any]) -> str:
 def _cmd_info(args: argparse.Namespace) -> int:
     from station.scene.bundle import load_scene
 
+    if (args.scene is None) == (args.scene_option is None):
+        raise ValueError("give the scene once: station scene info SCENE (or --scene SCENE)")
+    args.scene = args.scene or args.scene_option
     bundle = load_scene(args.scene)
     m = bundle.manifest()
     info = {
@@ -254,7 +310,7 @@ def _cmd_info(args: argparse.Namespace) -> int:
 def _cmd_quality(args: argparse.Namespace) -> int:
     from station.scene.quality import DEFAULT_SUNS, coding_error_table, format_table
 
-    rows = coding_error_table(args.dem)
+    rows = coding_error_table(_read_dem(args, "scene quality"))
     if args.json:
         sys.stdout.write(dumps(rows, indent=1) + "\n")
     else:

@@ -756,6 +756,10 @@ def _finish(source: str, raw: _Raw, nodata: float | None = None) -> Dem:
     if cell is None:
         cell = (1.0, 1.0)
         meta["cell_source"] = "default (no georeferencing; pass a cell size)"
+        warnings.append(
+            f"DEM {source!r} has no georeferencing: its cells are taken as 1 x 1 m "
+            "(give the cell size, --cell-size M, if they are not)"
+        )
     cell_x, cell_y = float(cell[0]), float(cell[1])
     if not (cell_x > 0 and cell_y > 0 and math.isfinite(cell_x) and math.isfinite(cell_y)):
         raise SceneError(f"DEM {source!r}: invalid cell size {cell_x} x {cell_y}")

@@ -14,7 +14,7 @@ import numpy as np
 
 from station.physics.sun import sun_vector
 from station.scene.codings import ORIENTATION_CODINGS, OrientationCoding, fit_orientation
-from station.scene.dem import load_dem
+from station.scene.dem import Dem, load_dem
 from station.scene.orientation import horn_normals
 
 __all__ = [
@@ -121,12 +121,12 @@ def coding_warning(normals: np.ndarray, mask: np.ndarray, coding: OrientationCod
 
 
 def coding_error_table(
-    source: str = "sample:jacksboro",
+    source: str | Dem = "sample:jacksboro",
     codings: Iterable[str] = tuple(ORIENTATION_CODINGS),
     suns: Sequence[tuple[float, float]] = DEFAULT_SUNS,
 ) -> list[dict[str, Any]]:
     """:func:`coding_error` of every coding on a DEM's plan view (default: Jacksboro)."""
-    dem = load_dem(source)
+    dem = source if isinstance(source, Dem) else load_dem(source)
     normals = horn_normals(dem.elevation, dem.cell_x, dem.cell_y)
     mask = ~dem.nodata
     return [dict(coding_error(normals, mask, name, suns), source=source) for name in codings]

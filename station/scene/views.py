@@ -384,7 +384,8 @@ def perspective_view(
         n = _sample(normals, r, c)
         n /= np.linalg.norm(n, axis=1, keepdims=True)
         out_n.reshape(-1, 3)[idx] = n
-        out_a.reshape(-1, 3)[idx] = _sample(albedo, r, c)
+        # bilinear weights sum to 1 only up to rounding: keep the albedo inside 0..1
+        out_a.reshape(-1, 3)[idx] = np.clip(_sample(albedo, r, c), 0.0, 1.0)
         depth.reshape(-1)[idx] = zbuf[idx]
         near_cell = np.rint(r).astype(np.intp), np.rint(c).astype(np.intp)
         holes = nodata[near_cell]

@@ -36,12 +36,15 @@ class RunResult:
     crcs: list[tuple[int, int]] = field(default_factory=list)  #: (line, frame crc), recorded
     updates: list[UpdateReport] = field(default_factory=list)  #: the station's reports
     recorded: str | None = None  #: the script with its recorded ``expect frame`` lines
+    asked_status: bool = False  #: the script ran ``status`` (so the device frame is known)
 
     def summary(self) -> str:
+        """One line; the device's frame counter only when the script asked for a status."""
         s = self.stats
+        frame = f"device frame {s.device_frame}, " if self.asked_status else ""
         return (
             f"{self.steps} commands, {s.bytes_sent} bytes sent, {s.bytes_received} received, "
-            f"{s.frames_read} frames read, device frame {s.device_frame}, "
+            f"{s.frames_read} frames read, {frame}"
             f"{s.updates} aspect updates, {self.elapsed_s:.2f} s"
         )
 
@@ -130,10 +133,22 @@ def run_steps(
         elapsed_s=time.perf_counter() - started,
         crcs=crcs,
         updates=list(session.updates),
+        asked_status=any(s.method == "status" for s in steps[:done]),
     )
 
 
-_CRC = re.compile(r"(crc=)(0x)?[0-9a-fA-F]+")
+_CRC = re.compile(r"(crc=)(0x)?([0-9a-fA-F]+)")
+
+
+def _rewrite_expectation(line: str, crc: int) -> str:
+    """An ``expect frame`` line with ``crc``; a changed value drops the line's old comment
+    (it described the replaced expectation) for ``# recorded``."""
+    found = _CRC.search(line)
+    if found is not None and int(found.group(3), 16) == crc:
+        return line  # unchanged: the line and its comment stay as they were
+    code = line.split("#", 1)[0].rstrip()
+    new = _CRC.sub(rf"\g<1>0x{crc:08x}", code, count=1)
+    return f"{new}  # recorded" if "#" in line else new
 
 
 def record_script(text: str, steps: list[Step], crcs: list[tuple[int, int]]) -> str:
@@ -145,7 +160,7 @@ def record_script(text: str, steps: list[Step], crcs: list[tuple[int, int]]) -> 
     lines: list[str] = []
     for number, text_line in enumerate(text.splitlines(), start=1):
         if number in rewrite:
-            lines.append(_CRC.sub(rf"\g<1>0x{after.pop(number)[0]:08x}", text_line, count=1))
+            lines.append(_rewrite_expectation(text_line, after.pop(number)[0]))
             continue
         lines.append(text_line)
         lines.extend(f"expect frame crc=0x{c:08x}  # recorded" for c in after.get(number, []))

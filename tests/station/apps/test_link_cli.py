@@ -24,14 +24,14 @@ def test_ident_prints_identity_and_profile(capsys: pytest.CaptureFixture[str]) -
         "height",
         "banks",
         "processors",
-        "frame_rate",
+        "frame_rate_hz",
         "device",
         "version",
         "timing",
     ):
         assert key in info
     assert (info["width"], info["height"], info["banks"]) == (64, 32, 4)
-    assert info["frame_rate"] == pytest.approx(30.0)
+    assert info["frame_rate_hz"] == pytest.approx(30.0) and info["frame_rate_mhz"] == 30000
     assert info["profile"] == "tiny" and info["device"] == "fake"
     fields = dataclasses.asdict(TINY)
     fields.pop("name")

@@ -27,6 +27,11 @@ def _ramp(shape: tuple[int, int] = (24, 30)) -> np.ndarray:
     return z
 
 
+def _doubts(obj: Any) -> tuple[str, ...]:
+    """``obj.warnings`` less the no-georeferencing line every bare ``.npy`` DEM has."""
+    return tuple(w for w in obj.warnings if "no georeferencing" not in w)
+
+
 def _write(path: Path, z: np.ndarray) -> Path:
     """``z`` as a DEM file of the format ``path``'s extension names."""
     if path.suffix == ".npy":
@@ -65,7 +70,7 @@ def test_non_real_dtypes_refused_in_every_format(tmp_path: Path, suffix: str, dt
 @pytest.mark.parametrize("dtype", ["int8", "uint16", "int32", "float16", "float32", "float64"])
 def test_real_dtypes_accepted(tmp_path: Path, dtype: str) -> None:
     dem = load_dem(_write(tmp_path / "d.npy", _ramp().astype(dtype)))
-    assert dem.elevation.dtype == np.float64 and not dem.warnings
+    assert dem.elevation.dtype == np.float64 and not _doubts(dem)
 
 
 # --------------------------------------------------------------------------- overflow
@@ -122,8 +127,8 @@ def test_undeclared_sentinel_detected_with_one_warning(
     dem = load_dem(path)
     np.testing.assert_array_equal(dem.nodata, expected)
     assert dem.meta["nodata_source"] == "detected"
-    assert len(dem.warnings) == 1 and "taken as nodata" in dem.warnings[0]
-    assert all(f"{v:g}" in dem.warnings[0] for v in sentinels)
+    assert len(_doubts(dem)) == 1 and "taken as nodata" in _doubts(dem)[0]
+    assert all(f"{v:g}" in _doubts(dem)[0] for v in sentinels)
     np.testing.assert_allclose(dem.elevation, _ramp(), atol=1e-6)  # filled back to the ramp
     # An explicit nodata (gdaldem's -srcnodata) overrides the guess: NaN means "none"
     # (and the float32 extremes, taken as elevations, are then refused).
@@ -132,7 +137,7 @@ def test_undeclared_sentinel_detected_with_one_warning(
             load_dem(path, nodata=float("nan"))
         return
     plain = load_dem(path, nodata=float("nan"))
-    assert not plain.nodata.any() and not plain.warnings
+    assert not plain.nodata.any() and not _doubts(plain)
     assert plain.meta["nodata_source"] == "argument"
 
 
@@ -140,7 +145,7 @@ def test_sentinel_within_the_data_is_not_nodata(tmp_path: Path) -> None:
     z = _ramp() - 10100.0  # a deep trench: -9999 lies inside the range of the others
     z[2, 2] = -9999.0
     dem = load_dem(_write(tmp_path / "d.npy", z))
-    assert not dem.nodata.any() and not dem.warnings
+    assert not dem.nodata.any() and not _doubts(dem)
 
 
 def test_explicit_and_declared_nodata_warn_nothing(tmp_path: Path) -> None:
@@ -148,12 +153,12 @@ def test_explicit_and_declared_nodata_warn_nothing(tmp_path: Path) -> None:
     z[5, 5] = -9999.0
     z[6, 6] = 7.0  # the value named explicitly
     dem = load_dem(_write(tmp_path / "d.npy", z), nodata=7.0)
-    assert dem.nodata[6, 6] and not dem.nodata[5, 5] and not dem.warnings
+    assert dem.nodata[6, 6] and not dem.nodata[5, 5] and not _doubts(dem)
     text = "ncols 4\nnrows 3\ncellsize 10\nNODATA_value -32768\n"
     text += "1 2 3 4\n5 -32768 7 8\n9 10 11 -9999\n"
     (tmp_path / "g.asc").write_text(text)
     declared = load_dem(tmp_path / "g.asc")
-    assert declared.nodata.sum() == 1 and not declared.warnings
+    assert declared.nodata.sum() == 1 and not _doubts(declared)
     assert declared.meta["nodata_source"] == "file"
 
 
@@ -166,17 +171,19 @@ def test_cli_nodata_option_and_warning(tmp_path: Path, capsys: pytest.CaptureFix
     z = _ramp().astype(np.int16)
     z[3, 3:6] = -32767
     dem = _write(tmp_path / "d.npy", z)
-    assert main(["shade", "--dem", str(dem), "--out", str(tmp_path / "h.npy")]) == 0
+    argv = ["shade", "--dem", str(dem), "--cell-size", "1", "--out", str(tmp_path / "h.npy")]
+    assert main(argv) == 0
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "warning" in err[0] and "-32767" in err[0]
     assert np.load(tmp_path / "h.npy")[3, 3:6].tolist() == [0.0, 0.0, 0.0]
     argv = ["shade", "--dem", str(dem), "--nodata", "nan", "--out", str(tmp_path / "h.npy")]
-    assert main(argv) == 0
+    assert main([*argv, "--cell-size", "1"]) == 0
     assert capsys.readouterr().err == ""
     out = tmp_path / "s.scene"
     assert main(["scene", "build", "--dem", str(dem), "--out", str(out)]) == 0
     assert "-32767" in capsys.readouterr().err
-    assert main(["scene", "build", "--dem", str(dem), "--nodata", "-32767", "--out", str(out)]) == 0
+    argv = ["scene", "build", "--dem", str(dem), "--nodata", "-32767", "--cell-size", "1"]
+    assert main([*argv, "--out", str(out)]) == 0
     assert capsys.readouterr().err == ""
 
 
@@ -352,15 +359,15 @@ def _spike(tmp_path: Path) -> Path:
 
 def test_poor_coding_warns_and_names_a_better_one(tmp_path: Path) -> None:
     bundle = build_scene(str(_spike(tmp_path)), coding="paper44")
-    assert len(bundle.warnings) == 1
-    line = bundle.warnings[0]
+    assert len(_doubts(bundle)) == 1
+    line = _doubts(bundle)[0]
     assert line.startswith("coding paper44: predicted shading error")
     better = line.rsplit("; ", 1)[1].split()[0]
     assert better in ("palette", "linear3", "pair88")
     # Stored in the manifest: a loaded bundle (what render reads) has it too.
     path = bundle.save(tmp_path / "s.scene")
-    assert SceneBundle.load(path).warnings == bundle.warnings
-    assert not build_scene(str(_spike(tmp_path)), coding=better).warnings
+    assert _doubts(SceneBundle.load(path)) == _doubts(bundle)
+    assert not _doubts(build_scene(str(_spike(tmp_path)), coding=better))
 
 
 @pytest.mark.parametrize("coding", ["paper44", "palette", "linear3", "pair88"])
@@ -369,8 +376,8 @@ def test_ordinary_scene_has_no_warning(coding: str) -> None:
 
 
 def test_cli_build_prints_the_warning(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    argv = ["scene", "build", "--dem", str(_spike(tmp_path)), "--out", str(tmp_path / "s.scene")]
-    assert main(argv) == 0
+    argv = ["scene", "build", "--dem", str(_spike(tmp_path)), "--cell-size", "1"]
+    assert main([*argv, "--out", str(tmp_path / "s.scene")]) == 0
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "predicted shading error" in err[0]
 
@@ -378,4 +385,4 @@ def test_cli_build_prints_the_warning(tmp_path: Path, capsys: pytest.CaptureFixt
 def test_bundle_zip_untouched_loads(tmp_path: Path) -> None:
     path = build_scene("synthetic:20x16:3").save(tmp_path / "s.scene")
     assert zipfile.is_zipfile(path)
-    assert SceneBundle.load(path).warnings == ()
+    assert _doubts(SceneBundle.load(path)) == ()

@@ -172,3 +172,16 @@ def test_camera_validation() -> None:
         Camera(eye=(0, 0, 0), fov=0.0)
     with pytest.raises(ValueError):
         Camera(eye=(0, 0, 0), pitch=90.0)
+
+
+def test_a_perspective_bundle_loads_back(tmp_path):
+    """Bilinear sampling may overshoot 1 by rounding; the bundle the build writes must pass
+    its own checks on load (a synthetic DEM once gave albedo 1.0000000000000002)."""
+    from station.scene.bundle import SceneBundle, build_scene
+
+    out = tmp_path / "p.scene"
+    built = build_scene("synthetic:40x30:1", coding="linear3", view="perspective", out=out)
+    loaded = SceneBundle.load(out)
+    albedo = np.asarray(loaded.attributes.albedo)
+    assert albedo.min() >= 0.0 and albedo.max() <= 1.0
+    assert np.array_equal(np.asarray(built.attributes.mask), np.asarray(loaded.attributes.mask))
