@@ -23,12 +23,13 @@ from typing import Any
 
 from station.apps.arguments import Integer, Number
 from station.apps.jsonout import write_json
+from station.apps.progress import progress
 from station.apps.recording import Recording, SheetLayout, contact_sheet
 from station.files.images import load_image, save_image
 from station.physics.sun import sun_position
 from station.sessions.api import Session
 
-__all__ = ["register", "run_demo", "day_times", "DemoPlan"]
+__all__ = ["register", "run_demo", "day_times", "DemoPlan", "format_table", "by_change"]
 
 JACKSBORO = (36.7, -84.4)  #: the DEM's place (DESIGN section 7)
 SUMMER_SOLSTICE = date(2026, 6, 21)
@@ -128,13 +129,17 @@ def run_demo(
     haze_at = datetime(plan.day.year, plan.day.month, plan.day.day, hh, mm, tzinfo=plan.tz)
     frames: list[dict[str, Any]] = []
     updates: list[dict[str, Any]] = []
-    with Session.open(port) as session:
+    steps: list[tuple[str, datetime, float]] = [("time", t, math.inf) for t in times]
+    steps.append(("time", haze_at, math.inf))  # the haze sweep's time, still clear
+    steps += [("haze", haze_at, v) for v in plan.visibilities_km]
+    with progress("demo", len(steps)) as bar, Session.open(port) as session:
+        bar.note(f"loading {plan.scene}")
         session.scene(plan.scene, coding=plan.coding)
         session.place(plan.lat, plan.lon)
-        steps: list[tuple[str, datetime, float]] = [("time", t, math.inf) for t in times]
-        steps.append(("time", haze_at, math.inf))  # the haze sweep's time, still clear
-        steps += [("haze", haze_at, v) for v in plan.visibilities_km]
         recording = Recording(session)
+        if echo is not None:
+            for line in _table_head(plan.scene, session.profile.name, plan):
+                echo(line)
         for number, (kind, when, visibility) in enumerate(steps):
             session.time(when)
             session.haze(visibility)
@@ -156,6 +161,9 @@ def run_demo(
                     "error": take.error.to_json(),
                 }
             )
+            if echo is not None:
+                echo(_table_row(number, frames[-1], entry))
+            bar.advance(note=frames[-1]["file"])
         profile = session.profile.name
         link_stats = session.stats
         pool = recording.pool
@@ -169,6 +177,7 @@ def run_demo(
         "frames": frames,
         "updates": updates,
         "error": {"per_frame": [f["error"] for f in frames], "aggregate": pool.stats()},
+        "by_change": by_change(updates),
         "link": {"bytes_sent": link_stats.bytes_sent, "bytes_received": link_stats.bytes_received},
         "elapsed_s": round(time.perf_counter() - started, 3),
     }
@@ -176,7 +185,8 @@ def run_demo(
     day_sheet(out, frames, out / "day.png")
     write_json(out / "summary.json", summary)
     if echo is not None:
-        echo(format_table(summary))
+        for line in _table_foot(summary):
+            echo(line)
     return summary
 
 
@@ -213,40 +223,113 @@ def day_sheet(out: Path, frames: list[dict[str, Any]], path: Path, most: int = 1
     )
 
 
-def format_table(summary: dict[str, Any]) -> str:
-    """The readable table ``station demo`` prints."""
-    head = (
-        f"{'#':>2} {'change':<12} {'local':>5} {'sun az':>7} {'el':>6} {'haze':>7} "
-        f"{'bytes':>8} {'luts':>4} {'banks':>5} {'passes':>6} {'ms':>7} "
-        f"{'rms':>5} {'p99':>5} {'max':>5}"
+#: The kinds of update the demo's averages keep apart: a scene load sends the banks, a sun
+#: move only tables, a haze change tables and the write-back passes.
+KINDS = {"scene": "scene load", "sun": "sun move", "haze": "haze change"}
+
+
+def _kind(change: str) -> str:
+    """``scene``, ``sun`` (sun, time or place moved) or ``haze`` (anything with haze)."""
+    parts = change.split("+")
+    if "scene" in parts:
+        return "scene"
+    if "haze" in parts:
+        return "haze"
+    if parts and set(parts) <= {"sun", "time"}:
+        return "sun"
+    return change
+
+
+def by_change(updates: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """Per kind of update: how many, mean and largest bytes, mean ms, and bank reloads.
+
+    An average over all updates mixes a bank reload (hundreds of kB) into table-only moves
+    of a few hundred bytes; split by kind, each figure says what that kind of change costs.
+    """
+    groups: dict[str, list[dict[str, Any]]] = {}
+    for u in updates:
+        groups.setdefault(_kind(u["change"]), []).append(u)
+    out: dict[str, dict[str, Any]] = {}
+    for kind, us in groups.items():
+        sizes = [u["wire"]["bytes"] for u in us]
+        tables_only = [u["wire"]["bytes"] for u in us if u["wire"]["banks"] == 0]
+        out[kind] = {
+            "updates": len(us),
+            "mean_bytes": round(sum(sizes) / len(sizes), 1),
+            "max_bytes": max(sizes),
+            "mean_update_ms": round(sum(u["update_ms"] for u in us) / len(us), 3),
+            "with_bank_loads": len(us) - len(tables_only),
+            "mean_bytes_without_bank_loads": (
+                round(sum(tables_only) / len(tables_only), 1) if tables_only else None
+            ),
+        }
+    return out
+
+
+_HEAD = (
+    f"{'#':>2} {'change':<12} {'local':>5} {'sun az':>7} {'el':>6} {'haze':>7} "
+    f"{'bytes':>8} {'luts':>4} {'banks':>5} {'passes':>6} {'ms':>7} "
+    f"{'rms':>5} {'p99':>5} {'max':>5}"
+)
+
+
+def _table_head(scene: str, profile: str, plan: DemoPlan) -> list[str]:
+    return [
+        f"demo: {scene} on {profile}, {plan.day.isoformat()} at {plan.lat}N {-plan.lon}W",
+        _HEAD,
+        "-" * len(_HEAD),
+    ]
+
+
+def _table_row(i: int, f: dict[str, Any], u: dict[str, Any]) -> str:
+    w, e = u["wire"], f["error"]
+    vis = f["visibility_km"]
+    return (
+        f"{i:>2} {u['change']:<12} {f['local_time'][11:16]:>5} {f['sun'][0]:>7.1f} "
+        f"{f['sun'][1]:>6.1f} {'off' if vis is None else f'{vis:g}km':>7} "
+        f"{w['bytes']:>8} {w['luts']:>4} {w['banks']:>5} {w['passes']:>6} "
+        f"{u['update_ms']:>7.1f} {e['rmse']:>5.2f} {e['p99']:>5.2f} {e['max']:>5.2f}"
     )
-    rows = [
-        f"demo: {summary['scene']} on {summary['profile']}, {summary['date']} at "
-        f"{summary['place']['lat']}N {-summary['place']['lon']}W",
-        head,
-        "-" * len(head),
-    ]
-    for i, (f, u) in enumerate(zip(summary["frames"], summary["updates"], strict=True)):
-        w, e = u["wire"], f["error"]
-        vis = f["visibility_km"]
-        rows.append(
-            f"{i:>2} {u['change']:<12} {f['local_time'][11:16]:>5} {f['sun'][0]:>7.1f} "
-            f"{f['sun'][1]:>6.1f} {'off' if vis is None else f'{vis:g}km':>7} "
-            f"{w['bytes']:>8} {w['luts']:>4} {w['banks']:>5} {w['passes']:>6} "
-            f"{u['update_ms']:>7.1f} {e['rmse']:>5.2f} {e['p99']:>5.2f} {e['max']:>5.2f}"
-        )
+
+
+def _table_foot(summary: dict[str, Any]) -> list[str]:
     agg = summary["error"]["aggregate"]
-    later = summary["updates"][1:]
-    mean_ms = sum(u["update_ms"] for u in later) / len(later) if later else math.nan
-    mean_bytes = sum(u["wire"]["bytes"] for u in later) / len(later) if later else math.nan
-    rows += [
-        "-" * len(head),
+    kinds = summary.get("by_change") or by_change(summary["updates"])
+    lines = [
+        "-" * len(_HEAD),
         f"{len(summary['frames'])} frames; error over all: RMS {agg['rmse']:.2f} DN, "
-        f"p99 {agg['p99']:.2f}, max {agg['max']:.2f}; after the first load an update "
-        f"sends {mean_bytes:.0f} bytes and takes {mean_ms:.1f} ms on average; "
-        f"{summary['elapsed_s']:.1f} s in all",
+        f"p99 {agg['p99']:.2f}, max {agg['max']:.2f}; {summary['elapsed_s']:.1f} s in all",
     ]
-    return "\n".join(rows)
+    for kind, k in kinds.items():
+        n = k["updates"]
+        line = (
+            f"{KINDS.get(kind, kind)}: {n} update{'s' if n != 1 else ''}, "
+            f"{k['mean_bytes']:.0f} bytes and {k['mean_update_ms']:.1f} ms on average"
+        )
+        if k["with_bank_loads"] and k["mean_bytes_without_bank_loads"] is not None:
+            line += (
+                f" ({k['with_bank_loads']} of them loaded banks; the others "
+                f"{k['mean_bytes_without_bank_loads']:.0f} bytes)"
+            )
+        elif k["with_bank_loads"] and kind != "scene":
+            line += " (all reloaded banks)"
+        lines.append(line)
+    return lines
+
+
+def format_table(summary: dict[str, Any]) -> str:
+    """The readable table ``station demo`` prints, a row as each frame is recorded."""
+    plan = DemoPlan(
+        day=date.fromisoformat(summary["date"]),
+        lat=summary["place"]["lat"],
+        lon=summary["place"]["lon"],
+    )
+    rows = _table_head(summary["scene"], summary["profile"], plan)
+    rows += [
+        _table_row(i, f, u)
+        for i, (f, u) in enumerate(zip(summary["frames"], summary["updates"], strict=True))
+    ]
+    return "\n".join(rows + _table_foot(summary))
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:

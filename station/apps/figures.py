@@ -26,6 +26,7 @@ import numpy as np
 
 from station.apps.arguments import Integer
 from station.apps.jsonout import write_json
+from station.apps.progress import Tracker, progress
 from station.apps.recording import Recording, SheetLayout, contact_sheet, plan_json
 from station.sessions.api import Session
 
@@ -114,6 +115,7 @@ def render_figure(
     out: Path,
     panels: int | None = None,
     coding: str | None = None,
+    bar: Tracker | None = None,
 ) -> dict[str, Any]:
     """Render one sheet through the device; returns its JSON record."""
     chosen = spec.panels[:panels] if panels else spec.panels
@@ -129,6 +131,8 @@ def render_figure(
         err = take.error.to_json()
         titles.append(f"{panel.label(spec.haze)} - RMS {err['rmse']:.2f} DN, max {err['max']:.3g}")
         frames.append(take.frame)
+        if bar is not None:
+            bar.advance(note=f"{spec.key} {panel.label(spec.haze)}")
         records.append(
             {
                 "title": titles[-1],
@@ -177,11 +181,11 @@ def render_figures(
     started = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
     result: dict[str, Any] = {}
-    with Session.open(port) as session:
-        for spec in FIGURES:
-            if only and spec.key not in only:
-                continue
-            result[spec.key] = render_figure(session, spec, out, panels, coding)
+    specs = [spec for spec in FIGURES if not only or spec.key in only]
+    count = sum(len(spec.panels[:panels] if panels else spec.panels) for spec in specs)
+    with Session.open(port) as session, progress("figures", count) as bar:
+        for spec in specs:
+            result[spec.key] = render_figure(session, spec, out, panels, coding, bar)
             if echo is not None:
                 agg = result[spec.key]["aggregate"]
                 echo(

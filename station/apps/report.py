@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING, Any
 
 from station.apps.arguments import JSON_FILE, StationParser
 from station.apps.bench.harness import median, table, write_json
+from station.apps.progress import progress
 from station.aspect import Aspect
 from station.controller import BAUD_RATES, Station
 from station.errors import PlanError, StationError
@@ -78,54 +79,64 @@ def error_table(
 ) -> list[dict[str, Any]]:
     """One row per case x coding x method: error stats, plan summary, wire cost."""
     rows: list[dict[str, Any]] = []
-    for coding in codings:
-        with device(_profile(coding)) as dev:
-            for label, albedo, vis, mono, shading in cases:
-                if not shading and coding not in CASE2_CODINGS:
-                    continue
-                try:
-                    scene = _scene(coding, albedo)
-                except (StationError, AttributeError, ImportError) as exc:
-                    rows.append(
-                        dict(
-                            case=label, coding=coding, method="-", note=f"scene unavailable: {exc}"
-                        )
-                    )
-                    continue
-                for method in methods if math.isfinite(vis) or albedo == "photo" else ("auto",):
-                    aspect = Aspect(
-                        **SUN,
-                        visibility_km=vis,
-                        albedo=albedo,
-                        monochrome=mono,
-                        method=method,
-                        shading=shading,
-                    )
-                    station = Station(dev.link, scene, video=dev.video)
+    with progress("error table", len(codings) * len(cases)) as bar:
+        for coding in codings:
+            with device(_profile(coding)) as dev:
+                for label, albedo, vis, mono, shading in cases:
+                    bar.advance(note=f"{coding} {label}")
+                    if not shading and coding not in CASE2_CODINGS:
+                        continue
                     try:
-                        rep = station.apply(aspect)
-                    except PlanError as exc:
+                        scene = _scene(coding, albedo)
+                    except (StationError, AttributeError, ImportError) as exc:
                         rows.append(
-                            dict(case=label, coding=coding, method=method, note=f"PlanError: {exc}")
+                            dict(
+                                case=label,
+                                coding=coding,
+                                method="-",
+                                note=f"scene unavailable: {exc}",
+                            )
                         )
                         continue
-                    err = station.error()
-                    rows.append(
-                        dict(
-                            case=label,
-                            coding=coding,
-                            method=rep.plan.method,
-                            rmse=err.rmse,
-                            p99=err.p99,
-                            max=err.max,
-                            passes=len(rep.plan.passes),
-                            banks=rep.plan.banks_used,
-                            bytes=rep.wire.bytes,
-                            note=""
-                            if shading
-                            else "no orientation bank: " + ", ".join(sorted(rep.plan.banks)),
+                    for method in methods if math.isfinite(vis) or albedo == "photo" else ("auto",):
+                        aspect = Aspect(
+                            **SUN,
+                            visibility_km=vis,
+                            albedo=albedo,
+                            monochrome=mono,
+                            method=method,
+                            shading=shading,
                         )
-                    )
+                        station = Station(dev.link, scene, video=dev.video)
+                        try:
+                            rep = station.apply(aspect)
+                        except PlanError as exc:
+                            rows.append(
+                                dict(
+                                    case=label,
+                                    coding=coding,
+                                    method=method,
+                                    note=f"PlanError: {exc}",
+                                )
+                            )
+                            continue
+                        err = station.error()
+                        rows.append(
+                            dict(
+                                case=label,
+                                coding=coding,
+                                method=rep.plan.method,
+                                rmse=err.rmse,
+                                p99=err.p99,
+                                max=err.max,
+                                passes=len(rep.plan.passes),
+                                banks=rep.plan.banks_used,
+                                bytes=rep.wire.bytes,
+                                note=""
+                                if shading
+                                else "no orientation bank: " + ", ".join(sorted(rep.plan.banks)),
+                            )
+                        )
     return rows
 
 
@@ -169,35 +180,37 @@ def update_costs(device: Connect = _local, repeats: int = 7) -> list[dict[str, A
         ("paper44", "sun move, case 2", v2, v2.with_(sun_azimuth=300.0)),
     ]
     rows: list[dict[str, Any]] = []
-    for coding, label, first, second in scenarios:
-        with device(_profile(coding)) as dev:
-            station = Station(dev.link, _scene(coding, "constant"), video=dev.video)
-            station.apply(first)
-            station.verify()
-            reps = []
-            verify0 = station.line["verify"]
-            verify = verify0
-            for i in range(repeats):  # back and forth: every update is of the same kind
-                reps.append(station.apply(second if i % 2 == 0 else first))
-                if i == 0:
-                    station.verify()
-                    verify = station.line["verify"] - verify0
-            rep = reps[0]
-            line = rep.line + verify
-            rows.append(
-                dict(
-                    coding=coding,
-                    update=label,
-                    change=rep.change,
-                    **rep.wire.to_json(),
-                    line_sent=line.sent,
-                    line_received=line.received,
-                    verify_bytes=verify.total,
-                    **{f"s_at_{b}": round(line.seconds(b), 4) for b in BAUD_RATES},
-                    update_ms=median([r.update_ms for r in reps]),
-                    compile_ms=median([r.compile_ms for r in reps]),
+    with progress("update costs", len(scenarios)) as bar:
+        for coding, label, first, second in scenarios:
+            bar.advance(note=f"{coding} {label}")
+            with device(_profile(coding)) as dev:
+                station = Station(dev.link, _scene(coding, "constant"), video=dev.video)
+                station.apply(first)
+                station.verify()
+                reps = []
+                verify0 = station.line["verify"]
+                verify = verify0
+                for i in range(repeats):  # back and forth: every update is of the same kind
+                    reps.append(station.apply(second if i % 2 == 0 else first))
+                    if i == 0:
+                        station.verify()
+                        verify = station.line["verify"] - verify0
+                rep = reps[0]
+                line = rep.line + verify
+                rows.append(
+                    dict(
+                        coding=coding,
+                        update=label,
+                        change=rep.change,
+                        **rep.wire.to_json(),
+                        line_sent=line.sent,
+                        line_received=line.received,
+                        verify_bytes=verify.total,
+                        **{f"s_at_{b}": round(line.seconds(b), 4) for b in BAUD_RATES},
+                        update_ms=median([r.update_ms for r in reps]),
+                        compile_ms=median([r.compile_ms for r in reps]),
+                    )
                 )
-            )
     return rows
 
 

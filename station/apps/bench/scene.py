@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from station.apps.bench.harness import blas_note, environment, median, table, write_json
+from station.apps.progress import progress
 from station.scene.codings import ORIENTATION_CODINGS
 
 # SciPy and the scene modules built on it are imported where used: ``station`` builds its
@@ -130,14 +131,19 @@ def bench_builds(
         c: [] for c in codings
     }
     banks: dict[str, list[str]] = {}
-    for _ in range(repeats):
-        for coding in codings:
-            before = _baselines(grid, scratch)
-            stages, total, banks[coding] = _timed_build(size, coding, seed)
-            after = _baselines(grid, scratch)
-            for key in samples:
-                samples[key] += [before[key], after[key]]
-            runs[coding].append((stages, total, {k: 0.5 * (before[k] + after[k]) for k in samples}))
+    with progress(f"scene builds {size}x{size}", repeats * len(codings)) as bar:
+        for _ in range(repeats):
+            for coding in codings:
+                bar.note(coding)
+                before = _baselines(grid, scratch)
+                stages, total, banks[coding] = _timed_build(size, coding, seed)
+                after = _baselines(grid, scratch)
+                for key in samples:
+                    samples[key] += [before[key], after[key]]
+                runs[coding].append(
+                    (stages, total, {k: 0.5 * (before[k] + after[k]) for k in samples})
+                )
+                bar.advance()
     baseline: dict[str, Any] = {key: median(v) for key, v in samples.items()}
     baseline["samples"] = len(samples["copyto_ms"])
     baseline["bytes"] = int(grid.nbytes)
@@ -167,18 +173,23 @@ def bench_errors(
     from station.scene.dem import load_dem
     from station.scene.quality import coding_error_table
 
-    t = time.perf_counter()
-    rows = coding_error_table(source, codings)
-    table_ms = _ms(t)
-    dem = load_dem(source)
-    build_ms: dict[str, float] = {}
-    for coding in codings:
-        samples = []
-        for _ in range(repeats):
-            t = time.perf_counter()
-            build_scene(dem, coding=coding)
-            samples.append(_ms(t))
-        build_ms[coding] = median(samples)
+    with progress(f"coding errors on {source}", 1 + len(codings) * repeats) as bar:
+        bar.note("error table")
+        t = time.perf_counter()
+        rows = coding_error_table(source, codings)
+        table_ms = _ms(t)
+        bar.advance()
+        dem = load_dem(source)
+        build_ms: dict[str, float] = {}
+        for coding in codings:
+            bar.note(coding)
+            samples = []
+            for _ in range(repeats):
+                t = time.perf_counter()
+                build_scene(dem, coding=coding)
+                samples.append(_ms(t))
+                bar.advance()
+            build_ms[coding] = median(samples)
     by_name = {r["coding"]: dict(r, build_ms=build_ms[r["coding"]]) for r in rows}
     out: dict[str, Any] = {
         "source": source,
