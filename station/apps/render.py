@@ -156,10 +156,11 @@ def check_scene_options(spec: str, bundle: SceneBundle, args: argparse.Namespace
     if spec.startswith("sample:"):
         return
     m = bundle.manifest()
-    own = {"coding": str(m["orientation"]), "view": str(m["geometry"]["view"])}
+    geometry = m.get("geometry") or {}
+    own = {"coding": m.get("orientation"), "view": geometry.get("view")}
     for name in ("coding", "view"):
         asked = getattr(args, name, None)
-        if asked is not None and asked != own[name]:
+        if asked is not None and own[name] is not None and asked != str(own[name]):
             raise ValueError(
                 f"--{name} {asked} does not apply to {spec}: a scene bundle keeps the "
                 f"{name} it was built with ({own[name]}); rebuild it with station scene "

@@ -97,7 +97,7 @@ def test_render_command(tmp_path, scene_for):
     assert code == 0 and out.exists()
     rep = json.loads(report.read_text())
     assert rep["error"]["rmse"] < 0.6 and rep["error"]["max"] <= 3.0
-    assert {"passes", "banks"} <= set(rep["plan"]) and rep["wire"]["bytes"] > 0
+    assert {"passes", "banks"} <= set(rep["plan"]) and rep["wire"]["bytes_total"] > 0
     assert {"frame_ms", "update_ms"} <= set(rep["timing"])
     from skimage import io
 
