@@ -181,7 +181,10 @@ def test_the_same_quantity_has_the_same_rule_everywhere() -> None:
 
 # Whole command lines (issue 13's rows that are the command line's); {tmp} is a fresh folder.
 REFUSED = [
-    (["shade", "--dem", "sample:jacksboro", "--alt", "91", "--out", "{tmp}/s.png"], "--sun-el/--alt"),
+    (
+        ["shade", "--dem", "sample:jacksboro", "--alt", "91", "--out", "{tmp}/s.png"],
+        "--sun-el/--alt",
+    ),
     (["shade", "--dem", "sample:jacksboro", "--z", "nan", "--out", "{tmp}/s.png"], "--z"),
     (["shade", "--dem", "sample:jacksboro", "--z", "inf", "--out", "{tmp}/s.png"], "--z"),
     (["shade", "--dem", "sample:jacksboro", "--z", "1e308", "--out", "{tmp}/s.png"], "--z"),
@@ -189,7 +192,10 @@ REFUSED = [
         ["shade", "--dem", "sample:jacksboro", "--cell-size", "1e-300", "--out", "{tmp}/s.npy"],
         "--cell-size",
     ),
-    (["shade", "--dem", "sample:jacksboro", "--az", "nan", "--out", "{tmp}/s.png"], "--sun-az/--az"),
+    (
+        ["shade", "--dem", "sample:jacksboro", "--az", "nan", "--out", "{tmp}/s.png"],
+        "--sun-az/--az",
+    ),
     (["shade", "--dem", "sample:jacksboro", "--out", "{tmp}/s.jpg"], "--out"),
     (
         [
