@@ -475,13 +475,13 @@ class Station:
                 return int(self._status.frame)
             return int(self._settled_status().frame)
         deadline = time.perf_counter() + VIDEO_TIMEOUT_S
-        while True:
-            got = self.video.latest()
+        while True:  # the header only: copying a whole frame per poll starves other threads
+            frame = self.video.frame_number()
             seq = self._video_seq()
-            if got is not None and got[0] >= target and (not changed or seq != seq0):
-                return int(got[0])
+            if frame is not None and frame >= target and (not changed or seq != seq0):
+                return frame
             if time.perf_counter() > deadline:
-                return int(got[0]) if got is not None else target
+                return frame if frame is not None else target
             time.sleep(0.0002)
 
     def _settled_status(self) -> c.StatusReply:

@@ -93,9 +93,8 @@ def _main(args: argparse.Namespace) -> int:
         raise ValueError("--frames must be at least 1")
     if args.screenshot is not None and not has_display():
         os.environ["QT_QPA_PLATFORM"] = "offscreen"
-    spec = str(args.scene)
-    if not spec.startswith("sample:") and (args.coding or args.view):
-        load_scene_arg(spec, args)  # refuses a --coding/--view the bundle was not built with
+    # loaded once, here: refuses a --coding/--view the bundle was not built with
+    scene = load_scene_arg(str(args.scene), args)
     aspect = default_aspect(args)
     from station.console.app import ConsoleOptions, run_console  # Qt from here on
 
@@ -115,4 +114,4 @@ def _main(args: argparse.Namespace) -> int:
         if aspect.lat is not None and aspect.lon is not None and args.lat is not None
         else None,  # the scene's centre, where its DEM says (station.console.app)
     )
-    return run_console(options, aspect)
+    return run_console(options, aspect, scene)

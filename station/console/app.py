@@ -36,6 +36,7 @@ from station.console.window import ConsoleWindow
 from station.errors import StationError
 from station.operator.model import OperatorModel
 from station.operator.place import scene_place
+from station.scene.bundle import SceneBundle, load_scene
 from station.transport.connect import DeviceConnection, connect
 from station.transport.video_stream import VideoStreamReader, stream_address
 
@@ -116,12 +117,16 @@ def build_window(
     return window
 
 
-def run_console(options: ConsoleOptions, aspect: Aspect) -> int:
-    """Open everything, run the window (or take the screenshot), close everything."""
-    from station.scene.bundle import load_scene
+def run_console(
+    options: ConsoleOptions, aspect: Aspect, scene: SceneBundle | None = None
+) -> int:
+    """Open everything, run the window (or take the screenshot), close everything.
 
-    scene = load_scene(options.scene, coding=options.coding, view=options.view,
-                       albedo=options.albedo)  # fmt: skip
+    ``scene``: the bundle of ``options.scene`` if the caller has it already (else loaded).
+    """
+    if scene is None:
+        scene = load_scene(options.scene, coding=options.coding, view=options.view,
+                           albedo=options.albedo)  # fmt: skip
     if options.place is None:
         aspect = at_scene(aspect, scene_place(scene))
     profile = options.profile or ("extended" if options.coding == "pair88" else "gmr270")

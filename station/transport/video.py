@@ -103,6 +103,21 @@ class VideoReader:
         """The header's sequence counter: it changes whenever a new frame is published."""
         return layout.read_sequence(self._buf)
 
+    def frame_number(self) -> int | None:
+        """The number of the newest published frame, from the header alone (no copy of the
+        frame: cheap enough to poll); ``None`` before the first frame."""
+        buf = self._buf
+        deadline = time.monotonic() + _SETTLE_S
+        while True:
+            s1 = layout.read_sequence(buf)
+            if not s1 & 1:
+                frame, *_, publishes = layout.read_header(buf)
+                if layout.read_sequence(buf) == s1:
+                    return int(frame) if publishes else None
+            if time.monotonic() > deadline:
+                raise VideoError("the video header never settled (is the writer stuck?)")
+            time.sleep(0)
+
     def read(self) -> tuple[int, NDArray[np.uint8]] | None:
         """The newest frame as ``(frame_number, rgb)``, or ``None`` if nothing new was
         published since the last call (or nothing yet).

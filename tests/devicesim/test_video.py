@@ -96,6 +96,19 @@ def test_read_returns_new_frames_once(writer: VideoWriter) -> None:
         assert np.array_equal(got, frame[:4, :8])
 
 
+def test_frame_number_reads_the_header_alone(writer: VideoWriter) -> None:
+    """What a waiting host polls: the newest frame's number, without taking the frame (so
+    ``read`` still hands the frame over as new)."""
+    with VideoReader(writer.name) as reader:
+        assert reader.frame_number() is None  # nothing published yet
+        writer.publish(7, np.zeros((32, 64, 3), np.uint8))
+        assert reader.frame_number() == 7
+        writer.publish(8, np.ones((4, 8, 3), np.uint8))
+        assert reader.frame_number() == 8
+        got = reader.read()
+        assert got is not None and got[0] == 8 and got[1].shape == (4, 8, 3)
+
+
 def test_frames_larger_than_the_capacity_are_refused(writer: VideoWriter) -> None:
     with pytest.raises(ValueError, match="capacity"):
         writer.publish(1, np.zeros((33, 64, 3), np.uint8))

@@ -26,7 +26,7 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import serial
@@ -39,6 +39,10 @@ from station.apps.bench.harness import environment, table, write_json
 from station.errors import DeviceGoneError, PortBusyError, SessionLostError, StationError
 from station.transport.device_process import DeviceProcess, LineProcess
 from station.transport.link import READER_IDLE, Link
+
+if TYPE_CHECKING:  # the scene stack is imported only by the cases that need it
+    from station.aspect import Aspect
+    from station.controller import Station
 
 __all__ = ["FaultCase", "run_fault_matrix", "add_parser", "TARGETS"]
 
@@ -277,7 +281,7 @@ def second_host_case() -> FaultCase:
     return case
 
 
-def _station(link: Link) -> tuple[Any, Any]:
+def _station(link: Link) -> tuple[Station, Aspect]:
     from station.aspect import Aspect  # the scene stack only for the cases that need it
     from station.controller import Station
     from station.scene.bundle import load_scene
@@ -285,7 +289,7 @@ def _station(link: Link) -> tuple[Any, Any]:
     return Station(link, load_scene(_SCENE)), Aspect(sun_azimuth=135.0, sun_elevation=30.0)
 
 
-def _clean_render(aspect: Any) -> bytes:
+def _clean_render(aspect: Aspect) -> bytes:
     with _device() as dev, Link.open(dev.port, timeout=LINK_TIMEOUT_S) as link:
         station, _ = _station(link)
         station.apply(aspect)
