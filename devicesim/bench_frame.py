@@ -52,7 +52,16 @@ fast / copy_rgb, ``lut_over_copy`` for the LUT case), so load from other process
 shared machine hits both sides alike; ``fast_over_copy_best`` compares the fastest rounds,
 ``fast_over_copy_hot`` compares with ``copy_hot_ms``.
 
-Run as ``python -m devicesim.bench_frame --sizes 512 1024 [--quick] [--json FILE]``.
+Every program shape the station's compiler emits (``SHAPES``: ``two_bank``, ``cascade``,
+``pair``, ``three_bank``, ``general``, and ``write_back``, a pass into a bank) is also timed
+after a one-byte write into the last bank it reads, each taking turns with the two-bank
+frame and the copy: ``frame[size][shape]`` holds ``ms``, ``over_copy`` and
+``over_two_bank`` (paired ratios); ``bank_over_frame`` is the whole-bank rewrite against
+the frame itself.
+
+Run as ``python -m devicesim.bench_frame --sizes 512 1024 [--quick] [--json FILE]``;
+``--endpoint`` instead times the device's own share of a LUT round trip and of a commit
+(JSON key ``endpoint``), which ``station bench device`` sets beside the link's figures.
 """
 
 from __future__ import annotations
@@ -67,10 +76,12 @@ import statistics  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 from collections.abc import Callable, Sequence  # noqa: E402
+from typing import Any  # noqa: E402
 
 import numpy as np  # noqa: E402
 import numpy.typing as npt  # noqa: E402
 
+from protocol import commands as c  # noqa: E402
 from protocol.commands import DisplayMode, LutKind, Route, Source  # noqa: E402
 from protocol.profile import get_profile  # noqa: E402
 
@@ -118,14 +129,20 @@ def _device(size: int, engine: str, rng: np.random.Generator, **options: int) ->
     return dev
 
 
-def _random_luts(dev: Device, processor: int, rng: np.random.Generator) -> None:
-    """Random input LUTs (well inside the ALU's range) and output LUTs for ``processor``."""
+def _random_luts(dev: Device, processor: int, rng: np.random.Generator, pair: bool = False) -> None:
+    """Random input LUTs (well inside the ALU's range) and output LUTs for ``processor``
+    (``pair``: input LUTs of 65,536 entries, for a bank-pair path)."""
     for path in (0, 1):
-        values = rng.integers(-3000, 3000, 256).astype("<i2")
+        values = rng.integers(-3000, 3000, 65536 if pair else 256).astype("<i2")
         dev.load_lut(LutKind.INPUT, processor, path, 0, values.tobytes())
-    for c in range(3):
-        dev.load_lut(LutKind.OUTPUT, processor, c, 0,
-                     rng.integers(0, 256, 8192, dtype=np.uint8).tobytes())
+    for channel in range(3):
+        dev.load_lut(
+            LutKind.OUTPUT,
+            processor,
+            channel,
+            0,
+            rng.integers(0, 256, 8192, dtype=np.uint8).tobytes(),
+        )
 
 
 def _touch_bank(dev: Device, counter: list[int]) -> None:
@@ -208,7 +225,106 @@ def _cascade_device(size: int, rng: np.random.Generator) -> Device:
     return dev
 
 
-def _measure(size: int, quick: bool) -> dict[str, float]:
+#: Every program shape the station's compiler emits, as (selectors per processor, display):
+#: a selector is ("bank", b, 0), ("pair", high, low) or ("prev", channel, 0).
+Path = tuple[str, int, int]
+SHAPES: dict[str, tuple[tuple[tuple[Path, Path], ...], int]] = {
+    # paper44 / palette shading, a mult or a haze: one processor, two banks
+    "two_bank": (((("bank", 0, 0), ("bank", 1, 0)),), 0),
+    # linear3 (partial -> final), or a shading cascaded into a mult or haze: three banks
+    "cascade": (((("bank", 0, 0), ("bank", 1, 0)), (("prev", 1, 0), ("bank", 2, 0))), 1),
+    # pair88 x albedo (or the haze of a pair88 shading): a pair next to a bank
+    "pair": (((("pair", 0, 1), ("bank", 2, 0)),), 0),
+    # pair88 shading cascaded into a haze: a pair producer, then one more bank
+    "three_bank": (((("pair", 0, 1), ("bank", 0, 0)), (("prev", 1, 0), ("bank", 2, 0))), 1),
+    # pair88 x albedo cascaded into a haze: the widest chain, four banks
+    "general": (((("pair", 0, 1), ("bank", 2, 0)), (("prev", 1, 0), ("bank", 3, 0))), 1),
+}
+#: shapes of the ``frame[size][shape]`` report: the programs above, and a write-back pass
+SHAPE_NAMES = (*SHAPES, "write_back")
+_SOURCES = {"bank": Source.BANK, "pair": Source.BANK_PAIR, "prev": Source.PREVIOUS}
+
+
+def shape_device(
+    shape: str, size: int, engine: str = "fast", seed: int = 0, **options: int
+) -> Device:
+    """A device running program shape ``shape`` (``SHAPE_NAMES``) on random banks and LUTs.
+
+    ``write_back`` is the two-bank program routed to write its G channel into bank 4.
+    """
+    rng = np.random.default_rng(seed)
+    dev = Device(get_profile("extended").with_size(size, size), engine, **options)
+    for bank in range(4):
+        dev.load_bank(bank, 0, rng.integers(0, 256, size * size, dtype=np.uint8).tobytes())
+    processors, display = SHAPES["two_bank" if shape == "write_back" else shape]
+    for p, paths in enumerate(processors):
+        for path, (kind, index, index2) in enumerate(paths):
+            dev.set_selector(p, path, _SOURCES[kind], index, index2)
+        _random_luts(dev, p, rng, pair=any(s[0] == "pair" for s in paths))
+    if shape == "write_back":
+        dev.set_routing(0, Route.WRITEBACK, 1, 4)
+    dev.set_display(DisplayMode.LIVE, display)
+    dev.commit()
+    dev.vblank()
+    return dev
+
+
+def _shape_step(dev: Device, shape: str, counter: list[int]) -> Callable[[], object]:
+    """What a shape's case times: a new frame (or pass) after a one-byte write.
+
+    The byte goes into the last bank the program reads, so the whole chain is evaluated
+    again while the cached indices of the earlier banks stay valid (as after a sun move,
+    which changes LUTs and keeps every bank).
+    """
+    bank = {"two_bank": 0, "cascade": 2, "pair": 2, "three_bank": 2, "general": 3, "write_back": 0}[
+        shape
+    ]
+
+    def touch() -> None:
+        counter[0] += 1
+        dev.load_bank(bank, 0, bytes([counter[0] % 256]))
+
+    return touch
+
+
+def _measure_shapes(size: int, repeats: int) -> dict[str, dict[str, float]]:
+    """``{shape: {ms, over_copy, over_two_bank}}``, each shape taking turns with the
+    two-bank frame and the copy (only three devices alive at a time)."""
+    src = np.ones(6 * size * size, np.uint8)
+    dst = np.empty_like(src)
+    counter = [0]
+    out: dict[str, dict[str, float]] = {}
+    base = shape_device("two_bank", size, seed=size)
+    try:
+        for shape in SHAPE_NAMES:
+            dev = base if shape == "two_bank" else shape_device(shape, size, seed=size)
+            try:
+                run = (lambda d=dev: d.trigger_pass(0)) if shape == "write_back" else dev.frame
+                cases: dict[str, Case] = {
+                    "shape": (run, _shape_step(dev, shape, counter)),
+                    "two_bank": (base.frame, _shape_step(base, "two_bank", counter)),
+                    "copy": (lambda: np.copyto(dst, src), None),
+                }
+                times = _interleaved(cases, repeats)
+            finally:
+                if dev is not base:
+                    dev.close()
+            out[shape] = {
+                "ms": statistics.median(times["shape"]),
+                "over_copy": _paired(times["shape"], times["copy"]),
+                "over_two_bank": _paired(times["shape"], times["two_bank"]),
+            }
+    finally:
+        base.close()
+    return out
+
+
+def _paired(num: list[float], den: list[float]) -> float:
+    """Median over rounds of the ratio within a round."""
+    return statistics.median(a / b for a, b in zip(num, den, strict=True))
+
+
+def _measure(size: int, quick: bool) -> dict[str, object]:
     repeats = 3 if quick else (15 if size <= 1024 else 7)
     rng = np.random.default_rng(size)
     counter = [0]
@@ -247,11 +363,12 @@ def _measure(size: int, quick: bool) -> dict[str, float]:
         for dev in (main, lut, passes, cascade, one, two, fresh):
             dev.close()
     staged = _device(size, "staged", np.random.default_rng(size))
-    times["staged_ms"] = _interleaved({"s": (staged.frame, None)},
-                                      max(1, repeats // 3 if size > 1024 else repeats))["s"]
+    times["staged_ms"] = _interleaved(
+        {"s": (staged.frame, None)}, max(1, repeats // 3 if size > 1024 else repeats)
+    )["s"]
     # The copy again on its own, back to back: its buffers stay hot in the caches.
     times["copy_hot_ms"] = _interleaved({"c": (lambda: np.copyto(dst, src), None)}, repeats)["c"]
-    result: dict[str, float] = {"pixels": float(size * size)}
+    result: dict[str, object] = {"pixels": float(size * size)}
     result.update({name: statistics.median(t) for name, t in times.items()})
 
     def ratio(num: str, den: str) -> float:
@@ -262,33 +379,151 @@ def _measure(size: int, quick: bool) -> dict[str, float]:
     result["fast_over_copy"] = ratio("fast_ms", "copy_ms")
     result["fast_over_copy_rgb"] = ratio("fast_ms", "copy_rgb_ms")
     result["fast_over_copy_best"] = min(times["fast_ms"]) / min(times["copy_ms"])
-    result["fast_over_copy_hot"] = result["fast_ms"] / result["copy_hot_ms"]
+    result["fast_over_copy_hot"] = statistics.median(times["fast_ms"]) / statistics.median(
+        times["copy_hot_ms"]
+    )
     result["lut_speedup_vs_float32"] = ratio("float32_ms", "fast_lut_ms")
     result["lut_over_copy"] = ratio("fast_lut_ms", "copy_ms")
+    result["bank_over_frame"] = ratio("fast_bank_ms", "fast_ms")
+    result["cascade_over_two_bank"] = ratio("cascade_ms", "fast_ms")
+    result["fast_2threads_over_copy"] = ratio("fast_ms_2threads", "copy_ms")
+    result.update(_measure_shapes(size, repeats))
     return result
 
 
-def run(sizes: Sequence[int], quick: bool = False) -> dict[str, dict[str, dict[str, float]]]:
-    """Measure every size; ``{"frame": {"512": {...}, ...}}``."""
+Results = dict[str, dict[str, dict[str, Any]]]
+
+
+def run(sizes: Sequence[int], quick: bool = False) -> Results:
+    """Measure every size; ``{"frame": {"512": {..., "cascade": {"ms": ...}}, ...}}``."""
     return {"frame": {str(size): _measure(size, quick) for size in sizes}}
 
 
-COLUMNS = ["fast_ms", "fast_bank_ms", "fast_lut_ms", "cached_ms", "rgb_ms", "cascade_ms",
-           "pass_ms", "fast_ms_1thread", "fast_ms_2threads", "staged_ms", "float32_ms",
-           "copy_ms", "copy_rgb_ms", "copy_hot_ms", "speedup_vs_float32", "fast_over_copy",
-           "fast_over_copy_rgb", "fast_over_copy_best", "fast_over_copy_hot", "lut_over_copy"]
+COLUMNS = [
+    "fast_ms",
+    "fast_bank_ms",
+    "fast_lut_ms",
+    "cached_ms",
+    "rgb_ms",
+    "cascade_ms",
+    "pass_ms",
+    "fast_ms_1thread",
+    "fast_ms_2threads",
+    "staged_ms",
+    "float32_ms",
+    "copy_ms",
+    "copy_rgb_ms",
+    "copy_hot_ms",
+    "speedup_vs_float32",
+    "fast_over_copy",
+    "fast_over_copy_rgb",
+    "fast_over_copy_best",
+    "fast_over_copy_hot",
+    "lut_over_copy",
+    "bank_over_frame",
+    "cascade_over_two_bank",
+    "fast_2threads_over_copy",
+]
 
 
-def format_table(results: dict[str, dict[str, dict[str, float]]]) -> str:
-    """A readable table, one row per frame size."""
+def format_table(results: Results) -> str:
+    """A readable table, one row per frame size, then the shapes' table."""
     header = ["size"] + COLUMNS
-    rows = [[f"{size}^2"] + [f"{r[c]:.3f}" if c.endswith("_ms") else f"{r[c]:.2f}"
-                             for c in COLUMNS]
-            for size, r in results["frame"].items()]
+    rows = [
+        [f"{size}^2"] + [f"{r[c]:.3f}" if c.endswith("_ms") else f"{r[c]:.2f}" for c in COLUMNS]
+        for size, r in results["frame"].items()
+    ]
     widths = [max(len(h), *(len(row[i]) for row in rows)) for i, h in enumerate(header)]
     lines = ["  ".join(h.rjust(w) for h, w in zip(header, widths, strict=True))]
     lines += ["  ".join(v.rjust(w) for v, w in zip(row, widths, strict=True)) for row in rows]
+    lines += ["", "program shapes: ms (x copy, x two-bank frame)"]
+    sizes = list(results["frame"])
+    lines.append("".join(["shape".ljust(12), *(f"{s}^2".rjust(26) for s in sizes)]))
+    for shape in SHAPE_NAMES:
+        cells = []
+        for size in sizes:
+            f = results["frame"][size][shape]
+            cells.append(
+                f"{f['ms']:.3f} ({f['over_copy']:.2f}, {f['over_two_bank']:.2f})".rjust(26)
+            )
+        lines.append("".join([shape.ljust(12), *cells]))
     return "\n".join(lines)
+
+
+def _median_us(fn: Callable[[], object], repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(1e6 * (time.perf_counter() - t0))
+    return statistics.median(times)
+
+
+def endpoint_figures(repeats: int = 400) -> dict[str, float]:
+    """The device's own share of a round trip, in process (microseconds, medians).
+
+    ``lut_handling_us``: ``Endpoint.receive`` of a LOAD_LUT frame of 256 input entries
+    (decode, CRC, execute, encode the ACK), what the server does between its ``select``
+    waking and its write; ``host_codec_us``: the host's encoding of that frame and decoding
+    of its reply (the same protocol package the station uses); ``commit_us``: receiving a
+    COMMIT after an output-LUT change (fast timing: the blank at once), ``frame_us``: the new
+    512^2 frame computed, ``publish_us``: its one copy into a video slot.
+    """
+    from protocol.connection import Connection, NeedData
+
+    from .endpoint import Endpoint
+
+    profile = get_profile("gmr270")
+    dev = Device(profile)
+    endpoint = Endpoint(dev, "fast")
+    host = Connection("host")
+    seq = [0]
+    lut = np.arange(256, dtype="<i2").tobytes()
+
+    def frame(command: c.Command) -> bytes:
+        seq[0] = (seq[0] + 1) & 0xFFFF
+        return host.send(seq[0], command)
+
+    def decode(data: bytes) -> None:
+        host.receive_data(data)
+        while not isinstance(host.next_event(), NeedData):
+            pass
+
+    decode(endpoint.receive(frame(c.Identify())))
+    rng = np.random.default_rng(5)
+    dev.load_bank(0, 0, rng.integers(0, 256, profile.width * profile.height, np.uint8).tobytes())
+    frames = [frame(c.LoadLut(LutKind.INPUT, 0, 0, 0, lut)) for _ in range(repeats)]
+    replies: list[bytes] = []
+    handling = _median_us(lambda: replies.append(endpoint.receive(frames[len(replies)])), repeats)
+    command = c.LoadLut(LutKind.INPUT, 0, 0, 0, lut)
+    encode = _median_us(lambda: frame(command), repeats)
+    decoding = _median_us(lambda: decode(replies.pop()), repeats)
+    slot = np.empty((profile.height, profile.width, 4), np.uint8)
+    commit_t: list[float] = []
+    frame_t: list[float] = []
+    publish_t: list[float] = []
+    for i in range(max(10, repeats // 10)):
+        table = bytes((j * (i + 3) // 7) % 256 for j in range(profile.output_lut_entries))
+        decode(endpoint.receive(frame(c.LoadLut(LutKind.OUTPUT, 0, 0, 0, table))))
+        commit = frame(c.Commit())
+        t0 = time.perf_counter()
+        decode(endpoint.receive(commit))
+        t1 = time.perf_counter()
+        rgbx = endpoint.frame_rgbx()
+        t2 = time.perf_counter()
+        np.copyto(slot, rgbx)
+        t3 = time.perf_counter()
+        commit_t.append(1e6 * (t1 - t0))
+        frame_t.append(1e6 * (t2 - t1))
+        publish_t.append(1e6 * (t3 - t2))
+    dev.close()
+    return {
+        "lut_handling_us": handling,
+        "host_codec_us": encode + decoding,
+        "commit_us": statistics.median(commit_t),
+        "frame_us": statistics.median(frame_t),
+        "publish_us": statistics.median(publish_t),
+    }
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -296,7 +531,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--sizes", type=int, nargs="+", default=[512, 1024])
     parser.add_argument("--quick", action="store_true", help="fewer repeats")
     parser.add_argument("--json", metavar="FILE", help="also write the results as JSON")
+    parser.add_argument(
+        "--endpoint",
+        action="store_true",
+        help="only the device's own share of a round trip (JSON key 'endpoint')",
+    )
     args = parser.parse_args(argv)
+    if args.endpoint:
+        figures = {"endpoint": endpoint_figures(100 if args.quick else 400)}
+        print(json.dumps(figures, indent=2))
+        if args.json:
+            with open(args.json, "w") as f:
+                json.dump(figures, f, indent=2)
+        return 0
     if any(not 1 <= s <= 4096 for s in args.sizes):
         parser.error("sizes must lie in 1..4096")
     results = run(args.sizes, args.quick)

@@ -21,7 +21,7 @@ from protocol.commands import AluOp, DisplayMode, ErrorCode, LutKind, Route, Sou
 from protocol.profile import Profile
 
 from .errors import DeviceFault
-from .fast import FastEngine
+from .fast import BLOCK_PIXELS, FastEngine
 from .reference import ReferenceEngine
 from .state import Alu, DeviceState, Display, Routing, Selector, input_lut_size
 
@@ -62,8 +62,9 @@ class Device:
     engine : {"fast", "staged"}
         ``"fast"``: composed tables, cached indices and frames, threads on large frames.
         ``"staged"``: the stage-by-stage reference.  Both give the same bytes.
-    threads, thread_pixels : int
-        Fast engine only: worker threads, and the frame size from which they are used.
+    threads, thread_pixels, block_pixels : int
+        Fast engine only: worker threads, the frame size from which they are used, and the
+        pixels per block of a chain of gathers.
 
     Examples
     --------
@@ -83,6 +84,7 @@ class Device:
         *,
         threads: int = 2,
         thread_pixels: int = FastEngine.THREAD_PIXELS,
+        block_pixels: int = BLOCK_PIXELS,
     ) -> None:
         if engine not in ENGINES:
             raise ValueError(f"unknown engine {engine!r}; known: {', '.join(ENGINES)}")
@@ -97,7 +99,9 @@ class Device:
         self._view: tuple[U8, U8] | None = None  # (RGBX frame, its RGB view)
         self._rgb: tuple[U8, U8, int | None] | None = None  # (RGBX frame, RGB copy, CRC)
         self._engine: FastEngine | ReferenceEngine = (
-            FastEngine(threads, thread_pixels) if engine == "fast" else ReferenceEngine()
+            FastEngine(threads, thread_pixels, block_pixels)
+            if engine == "fast"
+            else ReferenceEngine()
         )
 
     # ----------------------------------------------------------------- status
@@ -294,6 +298,9 @@ class Device:
         self._check_processor(processor)
         routing = self._state.live.routings[processor]
         if routing.route != Route.WRITEBACK:
+            return
+        if isinstance(self._engine, FastEngine):  # gathered straight into the bank
+            self._engine.write_back(self._state, processor, routing.channel, routing.bank)
             return
         out = self._engine.channel(self._state, processor, routing.channel)
         self._state.banks.store(routing.bank, out)

@@ -159,6 +159,10 @@ class Banks:
         """Bytes ``offset ..`` of bank ``bank`` := ``data``."""
         self._row(bank)[offset : offset + len(data)] = data
 
+    def writable(self, bank: int) -> U8:
+        """The (pixels,) row of bank ``bank`` to write in place (allocated if need be)."""
+        return self._row(bank)
+
     def store(self, bank: int, row: U8) -> None:
         """The whole of bank ``bank`` := ``row`` (pixels bytes)."""
         np.copyto(self._row(bank), row)

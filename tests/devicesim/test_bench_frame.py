@@ -138,3 +138,38 @@ def test_the_report_holds_every_column_for_every_size(
     assert header == ["size", *bench_frame.COLUMNS]
     with pytest.raises(SystemExit):
         bench_frame.main(["--sizes", "0"])
+
+
+@pytest.mark.parametrize("shape", bench_frame.SHAPE_NAMES)
+def test_every_program_shape_computes_the_reference_picture(shape: str) -> None:
+    """Each shape's chain (small blocks, two threads) gives the reference's bytes, before
+    and after the one-byte write its case times, and its pass writes the same bank."""
+    options = {"threads": 2, "thread_pixels": 1, "block_pixels": 37}
+    fast = bench_frame.shape_device(shape, SIZE, "fast", seed=3, **options)
+    staged = bench_frame.shape_device(shape, SIZE, "staged", seed=3)
+    try:
+        counters = [[0], [0]]
+        for _ in range(2):
+            if shape == "write_back":
+                fast.trigger_pass(0)
+                staged.trigger_pass(0)
+                np.testing.assert_array_equal(fast.bank(4), staged.bank(4))
+                assert fast.bank(4).any()
+            np.testing.assert_array_equal(fast.frame_rgbx(), staged.frame_rgbx())
+            bench_frame._shape_step(fast, shape, counters[0])()
+            bench_frame._shape_step(staged, shape, counters[1])()
+        bench_frame._rewrite_bank(fast, counters[0])  # whole bank: index rebuilt in blocks
+        bench_frame._rewrite_bank(staged, counters[1])
+        np.testing.assert_array_equal(fast.frame_rgbx(), staged.frame_rgbx())
+    finally:
+        fast.close()
+        staged.close()
+
+
+def test_the_report_holds_every_shape_with_its_ratios(tmp_path: Path) -> None:
+    out = tmp_path / "frame.json"
+    assert bench_frame.main(["--sizes", "8", "--quick", "--json", str(out)]) == 0
+    figures = json.loads(out.read_text())["frame"]["8"]
+    for shape in bench_frame.SHAPE_NAMES:
+        assert set(figures[shape]) == {"ms", "over_copy", "over_two_bank"}
+        assert all(np.isfinite(v) and v > 0 for v in figures[shape].values())

@@ -299,3 +299,11 @@ def test_command_objects_drive_the_model_as_the_methods_do() -> None:
     assert not by_command.bank(0).any()
     by_command.close()
     by_method.close()
+
+
+@settings(max_examples=40, deadline=None)
+@given(PROGRAMS)
+def test_fast_equals_staged_in_small_blocks(ops: list[tuple[Any, ...]]) -> None:
+    # Blocks of 5 pixels over a 16 x 8 frame split across two threads: every chain of
+    # gathers and every in-place index rebuild crosses block and span boundaries.
+    _check("extended", (16, 8), ops, threads=2, thread_pixels=1, block_pixels=5)

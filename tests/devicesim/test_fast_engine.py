@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 from devicesim.core import Device
 from devicesim.core.device import rgb_from_rgbx
-from protocol.commands import DisplayMode, Source
+from protocol.commands import DisplayMode, Route, Source
 
 from .helpers import go_live, in_lut, load, out_lut, small
 
@@ -133,3 +133,39 @@ def test_tiny_frames_split_across_threads(width: int, height: int) -> None:
         _program(dev, seed=5)
     assert fast.frame().tobytes() == staged.frame().tobytes()
     fast.close()
+
+
+def test_a_frame_held_never_changes_while_new_frames_reuse_buffers() -> None:
+    """Frame buffers are recycled only when no one holds them: a kept frame stays as it
+    was through later frames, and each new frame still equals the reference."""
+    dev = small("extended", width=16, height=8)
+    reference = small("extended", width=16, height=8, engine="staged")
+    for d in (dev, reference):
+        _program(d)
+    kept = dev.frame_rgbx()
+    kept_bytes = kept.tobytes()
+    for i in range(6):
+        for d in (dev, reference):
+            d.load_bank(0, i, bytes([i * 40]))
+        new = dev.frame_rgbx()
+        assert new is not kept
+        assert new.tobytes() == reference.frame_rgbx().tobytes()
+    assert kept.tobytes() == kept_bytes
+    dev.close()
+
+
+def test_a_write_back_pass_may_read_the_bank_it_writes() -> None:
+    """Written in place block by block, a pass into one of its own input banks still stores
+    the output of the inputs as they were before it."""
+    for bank in (0, 2):
+        fast = small("extended", width=13, height=7, threads=2, thread_pixels=1, block_pixels=4)
+        staged = small("extended", width=13, height=7, engine="staged")
+        for d in (fast, staged):
+            _program(d, seed=bank)
+            d.set_routing(1, Route.WRITEBACK, 0, bank)  # processor 1's R into an input bank
+            go_live(d)
+            d.trigger_pass(1)
+            d.trigger_pass(1)
+        np.testing.assert_array_equal(fast.bank(bank), staged.bank(bank))
+        np.testing.assert_array_equal(fast.frame(), staged.frame())
+        fast.close()
