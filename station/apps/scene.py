@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from datetime import datetime
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -74,12 +75,40 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     build.add_argument(
         "--photo", default=None, help="aerial photo file, or 'sample' for the sample DEM's own"
     )
-    build.add_argument(
+    photo_sun = build.add_mutually_exclusive_group()
+    photo_sun.add_argument(
         "--photo-sun",
         type=a.PHOTO_SUN,
         default=None,
         metavar="AZ,EL",
-        help="sun of the photo (else estimated)",
+        help="sun of the photo (else --photo-time, else estimated from the photo)",
+    )
+    photo_sun.add_argument(
+        "--photo-time",
+        type=_photo_time,
+        default=None,
+        metavar="ISO8601",
+        help="when the photo was taken, e.g. 2024-06-21T10:30+02:00 (no zone: UTC); its "
+        "sun comes from the sun model at the DEM's place or --photo-lat/--photo-lon",
+    )
+    build.add_argument(
+        "--photo-lat",
+        type=a.LATITUDE,
+        default=None,
+        metavar="DEG",
+        help="latitude of the photo for --photo-time (default: the DEM's)",
+    )
+    build.add_argument(
+        "--photo-lon",
+        type=a.LONGITUDE,
+        default=None,
+        metavar="DEG",
+        help="longitude (east) of the photo for --photo-time (default: the DEM's)",
+    )
+    build.add_argument(
+        "--force",
+        action="store_true",
+        help="build even when the photo registers poorly to the DEM (warned)",
     )
     build.add_argument(
         "--coding",
@@ -190,10 +219,13 @@ def _read_dem(args: argparse.Namespace, command: str) -> Dem:
 
 
 def _cmd_shade(args: argparse.Namespace) -> int:
-    from station.scene.orientation import hillshade
+    from station.scene.orientation import hillshade_rows
 
     dem = _read_dem(args, "shade")
-    shaded = hillshade(
+    out = Path(args.out)  # .npy or .png (arguments.SHADE_FILE)
+    npy = out.suffix.lower() == ".npy"
+    h, w = dem.elevation.shape
+    blocks = hillshade_rows(
         dem.elevation,
         dem.cell_x,
         dem.cell_y,
@@ -201,17 +233,26 @@ def _cmd_shade(args: argparse.Namespace) -> int:
         args.sun_el,
         args.z,
         compute_edges=args.compute_edges,
+        # float64 for the unrounded .npy; float32 is exact enough for an 8-bit picture
+        dtype=np.float64 if npy else np.float32,
     )
-    shaded[dem.nodata] = 0.0
-    out = Path(args.out)  # .npy or .png (arguments.SHADE_FILE)
-    if out.suffix.lower() == ".npy":
+    if npy:  # written as it is shaded: no picture-sized array in memory
         with atomic_write(out) as f:
-            np.save(f, shaded)
+            header = {"descr": np.lib.format.dtype_to_descr(np.dtype(np.float64))}
+            np.lib.format.write_array_header_1_0(
+                f, {**header, "fortran_order": False, "shape": (h, w)}
+            )
+            for r0, r1, rows in blocks:
+                np.putmask(rows, dem.nodata[r0:r1], 0.0)
+                f.write(rows.data)
     else:
-        save_image(out, np.clip(np.rint(shaded), 0, 255).astype(np.uint8))
-    print(
-        f"{out}: {shaded.shape[1]}x{shaded.shape[0]} hillshade az {args.sun_az} alt {args.sun_el}"
-    )
+        picture = np.empty((h, w), dtype=np.uint8)
+        for r0, r1, rows in blocks:
+            np.putmask(rows, dem.nodata[r0:r1], 0.0)
+            np.rint(rows, out=rows)
+            picture[r0:r1] = np.clip(rows, 0, 255, out=rows)
+        save_image(out, picture)
+    print(f"{out}: {w}x{h} hillshade az {args.sun_az} alt {args.sun_el}")
     return 0
 
 
@@ -229,6 +270,9 @@ def _cmd_build(args: argparse.Namespace) -> int:
         view=args.view,
         photo=photo,
         photo_sun=args.photo_sun,
+        photo_time=args.photo_time,
+        photo_place=(args.photo_lat, args.photo_lon),
+        force_photo=args.force,
         albedo=albedo,
         eye=args.eye,
         look=args.look,
@@ -241,8 +285,37 @@ def _cmd_build(args: argparse.Namespace) -> int:
     for line in bundle.warnings[len(dem.warnings) :]:  # the DEM's were printed already
         print(f"station scene build: warning: {line}", file=sys.stderr)
     path = bundle.save(args.out)
-    print(f"{path}: {_summary_line(bundle.manifest())}")
+    m = bundle.manifest()
+    print(f"{path}: {_summary_line(m)}")
+    if m["albedo"].get("correlation") is not None:
+        print(f"  {_photo_line(m['albedo'])}")
     return 0
+
+
+def _photo_time(text: str) -> datetime:
+    """An argparse type: an ISO 8601 instant (a time without a zone is UTC)."""
+    try:
+        return datetime.fromisoformat(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: expected an ISO 8601 time such as 2024-06-21T10:30:00+02:00"
+        ) from None
+
+
+def _photo_line(albedo: dict[str, Any]) -> str:
+    """The photo's registration and sun as a build reports them."""
+    az, el = albedo["sun"]
+    source = albedo.get("photo_sun_source", "given")
+    sun = f"sun {az:.1f}, {el:.1f} ({source}"
+    if albedo.get("sun_uncertainty_deg") is not None:
+        sun += f", +-{albedo['sun_uncertainty_deg']:.1f} deg"
+    if albedo.get("photo_time"):
+        lat, lon = albedo["photo_place"]
+        sun += f" at {albedo['photo_time']}, {lat:.4f}, {lon:.4f}"
+    return (
+        f"photo registration: correlation {albedo['correlation']:.2f}, residual "
+        f"{albedo['residual']:.2f}; {sun})"
+    )
 
 
 def _summary_line(m: dict[str, Any]) -> str:

@@ -4,17 +4,19 @@ The photograph and the DEM share no pixel values, but they share the terrain's s
 photo is albedo times shading, so its logarithm is ``log albedo + log shading`` and the
 albedo acts as noise uncorrelated with the relief. We therefore register the log photo
 against a shaded relief rendered from the DEM normals with the photo model of
-``station.scene.photo`` (the photo's sun if known; otherwise the best of eight generic
-suns, ranked by their Fourier magnitude match, then the better of that sun and its
-opposite), in three steps:
+``station.scene.photo`` (the photo's sun if known; otherwise the generic sun, of twelve
+azimuths, whose coarse pose correlates best), in three steps:
 
 1. rotation and scale: phase correlation of the log-polar resampled Fourier magnitudes
    (translation-invariant; Reddy & Chatterji 1996), both orientations of its 180-degree
    ambiguity tried;
 2. translation: phase correlation (sub-pixel, upsampled) after undoing rotation and scale;
-3. refinement: Gauss-Newton (Lucas-Kanade) on the four parameters together with a
+3. refinement: robust Gauss-Newton (Lucas-Kanade) on the four parameters together with a
    photometric gain and offset, i.e. least squares on the normalised cross-correlation
-   (NCC) over the covered terrain, first on smoother images (wide basin), then finer.
+   (NCC) over the covered terrain, reweighted (Tukey's biweight) so that albedo edges the
+   relief cannot explain (field boundaries, roads) do not steer it, with the relief's
+   gradients in the Jacobian and steps halved until the robust cost falls; first on
+   smoother images (wide basin), then finer.
 
 Convention (shared with ``synthetic_photo``): a DEM grid point ``p = (x, y)`` (column, row)
 appears in the photo at ``T(p) = s R(theta) (p - c_dem) + c_photo + (dx, dy)``, with ``c``
@@ -39,8 +41,24 @@ from station.physics.sun import sun_vector
 
 __all__ = ["PhotoTransform", "Registration", "register_photo", "shaded_relief", "to_gray"]
 
-GENERIC_SUNS = tuple((float(az), 45.0) for az in range(0, 360, 45))
+#: The suns tried when the photo's is unknown: the pose comes out right under a sun within
+#: about 45 degrees of azimuth of the true one, and wrong (with a far lower correlation)
+#: under the others; the elevation matters little.
+GENERIC_SUNS = tuple((float(az), 40.0) for az in range(0, 360, 30))
 _MIN_OVERLAP = 0.25  # fraction of the DEM grid the aligned photo must cover
+_TUKEY = 4.685  # Tukey's biweight constant, in robust standard deviations of the residual
+
+
+def _tukey_weight(x: np.ndarray) -> np.ndarray:
+    """Tukey's biweight ``(1 - x^2)^2`` for ``|x| < 1``, else 0."""
+    w: np.ndarray = np.where(np.abs(x) < 1.0, (1.0 - x * x) ** 2, 0.0)
+    return w
+
+
+def _tukey_rho(x: np.ndarray) -> np.ndarray:
+    """Tukey's biweight loss, scaled to 1 for ``|x| >= 1`` (a bounded cost per cell)."""
+    rho: np.ndarray = np.where(np.abs(x) < 1.0, 1.0 - (1.0 - x * x) ** 3, 1.0)
+    return rho
 
 
 @dataclass(frozen=True)
@@ -174,6 +192,7 @@ class _Problem:
     grad_y: np.ndarray
     ref_image: np.ndarray
     ref: np.ndarray
+    ref_grad: tuple[np.ndarray, np.ndarray]
     sample_mask: np.ndarray
     u: np.ndarray
     grid_shape: tuple[int, ...]
@@ -222,6 +241,8 @@ class _Problem:
             ]
         ).astype(np.float64)
         self.ref = self.ref_image[rows, cols].ravel()
+        ref_gy, ref_gx = np.gradient(self.ref_image)
+        self.ref_grad = (ref_gx[rows, cols].ravel(), ref_gy[rows, cols].ravel())
         self.sample_mask = self.mask[rows, cols].ravel()
         self.grid_shape = rows.shape
         self.stride = stride
@@ -297,8 +318,14 @@ class _Problem:
         return best[1]
 
     def refine(self, start: PhotoTransform, iterations: int = 30) -> PhotoTransform:
-        """Gauss-Newton (forward-additive Lucas-Kanade) on (dx, dy, rotation, log scale)
-        with a photometric gain and offset, which is least squares on the NCC."""
+        """Robust Gauss-Newton on (dx, dy, rotation, log scale) with a photometric gain and
+        offset: least squares on the NCC, reweighted (Tukey) so that albedo edges, which the
+        shaded relief cannot explain, do not steer it.
+
+        The Jacobian uses the shaded relief's gradients rather than the photo's (at the
+        optimum ``alpha photo(T(p)) ~ relief(p)``, so ``alpha grad photo = R grad relief / s``):
+        they hold no albedo edge. A step that does not lower the robust cost is halved.
+        """
         v = np.array(
             [
                 start.shift[1],
@@ -308,36 +335,81 @@ class _Problem:
             ]
         )
         ref = self.ref
-        for _ in range(iterations):
-            t = PhotoTransform((v[1], v[0]), math.degrees(v[2]), math.exp(v[3]))
-            q = self._coords(t)
-            img, weight = self.aligned(t)
+        ref_gx, ref_gy = self.ref_grad
+        ux, uy = self.u
+
+        def params(p: np.ndarray) -> PhotoTransform:
+            return PhotoTransform((p[1], p[0]), math.degrees(p[2]), math.exp(p[3]))
+
+        def fit(p: np.ndarray, scale: float | None) -> tuple[float, np.ndarray, np.ndarray, float]:
+            """Robust cost, residual, weights and the residual scale at parameters ``p``."""
+            img, weight = self.aligned(params(p))
             if weight.sum() < _MIN_OVERLAP * weight.size:
                 raise SceneError("the photograph does not overlap the DEM enough to register")
-            gx, gy = self._sample(self.grad_x, q), self._sample(self.grad_y, q)
+            w = weight.copy()
+            c = 1.0
+            for _ in range(3):  # photometric fit ref ~ alpha img + beta, reweighted
+                sw = w.sum()
+                mi, mr = (w * img).sum() / sw, (w * ref).sum() / sw
+                var = max(float((w * (img - mi) ** 2).sum()), 1e-24)
+                alpha = float((w * (img - mi) * (ref - mr)).sum()) / var
+                resid = ref - mr - alpha * (img - mi)
+                if scale is None:
+                    mad = float(np.median(np.abs(resid[weight > 0])))
+                    c = _TUKEY * max(1.4826 * mad, 1e-6)
+                else:
+                    c = scale
+                w = weight * _tukey_weight(resid / c)
+            rho = _tukey_rho(resid / c)
+            cost = float((weight * rho).sum() / weight.sum())
+            return cost, resid, w, c
+
+        cost, resid, w, c = fit(v, None)
+        for _ in range(iterations):
             s, phi = math.exp(v[3]), v[2]
             cos_p, sin_p = math.cos(phi), math.sin(phi)
-            ux, uy = self.u
+            # alpha * photo gradient at T(p), in photo (x, y): R(phi) grad relief / s.
+            gx = (cos_p * ref_gx - sin_p * ref_gy) / s
+            gy = (sin_p * ref_gx + cos_p * ref_gy) / s
             dq_phi = (s * (-sin_p * ux - cos_p * uy), s * (cos_p * ux - sin_p * uy))
             dq_sig = (s * (cos_p * ux - sin_p * uy), s * (sin_p * ux + cos_p * uy))
-            # Model: ref ~ alpha * img + beta; solve for all six at once.
-            sel = weight > 0
-            img, r = img[sel], ref[sel]
-            alpha, beta = np.polyfit(img, r, 1)
-            resid = r - (alpha * img + beta)
+            sel = w > 0
+            if sel.sum() < 16:
+                break
+            img, _ = self.aligned(params(v))
             a_mat = np.stack(
                 [
                     gx[sel],
                     gy[sel],
                     gx[sel] * dq_phi[0][sel] + gy[sel] * dq_phi[1][sel],
                     gx[sel] * dq_sig[0][sel] + gy[sel] * dq_sig[1][sel],
+                    img[sel],
+                    np.ones(int(sel.sum())),
                 ],
                 axis=1,
             )
-            a_mat = np.concatenate([alpha * a_mat, img[:, None], np.ones((img.size, 1))], axis=1)
-            step = np.linalg.solve(a_mat.T @ a_mat, a_mat.T @ resid)[:4]
-            v = v + step
-            if abs(step[0]) + abs(step[1]) < 1e-3 and abs(step[2]) + abs(step[3]) < 1e-6:
+            ws = w[sel]
+            normal = a_mat.T @ (a_mat * ws[:, None])
+            rhs = a_mat.T @ (ws * resid[sel])
+            try:
+                step = np.linalg.solve(normal, rhs)[:4]
+            except np.linalg.LinAlgError:
+                break
+            accepted = False
+            for _ in range(6):
+                trial = v + step
+                try:
+                    t_cost, t_resid, t_w, _ = fit(trial, c)
+                except SceneError:
+                    t_cost = math.inf
+                if t_cost < cost:
+                    v, cost, resid, w = trial, t_cost, t_resid, t_w
+                    accepted = True
+                    break
+                step = step / 2.0
+            if not accepted or (
+                abs(step[0]) + abs(step[1]) < 1e-3 and abs(step[2]) + abs(step[3]) < 1e-6
+            ):
                 break
         return PhotoTransform(
             (float(v[1]), float(v[0])), float(math.degrees(v[2])), float(math.exp(v[3]))
@@ -365,8 +437,9 @@ def register_photo(
     mask : (H, W) bool array, optional
         Terrain cells to match (default: all).
     sun : (az, el), optional
-        The photo's sun; if None, the generic sun (``GENERIC_SUNS``) whose shaded relief
-        matches best is used (refine with the estimated sun afterwards for full accuracy).
+        The photo's sun; if None, the generic sun (``GENERIC_SUNS``) under which the coarse
+        pose correlates best is used (refine with the estimated sun afterwards for full
+        accuracy, as ``station.scene.photo.albedo_from_photo`` does).
     ambient : float
         Ambient fraction of the photo model (``station.scene.photo``).
     smooth : float
@@ -408,17 +481,7 @@ def register_photo(
     if not (gray > 0).any():
         raise SceneError("the photograph is empty (every pixel is 0)")
     cache = _PhotoCache()
-    if sun is not None:
-        suns = [sun]
-    else:
-        # The Fourier magnitude of a shaded relief hardly changes when the sun turns by 180
-        # degrees: rank the generic suns by it, then let the full match pick one of the pair.
-        errors = [
-            _Problem(gray, normals, mask, s, ambient, smooth, cache).spectrum_match()[2]
-            for s in GENERIC_SUNS
-        ]
-        first = GENERIC_SUNS[int(np.argmin(errors))]
-        suns = [first, ((first[0] + 180.0) % 360.0, first[1])]
+    suns = [sun] if sun is not None else list(GENERIC_SUNS)
     best: tuple[float, PhotoTransform, _Problem] | None = None
     for s in suns:
         problem = _Problem(gray, normals, mask, (float(s[0]), float(s[1])), ambient, smooth, cache)

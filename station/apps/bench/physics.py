@@ -19,7 +19,10 @@ the paired ratios, so it is not exactly the ratio of the medians:
   (:func:`~station.scene.photo.albedo_from_photo`) with the photo's sun given and
   estimated: the pose errors against the transform the photograph was made with, the
   relative albedo error on the cells the photo shows (lit, unsaturated, covered terrain),
-  and the run time.
+  and the run time; then the same on test photographs of each albedo kind
+  (:data:`~station.scene.photo.ALBEDO_KINDS`: smooth, textured, patchy fields, fields with
+  roads), each with its own sun and pose, with the correlation the build reports and the
+  estimated sun's uncertainty beside the true errors.
 """
 
 from __future__ import annotations
@@ -61,6 +64,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "PHOTO_CASES",
+    "PHOTO_KINDS",
     "add_parser",
     "bench_photo",
     "bench_reference",
@@ -71,6 +75,13 @@ __all__ = [
 
 SOURCE = "sample:jacksboro"
 PHOTO_CASES: tuple[str, ...] = ("known_sun", "estimated_sun")
+#: The test photographs of each albedo kind: (sun, shift, rotation_deg, scale).
+PHOTO_KINDS: dict[str, tuple[tuple[float, float], tuple[float, float], float, float]] = {
+    "smooth": ((250.0, 30.0), (-3.3, 2.1), -4.0, 0.97),
+    "textured": ((60.0, 45.0), (2.0, 5.5), 1.5, 1.01),
+    "fields": ((160.0, 35.0), (4.2, -3.1), 3.0, 1.03),
+    "roads": ((320.0, 25.0), (-1.5, -4.0), -2.0, 0.99),
+}
 SUN = (135.0, 40.0)  # the reference frames' sun (azimuth, elevation)
 VISIBILITY_KM = 20.0  # the hazy reference frame
 _T0 = datetime(1900, 1, 1, tzinfo=UTC).timestamp()
@@ -346,6 +357,8 @@ def _photo_case(
         "rotation_error_deg": abs(reg.rotation_deg - pose.rotation_deg),
         "scale_error": abs(reg.scale - pose.scale),
         "correlation": float(reg.correlation),
+        "residual": float(reg.residual),
+        "sun_uncertainty_deg": result.sun_uncertainty_deg,
         "albedo_rel_error_median": float(np.median(rel)) if rel.size else None,
         "albedo_rel_error_p95": float(np.percentile(rel, 95)) if rel.size else None,
         "albedo_cells": int(used.sum()),
@@ -353,14 +366,22 @@ def _photo_case(
     }
 
 
-def bench_photo(cases: Sequence[str] = PHOTO_CASES, sample: str = "jacksboro") -> dict[str, Any]:
-    """Registration and deshading error and time on the sample photograph, per case."""
+def bench_photo(
+    cases: Sequence[str] = PHOTO_CASES,
+    sample: str = "jacksboro",
+    kinds: Sequence[str] = tuple(PHOTO_KINDS),
+) -> dict[str, Any]:
+    """Registration and deshading error and time on the sample photograph, per case, and
+    on the test photograph of each albedo kind in ``kinds``."""
     from station.scene.dem import load_dem
     from station.scene.photo import sample_photo
 
     unknown = [c for c in cases if c not in PHOTO_CASES]
     if unknown:
         raise ValueError(f"unknown photo cases {unknown}; known: {', '.join(PHOTO_CASES)}")
+    unknown = [k for k in kinds if k not in PHOTO_KINDS]
+    if unknown:
+        raise ValueError(f"unknown albedo kinds {unknown}; known: {', '.join(PHOTO_KINDS)}")
     t = time.perf_counter()
     truth = sample_photo(sample)
     make_ms = (time.perf_counter() - t) * 1e3  # 0 when cached in-process
@@ -387,7 +408,36 @@ def bench_photo(cases: Sequence[str] = PHOTO_CASES, sample: str = "jacksboro") -
     for case in cases:
         sun = truth.sun if case == "known_sun" else None
         out["cases"][case] = _photo_case(truth.image, normals, mask, truth, sun, copy_ms)
+    out["kinds"] = {}
+    for kind in kinds:
+        made = _kind_photo(kind, normals)
+        out["kinds"][kind] = {
+            "truth": {"sun": list(made.sun), "shift": list(made.transform.shift)}
+            | {"rotation_deg": made.transform.rotation_deg, "scale": made.transform.scale},
+            "cases": {
+                case: _photo_case(
+                    made.image,
+                    normals,
+                    mask,
+                    made,
+                    made.sun if case == "known_sun" else None,
+                    copy_ms,
+                )
+                for case in cases
+            },
+        }
     return out
+
+
+def _kind_photo(kind: str, normals: np.ndarray) -> SamplePhoto:
+    """The test photograph of one albedo kind (:data:`PHOTO_KINDS`), noise 2 DN."""
+    from station.scene.photo import SamplePhoto, albedo_kind, synthetic_photo
+    from station.scene.registration import PhotoTransform
+
+    sun, shift, rotation, scale = PHOTO_KINDS[kind]
+    albedo = albedo_kind(normals.shape[:2], kind, seed=3)
+    image = synthetic_photo(normals, albedo, sun, shift, rotation, scale, noise=2.0, seed=5)
+    return SamplePhoto(image, sun, albedo, PhotoTransform(shift, rotation, scale))
 
 
 # ------------------------------------------------------------------ report
@@ -402,6 +452,7 @@ def run(
     instants: int | None = None,
     frames: int | None = None,
     photo_cases: Sequence[str] = PHOTO_CASES,
+    photo_kinds: Sequence[str] = tuple(PHOTO_KINDS),
 ) -> dict[str, Any]:
     """The whole physics benchmark as a JSON-ready dict.
 
@@ -419,6 +470,8 @@ def run(
         Reference frames per timing (median).
     photo_cases : sequence of {"known_sun", "estimated_sun"}
         Deshading runs; empty skips the photo part.
+    photo_kinds : sequence of :data:`PHOTO_KINDS` names
+        Albedo kinds whose test photographs are deshaded too (empty: only the sample).
     """
     t = time.perf_counter()
     report: dict[str, Any] = {
@@ -430,7 +483,7 @@ def run(
         ),
         "reference": bench_reference(quick, frames=frames),
     }
-    report["photo"] = bench_photo(photo_cases) if photo_cases else None
+    report["photo"] = bench_photo(photo_cases, kinds=photo_kinds) if photo_cases else None
     report["elapsed_s"] = time.perf_counter() - t
     return report
 
@@ -540,7 +593,56 @@ def format_table(report: dict[str, Any]) -> str:
                 f"{t['rotation_deg']} deg, scale {t['scale']})",
             )
         )
+        if p.get("kinds"):
+            parts.append(_kinds_table(p["kinds"]))
     return "\n".join(parts)
+
+
+def _kinds_table(kinds: dict[str, Any]) -> str:
+    """Errors on the test photograph of each albedo kind; ``x known`` is the albedo median
+    error against the same photo's with its sun given."""
+    rows: list[list[object]] = []
+    for kind, k in kinds.items():
+        known = k["cases"].get("known_sun", {}).get("albedo_rel_error_median")
+        for name, c in k["cases"].items():
+            med = c["albedo_rel_error_median"]
+            unc = c["sun_uncertainty_deg"]
+            rows.append(
+                [
+                    kind,
+                    name,
+                    _v(c["run_ms"], ",.0f"),
+                    f"{c['shift_error_px']:.3f}",
+                    f"{c['rotation_error_deg']:.3f}",
+                    f"{c['scale_error']:.4f}",
+                    f"{c['sun_error_deg']:.2f}",
+                    "" if unc is None else f"{unc:.2f}",
+                    f"{c['correlation']:.2f}",
+                    _v(med, ".2%"),
+                    _v(c["albedo_rel_error_p95"], ".1%"),
+                    "" if not (known and med is not None) else f"{med / known:.2f}",
+                ]
+            )
+    return table(
+        [
+            "albedo",
+            "case",
+            "run ms",
+            "shift px",
+            "rot deg",
+            "scale",
+            "sun deg",
+            "+-deg",
+            "corr",
+            "albedo med",
+            "p95",
+            "x known",
+        ],
+        rows,
+        title="photo registration and deshading per albedo kind (Jacksboro DEM, noise 2 DN; "
+        "sun deg: angle to the true sun, +-deg: the estimate's own uncertainty)",
+        align="llrrrrrrrrrr",
+    )
 
 
 def _main(args: argparse.Namespace) -> int:
