@@ -1,6 +1,7 @@
 """``station console``: the operator's Qt console on a device (or one screenshot of it).
 
-Takes the aspect flags of ``station render``; starts its own ``devicesim serve`` unless
+Takes the scene (``--scene``, or ``--dem`` built in memory) and aspect flags of
+``station render``; starts its own ``devicesim serve`` unless
 ``--port`` names a device; ``--trackball PORT`` reads a serial trackball, ``sim`` starts
 the trackball simulator.  Qt is imported only inside the command, so ``station --help``
 and every headless path stay free of it.  Without a display (no ``DISPLAY`` or
@@ -18,11 +19,16 @@ from datetime import UTC, datetime
 from station.apps.arguments import PNG_FILE, Integer
 from station.apps.render import (
     add_aspect_arguments,
+    add_dem_options,
     add_look_options,
     add_profile,
+    add_scene_argument,
     add_scene_options,
     aspect_from_args,
+    check_dem_options,
     load_scene_arg,
+    read_dem_arg,
+    scene_from_dem,
     scene_spec,
 )
 from station.aspect import Aspect
@@ -43,12 +49,9 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "video output; the panels and a trackball change the aspect. With --screenshot, "
         "apply the aspect, write a PNG of the whole window and exit.",
     )
-    p.add_argument(
-        "--scene",
-        default="sample:jacksboro",
-        help="scene bundle file (.scene, made by station scene build) or sample:NAME",
-    )
+    add_scene_argument(p)
     add_scene_options(p)
+    add_dem_options(p, size=False)  # --size is the window's here
     add_profile(p, "gmr270; extended for pair88")
     add_aspect_arguments(p)
     add_look_options(p)
@@ -93,13 +96,18 @@ def _main(args: argparse.Namespace) -> int:
         raise ValueError("--frames must be at least 1")
     if args.screenshot is not None and not has_display():
         os.environ["QT_QPA_PLATFORM"] = "offscreen"
-    # loaded once, here: refuses a --coding/--view the bundle was not built with
-    scene = load_scene_arg(str(args.scene), args)
-    aspect = default_aspect(args)
+    check_dem_options(args)
+    if args.dem is not None:  # built once, here, in memory (a recording saves it)
+        dem = read_dem_arg(args)
+        aspect = default_aspect(args)
+        scene = scene_from_dem(args, dem)
+    else:  # loaded once, here: refuses a --coding/--view the bundle was not built with
+        scene = load_scene_arg(str(args.scene), args)
+        aspect = default_aspect(args)
     from station.console.app import ConsoleOptions, run_console  # Qt from here on
 
     options = ConsoleOptions(
-        scene=args.scene,
+        scene=None if args.dem is not None else args.scene,
         coding=scene_spec(args)[0],
         view=scene_spec(args)[1],
         albedo=args.albedo,

@@ -50,7 +50,9 @@ WINDOW_SIZE = (1400, 900)
 class ConsoleOptions:
     """What ``station console`` was asked for."""
 
-    scene: str = "sample:jacksboro"
+    #: How the scene is opened again (a recording names it); None: built from a DEM in
+    #: memory, handed to :func:`run_console` (a recording saves it beside the script)
+    scene: str | None = "sample:jacksboro"
     coding: str = "paper44"
     view: str = "plan"
     albedo: str = "constant"
@@ -117,14 +119,14 @@ def build_window(
     return window
 
 
-def run_console(
-    options: ConsoleOptions, aspect: Aspect, scene: SceneBundle | None = None
-) -> int:
+def run_console(options: ConsoleOptions, aspect: Aspect, scene: SceneBundle | None = None) -> int:
     """Open everything, run the window (or take the screenshot), close everything.
 
     ``scene``: the bundle of ``options.scene`` if the caller has it already (else loaded).
     """
     if scene is None:
+        if options.scene is None:
+            raise ValueError("no scene: ConsoleOptions.scene is None and none was handed over")
         scene = load_scene(options.scene, coding=options.coding, view=options.view,
                            albedo=options.albedo)  # fmt: skip
     if options.place is None:

@@ -15,7 +15,7 @@ import math
 import os
 import zipfile
 import zlib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
@@ -23,6 +23,7 @@ import numpy as np
 
 from station.errors import SceneError
 from station.files.arrays import ArrayFileError, ArrayHeader, NpzArchive, read_npy, read_npy_header
+from station.files.geotiff import read_geotiff
 from station.scene.grid import MAX_CELLS, MIN_SIDE, Dem, check_shape
 from station.scene.synthetic import synthetic_dem
 
@@ -69,9 +70,6 @@ SAMPLES = ("jacksboro", "topobathy")
 
 _WGS84_A = 6378137.0
 _WGS84_E2 = 6.69437999014e-3
-#: Largest expansion accepted from a compressed GeoTIFF's strips or tiles (deflate's is
-#: about 1032; LZW's a few thousand): more is a file that declares data it does not hold.
-_TIFF_MAX_RATIO = 4096
 _ASC_BLOCK = 1 << 20  # bytes of an ASCII grid parsed at a time
 _ASC_LINE = 1024  # longest header line or number token accepted, bytes
 
@@ -191,6 +189,7 @@ class _Raw:
     invalid: np.ndarray | None
     cell: tuple[float, float] | None
     meta: dict[str, Any]
+    warnings: list[str] = field(default_factory=list)  #: what the reader read past
 
 
 def _read_sample(name: str, max_cells: int) -> _Raw:
@@ -247,84 +246,46 @@ def _read_sample(name: str, max_cells: int) -> _Raw:
 _UNIT_METRES = {9001: 1.0, 9002: 0.3048, 9003: 1200.0 / 3937.0}
 
 
-def _geokeys(raw: object) -> dict[int, int]:
-    """Parse a GeoKeyDirectoryTag (header + 4-short entries); inline values only."""
-    values = [int(v) for v in np.asarray(raw).ravel()]
-    if len(values) < 4:
-        return {}
-    count = values[3]
-    keys: dict[int, int] = {}
-    for i in range(count):
-        entry = values[4 + 4 * i : 8 + 4 * i]
-        if len(entry) < 4:
-            break
-        key, location, _n, value = entry
-        if location == 0:
-            keys[key] = value
-    return keys
-
-
-def _check_tiff_data(page: Any, path: Path, shape: tuple[int, ...]) -> None:
-    """Refuse a page whose strips or tiles cannot hold the data its header declares."""
-    where = repr(str(path))
-    dtype = np.dtype(page.dtype) if page.dtype is not None else None
-    dtype = _check_dtype(dtype, where)
-    declared = math.prod(shape) * dtype.itemsize
-    size = path.stat().st_size
-    offsets = [int(v) for v in page.dataoffsets]
-    counts = [int(v) for v in page.databytecounts]
-    if any(o + c > size for o, c in zip(offsets, counts, strict=False)):
-        raise SceneError(f"DEM {where}: truncated (image data past the end of the file)")
-    stored = sum(counts)
-    ratio = 1 if int(page.compression) == 1 else _TIFF_MAX_RATIO
-    if declared > stored * ratio + 1024:
-        raise SceneError(
-            f"DEM {where}: truncated: declares {declared} bytes of data, holds {stored}"
-        )
-
-
 def _read_geotiff(path: Path, max_cells: int) -> _Raw:
-    # tifffile is imported here for start-up speed (not a cycle).
-    import tifffile
+    where = repr(str(path))
 
-    with tifffile.TiffFile(path) as tif:
-        if not tif.pages:
-            raise SceneError(f"DEM {str(path)!r}: the TIFF has no image")
-        page = tif.pages.first
-        shape = tuple(int(s) for s in page.shape)
-        if len(shape) == 3 and 1 in (shape[0], shape[-1]):
-            shape = tuple(s for s in shape if s != 1) if shape.count(1) < 2 else shape
-        check_shape(shape, max_cells, repr(str(path)))
-        _check_tiff_data(page, path, shape)
-        tags = page.tags
+    def check(shape: tuple[int, ...], dtype: np.dtype[Any]) -> None:
+        check_shape(shape, max_cells, where)
+        _check_dtype(dtype, where)
 
-        def tag(name: str) -> Any:  # tifffile is untyped: a tag's value is any TIFF type
-            t = tags.get(name)
-            return None if t is None else t.value
-
-        scale = tag("ModelPixelScaleTag")
-        tie = tag("ModelTiepointTag")
-        geo = tag("GeoKeyDirectoryTag")
-        nodata_tag = tag("GDAL_NODATA")
-        transform = tag("ModelTransformationTag")
-        z = np.asarray(page.asarray(), dtype=np.float64).reshape(shape)
-    keys = _geokeys(geo) if geo is not None else {}
+    tif = read_geotiff(path, check)
+    z = np.asarray(tif.data, dtype=np.float64)
+    scale, tie, transform, nodata_tag = tif.pixel_scale, tif.tiepoint, tif.transform, tif.nodata
+    keys = tif.geokeys
     model = keys.get(1024)  # GTModelTypeGeoKey: 1 projected, 2 geographic
-    meta: dict[str, Any] = {"format": "geotiff"}
+    meta: dict[str, Any] = {
+        "format": "geotiff",
+        "compression": tif.compression,
+        "layout": "tiled" if tif.tiled else "striped",
+        "bigtiff": tif.bigtiff,
+        "overviews": tif.overviews,
+    }
     sx = sy = None
-    if scale is not None:
+    y_top = None
+    if scale is not None and len(scale) >= 2:
         sx, sy = float(scale[0]), float(scale[1])
-    elif transform is not None:
+    elif transform is not None and len(transform) >= 8:
         m = [float(v) for v in transform]
         if abs(m[1]) > 1e-12 or abs(m[4]) > 1e-12:
             raise SceneError(f"DEM {str(path)!r}: rotated GeoTIFF grids are not supported")
         sx, sy = m[0], -m[5]
-    y_top = None
-    if tie is not None and len(tie) >= 6:
+        y_top = m[7]
+        meta["origin"] = [m[3], m[7]]
+    if tie is not None and len(tie) >= 6 and scale is not None:
         t = [float(v) for v in tie[:6]]
         if sy is not None:
-            y_top = t[4] + t[1] * sy  # model y of raster row 0
-            meta["origin"] = [t[3] - t[0] * (sx or 0.0), y_top]
+            # model x, y of raster cell (0, 0)'s outer corner; a PixelIsPoint file's
+            # tiepoint is a cell's centre, half a cell further in (as GDAL reads it)
+            half = 0.5 if tif.pixel_is_point else 0.0
+            y_top = t[4] + (t[1] + half) * sy
+            meta["origin"] = [t[3] - (t[0] + half) * (sx or 0.0), y_top]
+    # model y of the grid's middle row (read before a south-up grid is turned north-up)
+    y_mid = None if y_top is None or sy is None else y_top - 0.5 * sy * z.shape[0]
     if sy is not None and sy < 0:  # rows run south to north
         z = z[::-1]
         sy = -sy
@@ -350,14 +311,14 @@ def _read_geotiff(path: Path, max_cells: int) -> _Raw:
             model is None and abs(sx) < 1 and y_top is not None and abs(y_top) <= 90
         )
         if geographic:
-            lat = (y_top - 0.5 * sy * z.shape[0]) if y_top is not None else 0.0
+            lat = y_mid if y_mid is not None else 0.0
             meta.update(crs="geographic", latitude=lat, cell_deg=[sx, sy])
             cell = geographic_cell_size(sx, sy, lat)
         else:
             unit = _UNIT_METRES.get(int(keys.get(3076, 9001)), 1.0)
             meta.update(crs="projected", cell_native=[sx, sy], unit_metres=unit)
             cell = (sx * unit, sy * unit)
-    return _Raw(z, invalid, cell, meta)
+    return _Raw(z, invalid, cell, meta, [f"DEM {where}: {w}" for w in tif.warnings])
 
 
 def _read_ascii_grid(path: Path, max_cells: int) -> _Raw:
@@ -673,7 +634,8 @@ def _detect_sentinels(source: str, z: np.ndarray) -> tuple[list[float], np.ndarr
         rest_mask = finite & ~taken
         if not rest_mask.any():
             break
-        lo, hi = float(z[rest_mask].min()), float(z[rest_mask].max())
+        rest_z = z if rest_mask.all() else z[rest_mask]  # no copy of a grid without holes
+        lo, hi = float(rest_z.min()), float(rest_z.max())
         for value in SENTINELS:
             if value in values or not math.isclose(lo if value < 0 else hi, value, rel_tol=1e-6):
                 continue
@@ -706,7 +668,8 @@ def _check_values(source: str, z: np.ndarray, valid: np.ndarray) -> None:
     the squares Horn's normals take of them, would overflow)."""
     if not valid.any():
         return
-    peak = float(np.abs(z[valid]).max())
+    zv = z if valid.all() else z[valid]  # no copy of a grid without holes
+    peak = max(abs(float(zv.min())), abs(float(zv.max())))
     if peak > MAX_ELEVATION:
         raise SceneError(
             f"DEM {source!r}: elevation {peak:.3g} is beyond +-{MAX_ELEVATION:g}; its slopes "
@@ -716,11 +679,20 @@ def _check_values(source: str, z: np.ndarray, valid: np.ndarray) -> None:
 
 def _check_slopes(source: str, z: np.ndarray, cell_x: float, cell_y: float) -> None:
     """Refuse a grid whose neighbour-to-neighbour slope exceeds :data:`MAX_SLOPE`."""
-    with np.errstate(over="ignore"):
-        steepest = max(
-            float(np.abs(np.diff(z, axis=1)).max()) / cell_x,
-            float(np.abs(np.diff(z, axis=0)).max()) / cell_y,
-        )
+    steepest = 0.0
+    step = max(1, (1 << 16) // z.shape[1])  # row blocks: no DEM-sized temporaries
+    with np.errstate(over="ignore", invalid="ignore"):
+        for r0 in range(0, z.shape[0], step):
+            across = np.diff(z[r0 : r0 + step], axis=1)
+            down = np.diff(z[r0 : r0 + step + 1], axis=0)
+            here = max(
+                max(float(across.max()), -float(across.min())) / cell_x,
+                max(float(down.max()), -float(down.min())) / cell_y if down.size else 0.0,
+            )
+            if not here <= MAX_SLOPE:  # too steep, or NaN (max() would drop a NaN)
+                steepest = here
+                break
+            steepest = max(steepest, here)
     if not steepest <= MAX_SLOPE:
         raise SceneError(
             f"DEM {source!r}: a slope of {steepest:.3g} (rise per run; cells "
@@ -732,7 +704,7 @@ def _check_slopes(source: str, z: np.ndarray, cell_x: float, cell_y: float) -> N
 def _finish(source: str, raw: _Raw, nodata: float | None = None) -> Dem:
     z = np.asarray(raw.z, dtype=np.float64)
     meta = dict(raw.meta)
-    warnings: list[str] = []
+    warnings: list[str] = list(raw.warnings)
     holes = ~np.isfinite(z)
     if nodata is not None:
         value = float(nodata)
@@ -749,6 +721,9 @@ def _finish(source: str, raw: _Raw, nodata: float | None = None) -> Dem:
             meta.update(nodata_value=values[0], nodata_source="detected")
             if len(values) > 1:
                 meta["nodata_values"] = values
+    declared = meta.get("nodata_value")
+    if isinstance(declared, float) and math.isnan(declared):
+        meta["nodata_value"] = None  # NaN is no JSON number: the holes are the NaN cells
     if holes.all():
         raise SceneError(f"DEM {source!r}: every cell is nodata")
     _check_values(source, z, ~holes)
@@ -763,7 +738,7 @@ def _finish(source: str, raw: _Raw, nodata: float | None = None) -> Dem:
     cell_x, cell_y = float(cell[0]), float(cell[1])
     if not (cell_x > 0 and cell_y > 0 and math.isfinite(cell_x) and math.isfinite(cell_y)):
         raise SceneError(f"DEM {source!r}: invalid cell size {cell_x} x {cell_y}")
-    filled = fill_holes(z, holes)
+    filled = fill_holes(z, holes) if holes.any() else z
     _check_slopes(source, filled, cell_x, cell_y)
     meta.update(
         source=source,
