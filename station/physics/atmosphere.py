@@ -27,6 +27,9 @@ KOSCHMIEDER = -math.log(0.02)  # 3.912: visibility at a 2% contrast threshold
 WAVELENGTHS_NM = (650.0, 550.0, 450.0)  # R, G, B
 DEFAULT_EXPONENT = 1.3
 DEFAULT_HORIZON = (0.66, 0.71, 0.80)  # bluish-grey haze, relative radiance units
+#: Largest scattering coefficient (1/m), the dense-fog limit: a visibility of 4 micrometres;
+#: shorter ones (down to the smallest float) are the same opaque fog at any depth.
+MAX_SCATTERING = 1e6
 
 
 def kruse_exponent(visibility_km: float) -> float:
@@ -100,7 +103,8 @@ class Atmosphere:
         q = kruse_exponent(v) if wavelength_exponent == "kruse" else float(wavelength_exponent)
         if not math.isfinite(q):
             raise ValueError(f"wavelength exponent must be finite, not {wavelength_exponent}")
-        base = 0.0 if math.isinf(v) else KOSCHMIEDER / (v * 1000.0)
+        # A visibility below 4 micrometres (whose coefficient may overflow) is the dense fog.
+        base = 0.0 if math.isinf(v) else min(KOSCHMIEDER / (v * 1000.0), MAX_SCATTERING)
         zr, zg, zb = (base * (lam / 550.0) ** -q for lam in WAVELENGTHS_NM)
         return cls(scattering=(zr, zg, zb), horizon=DEFAULT_HORIZON if horizon is None else horizon)
 

@@ -13,6 +13,17 @@ An *orientation coding* (:class:`OrientationCoding`) is fitted to a scene's norm
 (``bank_codings``); its :class:`OrientationKind` says which banks hold the normal, which is
 all the compiler needs to know of it to plan. Uniform codings are cell-centred: code ``k`` covers
 ``[lo + k step, lo + (k + 1) step)`` and decodes to the cell centre, i.e. the nearest level.
+
+Ranges are robust to outliers. One 5000 m cliff or spike in a smooth DEM puts a few normals
+a hundred times steeper than the rest; spanning the uniform range over them leaves the whole
+scene a handful of levels (paper44 at 30-180 DN RMS, pair88 50 DN). So the uniform codings
+(slope grids, linear3's components) span the *bulk* of the values (inside ``OUTLIER_FENCE``
+interquartile ranges of the quartiles) and give the outliers codes of their own: a slope
+grid its last row of ``p`` codes, a palette of normals fitted to the outliers; a component
+its last :data:`OUTLIER_CODES` codes, values fitted to its outliers. Clipping the outliers
+instead would show a cliff face lit as a gentle slope, tens of DN off on every cliff pixel.
+A fit keeps the plain full-range coding when that predicts the smaller shading error
+(:func:`predicted_shade_rms`), so ordinary scenes (Jacksboro) code exactly as before.
 """
 
 from __future__ import annotations
@@ -42,11 +53,78 @@ __all__ = [
     "AlbedoCoding",
     "DepthCoding",
     "ORIENTATION_CODINGS",
+    "ERROR_BOUND_DN",
     "coding_from_json",
     "fit_orientation",
+    "OUTLIER_FENCE",
+    "OUTLIER_CODES",
+    "predicted_shade_rms",
 ]
 
 _FIT_SAMPLES = 1 << 21  # the palette is fitted on at most this many normals
+#: A value further than this many interquartile ranges beyond its quartile is an outlier.
+OUTLIER_FENCE = 6.0
+#: Codes a component of linear3 gives its outliers, when it has any.
+OUTLIER_CODES = 16
+_PREDICT_PIXELS = 1 << 14  # terrain pixels a fit's choice samples (evenly spread)
+_OUTLIER_SAMPLES = 1 << 15  # outliers their codes are fitted to, at most (evenly spread)
+#: Suns (azimuth, elevation) over which a fit's choice predicts the shading error.
+_PREDICT_SUNS = tuple((float(az), float(el)) for az in range(0, 360, 45) for el in (20, 50, 80))
+
+
+def _bulk(values: np.ndarray) -> np.ndarray:
+    """True for the values inside the outlier fences (all of them when there are none)."""
+    if values.size < 8:
+        return np.ones(values.shape, dtype=bool)
+    q1, q3 = np.percentile(_spread_sample(values, 1 << 20), [25.0, 75.0])  # quartiles: a sample
+    iqr = max(float(q3 - q1), 1e-12 * max(1.0, abs(float(q1)), abs(float(q3))))
+    out: np.ndarray = (values >= q1 - OUTLIER_FENCE * iqr) & (values <= q3 + OUTLIER_FENCE * iqr)
+    return out
+
+
+def _spread_sample(values: np.ndarray, count: int = _FIT_SAMPLES) -> np.ndarray:
+    return values if len(values) <= count else values[:: -(-len(values) // count)]
+
+
+def _kmeans(points: np.ndarray, k: int, iterations: int = 12) -> np.ndarray:
+    """``k`` centres of ``points`` (N, D), Lloyd from evenly spread samples (deterministic);
+    fewer distinct points than ``k``: those points, the last repeated."""
+    uniq = np.unique(points, axis=0)
+    if len(uniq) <= k:
+        return np.concatenate([uniq, np.repeat(uniq[-1:], k - len(uniq), axis=0)])
+    order = np.argsort(uniq[:, 0], kind="stable")
+    centres = uniq[order[np.linspace(0, len(uniq) - 1, k).astype(np.intp)]].astype(np.float64)
+    pts = points
+    for _ in range(iterations):
+        d = ((pts[:, None, :] - centres[None, :, :]) ** 2).sum(axis=-1)
+        nearest = np.argmin(d, axis=1)
+        for j in np.unique(nearest):
+            centres[j] = pts[nearest == j].mean(axis=0)
+    return centres
+
+
+def predicted_shade_rms(normals: np.ndarray, decoded: np.ndarray) -> float:
+    """RMS (DN) of ``255 max(0, S.N)`` between true and decoded normals (N, 3) over the
+    suns a fit chooses by."""
+    s = np.stack([_sun(az, el) for az, el in _PREDICT_SUNS], axis=1)
+    err = 255.0 * (np.maximum(0.0, normals @ s) - np.maximum(0.0, decoded @ s))
+    return float(np.sqrt(np.mean(err * err))) if err.size else 0.0
+
+
+def _sun(az: float, el: float) -> np.ndarray:
+    a, e = math.radians(az), math.radians(el)
+    return np.array([math.sin(a) * math.cos(e), math.cos(a) * math.cos(e), math.sin(e)])
+
+
+def _better(
+    normals: np.ndarray, mask: np.ndarray, plain: OrientationCoding, robust: OrientationCoding
+) -> OrientationCoding:
+    """Of two fits, the one predicting the smaller shading error on a terrain sample."""
+    n = _spread_sample(_masked(normals, mask), _PREDICT_PIXELS)[:, None, :]
+    errors = [
+        predicted_shade_rms(n[:, 0], c.decode(c.encode(n)).reshape(-1, 3)) for c in (plain, robust)
+    ]
+    return robust if errors[1] < errors[0] else plain
 
 
 def _masked(values: np.ndarray, mask: np.ndarray) -> np.ndarray:
@@ -181,43 +259,95 @@ class SlopeGridCoding(OrientationCoding):
     codes over the scene's own slope range; a code's normal is its cell centre's.
 
     The grid is addressed ``levels * i(p) + i(q)``; subclasses say which banks hold it.
+    With ``outliers`` (``levels`` unit normals) the grid spans the bulk of the slopes on
+    ``levels - 1`` codes of ``p``, and the last row of ``p`` codes holds the outliers' own
+    normals (see the module docstring).
     """
 
     p_range: tuple[float, float]
     q_range: tuple[float, float]
+    outliers: tuple[tuple[float, float, float], ...] = ()
     levels: ClassVar[int]
+
+    def __post_init__(self) -> None:
+        if self.outliers and len(self.outliers) != self.levels:
+            raise ValueError(f"{len(self.outliers)} outlier normals, not {self.levels}")
 
     @classmethod
     def fit(cls, normals: np.ndarray, mask: np.ndarray) -> SlopeGridCoding:
         p, q = _slopes(_masked(normals, mask))
-        return cls(padded_range(p), padded_range(q))
+        plain = cls(padded_range(p), padded_range(q))
+        bulk = _bulk(p) & _bulk(q)
+        if bulk.all() or not bulk.any():
+            return plain
+        odd = _spread_sample(_masked(normals, mask)[~bulk], _OUTLIER_SAMPLES)
+        centres = _unit(_kmeans(odd, cls.levels))
+        robust = cls(
+            padded_range(p[bulk]),
+            padded_range(q[bulk]),
+            tuple((float(x), float(y), float(z)) for x, y, z in centres),
+        )
+        out = _better(normals, mask, plain, robust)
+        assert isinstance(out, SlopeGridCoding)
+        return out
+
+    @property
+    def _p_levels(self) -> int:
+        return self.levels - 1 if self.outliers else self.levels
 
     def _codes(self, normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         p, q = _slopes(normals)
-        return (
-            uniform_codes(p, *self.p_range, self.levels),
-            uniform_codes(q, *self.q_range, self.levels),
-        )
+        ip = uniform_codes(p, *self.p_range, self._p_levels)
+        iq = uniform_codes(q, *self.q_range, self.levels)
+        if self.outliers:
+            (pl, ph), (ql, qh) = self.p_range, self.q_range
+            odd = (p < pl) | (p > ph) | (q < ql) | (q > qh)
+            if odd.any():
+                n = normals[odd]
+                table = self.normals()
+                grid = np.sum(n * table[ip[odd].astype(np.intp) * self.levels + iq[odd]], axis=-1)
+                own = n @ np.asarray(self.outliers).T
+                j = np.argmax(own, axis=-1)
+                take = own[np.arange(len(j)), j] > grid
+                sel = np.flatnonzero(odd.ravel())[take]
+                ip.reshape(-1)[sel] = self.levels - 1
+                iq.reshape(-1)[sel] = j[take]
+        return ip, iq
 
     def normals(self) -> np.ndarray:
         """(levels**2, 3) unit normal of each grid address ``levels * i(p) + i(q)``."""
-        n = self.levels
-        pc = uniform_centres(*self.p_range, n)
+        n, n_p = self.levels, self._p_levels
+        pc = uniform_centres(*self.p_range, n_p)
         qc = uniform_centres(*self.q_range, n)
-        p, q = np.repeat(pc, n), np.tile(qc, n)
-        return _unit(np.stack([p, q, np.ones(n * n)], axis=-1))
+        p, q = np.repeat(pc, n), np.tile(qc, n_p)
+        grid = _unit(np.stack([p, q, np.ones(n * n_p)], axis=-1))
+        if not self.outliers:
+            return grid
+        return np.concatenate([grid, np.asarray(self.outliers, dtype=np.float64)])
 
     def _json(self, layout: str) -> dict[str, Any]:
-        return {
+        out: dict[str, Any] = {
             "type": self.kind,
             "p_range": list(self.p_range),
             "q_range": list(self.q_range),
             "layout": layout,
         }
+        if self.outliers:
+            out["outliers"] = [list(n) for n in self.outliers]
+            out["layout"] = f"{layout}; i(p) = {self.levels - 1}: outlier normal i(q)"
+        return out
 
     @classmethod
     def from_json(cls, data: dict[str, Any]) -> SlopeGridCoding:
-        return cls(_pair(data["p_range"]), _pair(data["q_range"]))
+        outliers = data.get("outliers") or ()
+        if outliers:
+            o = np.asarray(outliers, dtype=np.float64)
+            if o.shape != (cls.levels, 3) or not (
+                np.isfinite(o).all() and np.allclose(np.linalg.norm(o, axis=1), 1.0, atol=1e-3)
+            ):
+                raise ValueError(f"outliers must be {cls.levels} unit normals")
+            outliers = tuple((float(x), float(y), float(z)) for x, y, z in o)
+        return cls(_pair(data["p_range"]), _pair(data["q_range"]), outliers)
 
 
 @dataclass(frozen=True)
@@ -315,8 +445,9 @@ class PaletteCoding(OrientationCoding):
         if len(n) > _FIT_SAMPLES:  # a regular subsample holds the same distribution
             n = n[:: -(-len(n) // _FIT_SAMPLES)]
         reps, weights, _ = normal_histogram(n, bins)
-        if max_angle_deg is None:
-            p44 = Paper44Coding.fit(normals, mask)
+        if max_angle_deg is None:  # the paper's own coding over the whole slope range
+            p, q = _slopes(_masked(normals, mask))
+            p44 = Paper44Coding(padded_range(p), padded_range(q))
             dec = p44.normals()[p44.encode(reps)["orient"]]
             cos = np.clip(np.sum(dec * reps, axis=1), -1.0, 1.0)
             limit = 0.9 * float(np.arccos(cos).max())
@@ -359,29 +490,71 @@ class PaletteCoding(OrientationCoding):
 
 @dataclass(frozen=True)
 class ComponentCoding(BankCoding):
-    """One component of the unit normal on 8 bits, uniform over the scene's range of it."""
+    """One component of the unit normal on 8 bits, uniform over the scene's range of it.
+
+    With ``outliers`` (values outside ``lo .. hi``) the uniform part has ``256 - k`` codes
+    and the last ``k`` codes decode to the outlier values (see the module docstring).
+    """
 
     component: str  # "x", "y" or "z"
     lo: float
     hi: float
+    outliers: tuple[float, ...] = ()
     kind: ClassVar[str] = "component"
 
+    @classmethod
+    def fit(cls, component: str, v: np.ndarray) -> tuple[ComponentCoding, ComponentCoding]:
+        """(plain, robust) fits of one component's values (the same when no outliers)."""
+        plain = cls(component, *padded_range(v))
+        bulk = _bulk(v)
+        if bulk.all() or not bulk.any():
+            return plain, plain
+        centres = _kmeans(_spread_sample(v[~bulk], _OUTLIER_SAMPLES)[:, None], OUTLIER_CODES)[:, 0]
+        return plain, cls(component, *padded_range(v[bulk]), tuple(float(x) for x in centres))
+
+    @property
+    def _uniform(self) -> int:
+        return 256 - len(self.outliers)
+
     def encode(self, v: np.ndarray) -> np.ndarray:
-        return uniform_codes(v, self.lo, self.hi, 256)
+        codes = uniform_codes(v, self.lo, self.hi, self._uniform)
+        if self.outliers:
+            odd = (v < self.lo) | (v > self.hi)
+            if odd.any():
+                x = v[odd]
+                own = np.abs(x[:, None] - np.asarray(self.outliers)[None, :])
+                j = np.argmin(own, axis=1)
+                grid = np.abs(x - self.values()[codes[odd]])
+                codes[odd] = np.where(
+                    own[np.arange(len(j)), j] < grid, self._uniform + j, codes[odd]
+                )
+        return codes
 
     def values(self) -> np.ndarray:
         """(256,) the component value of each code (cell centre = nearest level)."""
-        return uniform_centres(self.lo, self.hi, 256)
+        uniform = uniform_centres(self.lo, self.hi, self._uniform)
+        return np.concatenate([uniform, np.asarray(self.outliers, dtype=np.float64)])
 
     def to_json(self) -> dict[str, Any]:
-        return {"type": self.kind, "component": self.component, "lo": self.lo, "hi": self.hi}
+        out: dict[str, Any] = {
+            "type": self.kind,
+            "component": self.component,
+            "lo": self.lo,
+            "hi": self.hi,
+        }
+        if self.outliers:
+            out["outliers"] = list(self.outliers)
+        return out
 
     @classmethod
     def from_json(cls, data: dict[str, Any]) -> ComponentCoding:
         if data["component"] not in ("x", "y", "z"):
             raise ValueError(f"bad component {data['component']!r}")
         lo, hi = _range(float(data["lo"]), float(data["hi"]), f"n{data['component']} range")
-        return cls(str(data["component"]), lo, hi)
+        outliers = tuple(float(v) for v in data.get("outliers") or ())
+        if len(outliers) > 128 or not all(math.isfinite(v) and abs(v) <= 1.0 for v in outliers):
+            raise ValueError("outliers must be at most 128 finite values in -1..1")
+        return cls(str(data["component"]), lo, hi, outliers)
 
 
 @dataclass(frozen=True)
@@ -402,8 +575,13 @@ class Linear3Coding(OrientationCoding):
     @classmethod
     def fit(cls, normals: np.ndarray, mask: np.ndarray) -> Linear3Coding:
         n = _masked(normals, mask)
-        parts = [ComponentCoding(c, *padded_range(n[:, i])) for i, c in enumerate("xyz")]
-        return cls(*parts)
+        fits = [ComponentCoding.fit(c, n[:, i]) for i, c in enumerate("xyz")]
+        plain = cls(*(f[0] for f in fits))
+        if all(f[0] is f[1] for f in fits):
+            return plain
+        out = _better(normals, mask, plain, cls(*(f[1] for f in fits)))
+        assert isinstance(out, Linear3Coding)
+        return out
 
     def encode(self, normals: np.ndarray) -> dict[str, np.ndarray]:
         return {
@@ -437,6 +615,16 @@ ORIENTATION_CODINGS: dict[str, type[OrientationCoding]] = {
     "palette": PaletteCoding,
     "linear3": Linear3Coding,
     "pair88": Pair88Coding,
+}
+
+
+#: The RMS error (DN, a frame against the float64 reference) each coding keeps to on
+#: ordinary terrain, whatever the sun, haze and albedo: a render beyond it warns.
+ERROR_BOUND_DN: dict[str, float] = {
+    "paper44": 8.0,
+    "palette": 6.0,
+    "linear3": 1.0,
+    "pair88": 1.0,
 }
 
 

@@ -351,14 +351,15 @@ def test_non_finite_or_huge_geometry_refused(kwargs: dict[str, Any]) -> None:
 # --------------------------------------------------------------------------- quality warnings
 
 
-def _spike(tmp_path: Path) -> Path:
-    z = np.zeros((48, 48))
-    z[24, 24] = 5000.0
-    return _write(tmp_path / "spike.npy", z)
+def _steep(tmp_path: Path) -> Path:
+    """Rough terrain steep all over (1 m cells, 10 m steps): too much for 4+4 bits. One
+    spike or cliff would not do: the codings give outliers codes of their own."""
+    z = np.random.default_rng(0).normal(size=(48, 48)).cumsum(axis=0) * 10.0
+    return _write(tmp_path / "steep.npy", z)
 
 
 def test_poor_coding_warns_and_names_a_better_one(tmp_path: Path) -> None:
-    bundle = build_scene(str(_spike(tmp_path)), coding="paper44")
+    bundle = build_scene(str(_steep(tmp_path)), coding="paper44")
     assert len(_doubts(bundle)) == 1
     line = _doubts(bundle)[0]
     assert line.startswith("coding paper44: predicted shading error")
@@ -367,7 +368,7 @@ def test_poor_coding_warns_and_names_a_better_one(tmp_path: Path) -> None:
     # Stored in the manifest: a loaded bundle (what render reads) has it too.
     path = bundle.save(tmp_path / "s.scene")
     assert _doubts(SceneBundle.load(path)) == _doubts(bundle)
-    assert not _doubts(build_scene(str(_spike(tmp_path)), coding=better))
+    assert not _doubts(build_scene(str(_steep(tmp_path)), coding=better))
 
 
 @pytest.mark.parametrize("coding", ["paper44", "palette", "linear3", "pair88"])
@@ -376,7 +377,7 @@ def test_ordinary_scene_has_no_warning(coding: str) -> None:
 
 
 def test_cli_build_prints_the_warning(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    argv = ["scene", "build", "--dem", str(_spike(tmp_path)), "--cell-size", "1"]
+    argv = ["scene", "build", "--dem", str(_steep(tmp_path)), "--cell-size", "1"]
     assert main([*argv, "--out", str(tmp_path / "s.scene")]) == 0
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "predicted shading error" in err[0]
