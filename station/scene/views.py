@@ -4,12 +4,15 @@ World frame: x east from the centre of column 0, y north from the centre of the 
 (southernmost) row, z the elevation, all in metres. Cell (row r, column c) is the point
 ``(c cell_x, (H - 1 - r) cell_y, z[r, c])``.
 
-The perspective view is rendered with a depth buffer: every DEM cell is split into two
-triangles, every triangle is clipped to the near plane and projected to find the picture
-pixels it may cover, and each (triangle, pixel) candidate is intersected exactly with the
-pixel's ray (Moller-Trumbore). The nearest intersection per pixel wins, so occlusion is
-exact for the triangulated surface, and a plane gives the analytic depth. Work is done in
-batches of a few million candidates, all vectorised.
+The perspective view is rasterised with a depth buffer. Every DEM cell is split into two
+triangles. A cheap, conservative cull first drops every cell whose projected box holds no
+pixel centre (most of them when the DEM is finer than the picture), a chunk of rows at a
+time; the triangles of the cells left are clipped to the near plane and boxed, and each
+(triangle, pixel) candidate is intersected exactly with the pixel's ray (Moller-Trumbore,
+with the per-triangle parts of the test computed once a triangle). The nearest
+intersection per pixel wins (``np.minimum.at`` on the depth buffer), so occlusion is exact
+for the triangulated surface and a plane gives the analytic depth. No step loops over
+triangles in Python; memory stays a few chunks, not copies of the grid.
 """
 
 from __future__ import annotations
@@ -19,7 +22,6 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
-from scipy import ndimage
 
 from station.scene.attributes import SceneAttributes
 from station.scene.grid import MAX_CELLS
@@ -34,8 +36,12 @@ __all__ = [
 ]
 
 _NEAR = 1e-2  # metres: the near clipping plane
-_BATCH = 1 << 22  # (triangle, pixel) candidates per batch
+_CULL_CELLS = 1 << 15  # DEM cells per culling chunk (its arrays stay in the caches)
+_TRI_CELLS = 1 << 12  # candidate cells boxed at a time
+_BATCH = 1 << 16  # (triangle, pixel) candidates per intersection batch
 _EPS = 1e-9  # barycentric tolerance, so a pixel on a shared edge is never missed
+_BOX_SLACK = 1e-7  # pixels: a centre this close outside a triangle's box is a candidate
+_CULL_SLACK = 1e-6  # pixels: a cell's box is wider than its triangles' (rounding aside)
 
 
 def world_points(elevation: np.ndarray, cell_x: float, cell_y: float) -> np.ndarray:
@@ -165,26 +171,104 @@ def default_camera(
     return Camera(eye=eye, azimuth=0.0, pitch=pitch, fov=fov, width=width, height=height)
 
 
-def _triangles(h: int, w: int, rows: slice) -> tuple[np.ndarray, np.ndarray]:
-    """Vertex indices (T, 3) of the two triangles of each cell in ``rows``, and cell (r, c, k)."""
-    r = np.arange(rows.start, rows.stop)[:, None]
-    c = np.arange(w - 1)[None, :]
-    i00 = (r * w + c).ravel()
-    i01, i10, i11 = i00 + 1, i00 + w, i00 + w + 1
-    tri = np.concatenate([np.stack([i00, i01, i10], 1), np.stack([i11, i10, i01], 1)])
-    rr, cc = np.broadcast_arrays(r, c)
-    n = rr.size
-    cell = np.concatenate(
-        [
-            np.stack([rr.ravel(), cc.ravel(), np.zeros(n, np.intp)], 1),
-            np.stack([rr.ravel(), cc.ravel(), np.ones(n, np.intp)], 1),
-        ]
-    )
-    return tri, cell
+class _Projector:
+    """Camera coordinates and picture positions of grid points, element by element.
+
+    A point goes through the same arithmetic wherever it is computed (in a culling chunk of
+    rows or gathered as a triangle's vertex), so a cell's box always holds its triangles'.
+    """
+
+    def __init__(self, elevation: np.ndarray, cell_x: float, cell_y: float, camera: Camera) -> None:
+        h, w = elevation.shape
+        self.fwd, self.right, self.up = camera.basis()
+        ex, ey, self.ez = (float(v) for v in camera.eye)
+        self.z = np.asarray(elevation, dtype=np.float64)
+        self.xs = np.arange(w) * cell_x - ex
+        self.ys = (h - 1 - np.arange(h)) * cell_y - ey
+        self.f = camera.focal
+        self.cx, self.cy = 0.5 * camera.width - 0.5, 0.5 * camera.height - 0.5
+
+    def camera_coords(
+        self, x: np.ndarray, y: np.ndarray, z: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(right, up, forward) components of eye-to-point vectors (x, y, z), broadcast."""
+        fw, rt, up = self.fwd, self.right, self.up
+        cam_x: np.ndarray = x * rt[0] + y * rt[1]  # the right axis is level: rt[2] == 0
+        cam_y: np.ndarray = x * up[0] + y * up[1] + z * up[2]
+        cam_z: np.ndarray = x * fw[0] + y * fw[1] + z * fw[2]
+        return cam_x, cam_y, cam_z
+
+    def picture(
+        self, cam_x: np.ndarray, cam_y: np.ndarray, cam_z: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Picture (column, row) positions; finite but meaningless behind the near plane."""
+        scale = self.f / np.maximum(cam_z, _NEAR)
+        u: np.ndarray = self.cx + cam_x * scale
+        v: np.ndarray = self.cy - cam_y * scale
+        return u, v
+
+
+def _cell_min(a: np.ndarray) -> np.ndarray:
+    """Per cell, the least of its four corners' values (a: vertex rows x vertex columns)."""
+    pairs = np.minimum(a[:, :-1], a[:, 1:])
+    out: np.ndarray = np.minimum(pairs[:-1], pairs[1:])
+    return out
+
+
+def _cell_max(a: np.ndarray) -> np.ndarray:
+    """Per cell, the greatest of its four corners' values."""
+    pairs = np.maximum(a[:, :-1], a[:, 1:])
+    out: np.ndarray = np.maximum(pairs[:-1], pairs[1:])
+    return out
+
+
+def _holds_centre(lo: np.ndarray, hi: np.ndarray, size: int) -> np.ndarray:
+    """Whether [lo - slack, hi + slack] holds an integer in 0..size-1 (a pixel centre).
+
+    An interval holds an integer when ceil(low end) <= floor(high end); if it also overlaps
+    0..size-1, whose ends are integers, the overlap holds one too.
+    """
+    lo = lo - _CULL_SLACK
+    hi = hi + _CULL_SLACK
+    ok: np.ndarray = (hi >= 0.0) & (lo <= size - 1)
+    ok &= np.ceil(lo, out=lo) <= np.floor(hi, out=hi)
+    return ok
+
+
+def _candidate_cells(proj: _Projector, width: int, height: int) -> np.ndarray:
+    """Flat indices (``r * (W - 1) + c``) of the DEM cells that may cover a pixel centre.
+
+    The cheap, conservative test of the rasteriser: a cell whose picture box (of its four
+    projected corners, widened by a slack) holds no pixel centre cannot cover one, so most
+    cells of a DEM finer than the picture are dropped here, a chunk of rows at a time, with
+    no per-cell work beyond a few whole-array operations. Cells reaching behind the near
+    plane are kept (their triangles are clipped later); cells wholly behind it are dropped.
+    """
+    h, w = proj.z.shape
+    rows = max(1, _CULL_CELLS // max(w - 1, 1))
+    found: list[np.ndarray] = []
+    x = proj.xs[None, :]
+    for r0 in range(0, h - 1, rows):
+        r1 = min(r0 + rows, h - 1)
+        cam_x, cam_y, cam_z = proj.camera_coords(
+            x, proj.ys[r0 : r1 + 1, None], proj.z[r0 : r1 + 1] - proj.ez
+        )
+        u, v = proj.picture(cam_x, cam_y, cam_z)
+        keep = _holds_centre(_cell_min(u), _cell_max(u), width)
+        keep &= _holds_centre(_cell_min(v), _cell_max(v), height)
+        if float(cam_z.min()) <= _NEAR:
+            all_front = _cell_min(cam_z) > _NEAR
+            some_front = _cell_max(cam_z) > _NEAR
+            keep = (keep & all_front) | (some_front & ~all_front)
+        hits = np.flatnonzero(keep)
+        if hits.size:
+            found.append(hits + r0 * (w - 1))
+    return np.concatenate(found) if found else np.zeros(0, np.intp)
 
 
 def _bboxes(cam: np.ndarray, camera: Camera) -> tuple[np.ndarray, ...]:
-    """Pixel bounding boxes (c0, c1, r0, r1) of triangles given camera coords (T, 3, 3)."""
+    """Pixel bounding boxes (c0, r0, columns, rows) of triangles given camera coords (T, 3, 3)
+    that cross the near plane: the box of the part in front of it."""
     f = camera.focal
     cx, cy = 0.5 * camera.width - 0.5, 0.5 * camera.height - 0.5
     z = cam[..., 2]
@@ -219,138 +303,199 @@ def _pixel_box(
     umin: np.ndarray, umax: np.ndarray, vmin: np.ndarray, vmax: np.ndarray, camera: Camera
 ) -> tuple[np.ndarray, ...]:
     """(first column, first row, columns, rows) of the pixel centres inside a projected box."""
-    c0 = np.clip(np.ceil(umin - 1e-7), 0, camera.width - 1).astype(np.intp)
-    r0 = np.clip(np.ceil(vmin - 1e-7), 0, camera.height - 1).astype(np.intp)
-    c1 = np.clip(np.floor(umax + 1e-7), -1, camera.width - 1).astype(np.intp)
-    r1 = np.clip(np.floor(vmax + 1e-7), -1, camera.height - 1).astype(np.intp)
+    s = _BOX_SLACK
+    c0 = np.clip(np.ceil(umin - s), 0, camera.width - 1).astype(np.intp)
+    r0 = np.clip(np.ceil(vmin - s), 0, camera.height - 1).astype(np.intp)
+    c1 = np.clip(np.floor(umax + s), -1, camera.width - 1).astype(np.intp)
+    r1 = np.clip(np.floor(vmax + s), -1, camera.height - 1).astype(np.intp)
     return c0, r0, np.maximum(c1 - c0 + 1, 0), np.maximum(r1 - r0 + 1, 0)
 
 
-def _render(points: np.ndarray, camera: Camera) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Z-buffer render of the triangulated grid: per pixel (depth, grid row, grid column)."""
-    h, w = points.shape[:2]
-    fwd, right, up = camera.basis()
-    eye = np.asarray(camera.eye, dtype=np.float64)
-    rel = points.reshape(-1, 3) - eye
-    cam = np.stack([rel @ right, rel @ up, rel @ fwd], axis=-1)
-    rays = camera.rays().reshape(-1, 3)
+@dataclass
+class _Buffers:
+    """The depth buffer and, per pixel, the fractional grid (row, column) it sees."""
+
+    depth: np.ndarray
+    row: np.ndarray
+    col: np.ndarray
+    rays: np.ndarray  # (3, pixels) ray directions, forward component 1
+    ray_length: np.ndarray  # (pixels,) their lengths
+    width: int
+
+
+@dataclass
+class _Triangles:
+    """Candidate triangles, one column each: the ray-test coefficients (``_coefficients``),
+    the cell and which half of it, and the pixel box (first column and row, columns, pixel
+    count)."""
+
+    coef: np.ndarray  # (10, T)
+    row: np.ndarray
+    col: np.ndarray
+    second: np.ndarray
+    c0: np.ndarray
+    r0: np.ndarray
+    nw: np.ndarray
+    counts: np.ndarray
+
+
+def _render(
+    elevation: np.ndarray, cell_x: float, cell_y: float, camera: Camera
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Z-buffer render of the triangulated grid: per pixel (depth, grid row, grid column).
+
+    Cells that may cover a pixel centre are found first (``_candidate_cells``); only their
+    triangles are boxed, and each (triangle, pixel) candidate is intersected exactly.
+    """
     npix = camera.width * camera.height
-    zbuf = np.full(npix, np.inf)
-    rowbuf = np.zeros(npix)
-    colbuf = np.zeros(npix)
-    # Vertices in front of the near plane are projected once; only the triangles that cross
-    # the plane need clipping (_bboxes).
-    f = camera.focal
-    front = cam[:, 2] > _NEAR
-    zsafe = np.where(front, cam[:, 2], 1.0)
-    u_all = (0.5 * camera.width - 0.5) + f * cam[:, 0] / zsafe
-    v_all = (0.5 * camera.height - 0.5) - f * cam[:, 1] / zsafe
-    rows_per_chunk = max(1, (1 << 19) // max(w - 1, 1))
-    for r_start in range(0, h - 1, rows_per_chunk):
-        tri, cell = _triangles(h, w, slice(r_start, min(r_start + rows_per_chunk, h - 1)))
-        a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
-        n_front = front[a].astype(np.int8) + front[b] + front[c]
-        # Reductions over a length-3 axis are slow in NumPy: take them pairwise.
-        ua, ub, uc = u_all[a], u_all[b], u_all[c]
-        va, vb, vc = v_all[a], v_all[b], v_all[c]
-        c0, r0, nw, nh = _pixel_box(
-            np.minimum(np.minimum(ua, ub), uc),
-            np.maximum(np.maximum(ua, ub), uc),
-            np.minimum(np.minimum(va, vb), vc),
-            np.maximum(np.maximum(va, vb), vc),
-            camera,
-        )
-        nw[n_front == 0] = 0
-        crossing = np.flatnonzero((n_front > 0) & (n_front < 3))
-        if crossing.size:
-            c0[crossing], r0[crossing], nw[crossing], nh[crossing] = _bboxes(
-                cam[tri[crossing]], camera
-            )
-        counts = nw * nh
-        keep = np.flatnonzero(counts)
-        if keep.size == 0:
-            continue
-        csum = np.cumsum(counts[keep])
-        start = 0
-        while start < keep.size:
-            base = csum[start - 1] if start else 0
-            stop = max(int(np.searchsorted(csum, base + _BATCH, side="right")), start + 1)
-            sel = keep[start:stop]
-            _batch(
-                sel, tri, cell, c0, r0, nw, counts, rel, rays, camera.width, zbuf, rowbuf, colbuf
-            )
-            start = stop
-    return zbuf, rowbuf, colbuf
+    rays = camera.rays().reshape(-1, 3)
+    buf = _Buffers(
+        depth=np.full(npix, np.inf),
+        row=np.zeros(npix),
+        col=np.zeros(npix),
+        rays=np.ascontiguousarray(rays.T),
+        ray_length=np.linalg.norm(rays, axis=1),
+        width=camera.width,
+    )
+    proj = _Projector(elevation, cell_x, cell_y, camera)
+    cells = _candidate_cells(proj, camera.width, camera.height)
+    for start in range(0, cells.size, _TRI_CELLS):
+        _rasterise(proj, cells[start : start + _TRI_CELLS], camera, buf)
+    return buf.depth, buf.row, buf.col
 
 
-def _batch(
-    sel: np.ndarray,
-    tri: np.ndarray,
-    cell: np.ndarray,
-    c0: np.ndarray,
-    r0: np.ndarray,
-    nw: np.ndarray,
-    counts: np.ndarray,
-    rel: np.ndarray,
-    rays: np.ndarray,
-    width: int,
-    zbuf: np.ndarray,
-    rowbuf: np.ndarray,
-    colbuf: np.ndarray,
-) -> None:
-    """Intersect every (triangle, pixel) candidate of the triangles ``sel``; update buffers."""
-    cnt = counts[sel]
-    t_idx = np.repeat(sel, cnt)
-    offs = np.arange(int(cnt.sum())) - np.repeat(np.cumsum(cnt) - cnt, cnt)
-    ww = nw[t_idx]
-    pix = (r0[t_idx] + offs // ww) * width + (c0[t_idx] + offs % ww)
-    v0 = rel[tri[t_idx, 0]]
-    e1 = rel[tri[t_idx, 1]] - v0
-    e2 = rel[tri[t_idx, 2]] - v0
-    d = rays[pix]
-    pvec = np.cross(d, e2)
-    det = np.einsum("ij,ij->i", e1, pvec)
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross products of the columns of two (3, N) arrays."""
+    return np.stack(
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    )
+
+
+def _coefficients(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """(10, T) per-triangle coefficients of the Moller-Trumbore ray test, from the
+    eye-relative vertices a, b, c (each (3, T)).
+
+    With edges e1 = b - a, e2 = c - a and t0 = -a, a ray d from the eye meets the plane at
+    barycentric (u, v) and ray parameter t with det = d.(e2 x e1), u det = d.(e2 x t0),
+    v det = d.(t0 x e1) and t det = e2.(t0 x e1): three vectors and one number a triangle, so
+    a (triangle, pixel) pair costs three dot products.
+    """
+    e1, e2, t0 = b - a, c - a, -a
+    q = _cross(t0, e1)
+    coef = np.empty((10, a.shape[1]))
+    coef[0:3] = _cross(e2, e1)
+    coef[3:6] = _cross(e2, t0)
+    coef[6:9] = q
+    coef[9] = e2[0] * q[0] + e2[1] * q[1] + e2[2] * q[2]
+    return coef
+
+
+def _rasterise(proj: _Projector, cells: np.ndarray, camera: Camera, buf: _Buffers) -> None:
+    """Box the two triangles of each of ``cells`` in the picture and intersect them with the
+    rays of the pixel centres inside their boxes, in batches of candidates."""
+    w = proj.z.shape[1]
+    r, c = np.divmod(cells, w - 1)
+    i00 = r * w + c
+    zf = proj.z.ravel()
+    x0, x1, y0, y1 = proj.xs[c], proj.xs[c + 1], proj.ys[r], proj.ys[r + 1]
+    p00 = np.stack([x0, y0, zf[i00] - proj.ez])
+    p01 = np.stack([x1, y0, zf[i00 + 1] - proj.ez])
+    p10 = np.stack([x0, y1, zf[i00 + w] - proj.ez])
+    p11 = np.stack([x1, y1, zf[i00 + w + 1] - proj.ez])
+    # Triangle 0 of a cell is (r,c) (r,c+1) (r+1,c), triangle 1 (r+1,c+1) (r+1,c) (r,c+1):
+    # the T = 2 n triangles' vertices a, b, c, each (3, T), first halves before second.
+    va = np.concatenate([p00, p11], axis=1)
+    vb = np.concatenate([p01, p10], axis=1)
+    vc = np.concatenate([p10, p01], axis=1)
+    cams = [proj.camera_coords(p[0], p[1], p[2]) for p in (va, vb, vc)]
+    uv = [proj.picture(*cam) for cam in cams]
+    u = [q[0] for q in uv]
+    v = [q[1] for q in uv]
+    front = [cam[2] > _NEAR for cam in cams]
+    n_front = front[0].astype(np.int8) + front[1] + front[2]
+    c0, r0, nw, nh = _pixel_box(
+        np.minimum(np.minimum(u[0], u[1]), u[2]),
+        np.maximum(np.maximum(u[0], u[1]), u[2]),
+        np.minimum(np.minimum(v[0], v[1]), v[2]),
+        np.maximum(np.maximum(v[0], v[1]), v[2]),
+        camera,
+    )
+    nw[n_front == 0] = 0
+    crossing = np.flatnonzero((n_front > 0) & (n_front < 3))
+    if crossing.size:
+        cam = np.stack([np.stack([q[crossing] for q in cam], -1) for cam in cams], 1)
+        c0[crossing], r0[crossing], nw[crossing], nh[crossing] = _bboxes(cam, camera)
+    counts = nw * nh
+    keep = np.flatnonzero(counts)  # the triangles with candidates, in order
+    if keep.size == 0:
+        return
+    tris = _Triangles(
+        coef=_coefficients(va[:, keep], vb[:, keep], vc[:, keep]),
+        row=np.concatenate([r, r])[keep],
+        col=np.concatenate([c, c])[keep],
+        second=keep >= r.size,
+        c0=c0[keep],
+        r0=r0[keep],
+        nw=nw[keep],
+        counts=counts[keep],
+    )
+    csum = np.cumsum(tris.counts)
+    start = 0
+    while start < csum.size:
+        base = csum[start - 1] if start else 0
+        stop = max(int(np.searchsorted(csum, base + _BATCH, side="right")), start + 1)
+        _intersect(slice(start, stop), tris, buf)
+        start = stop
+
+
+def _intersect(sel: slice, tris: _Triangles, buf: _Buffers) -> None:
+    """Intersect every (triangle, pixel) candidate of the triangles ``sel`` exactly and keep,
+    per pixel, the nearest hit if it is nearer than the buffer's."""
+    cnt = tris.counts[sel]
+    first_tri = sel.start
+    t_idx = np.repeat(np.arange(first_tri, first_tri + cnt.size), cnt)
+    offs = np.arange(t_idx.size) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+    ww = tris.nw[t_idx]
+    pix = (tris.r0[t_idx] + offs // ww) * buf.width + (tris.c0[t_idx] + offs % ww)
+    k = tris.coef[:, t_idx]
+    d = buf.rays[:, pix]
+    det = d[0] * k[0] + d[1] * k[1] + d[2] * k[2]
     good = np.abs(det) > 1e-18
-    inv = np.where(good, 1.0 / np.where(good, det, 1.0), 0.0)
-    tvec = -v0
-    u = np.einsum("ij,ij->i", tvec, pvec) * inv
-    qvec = np.cross(tvec, e1)
-    v = np.einsum("ij,ij->i", d, qvec) * inv
-    t = np.einsum("ij,ij->i", e2, qvec) * inv
+    inv = np.divide(1.0, det, out=np.zeros_like(det), where=good)
+    u = (d[0] * k[3] + d[1] * k[4] + d[2] * k[5]) * inv
+    v = (d[0] * k[6] + d[1] * k[7] + d[2] * k[8]) * inv
+    t = k[9] * inv
     hit = good & (u >= -_EPS) & (v >= -_EPS) & (u + v <= 1 + _EPS) & (t > 0)
     if not hit.any():
         return
-    pix, t, u, v, t_idx = pix[hit], t[hit], u[hit], v[hit], t_idx[hit]
-    depth = t * np.linalg.norm(rays[pix], axis=1)
-    order = np.lexsort((depth, pix))
-    ps = pix[order]
-    first = np.ones(ps.size, dtype=bool)
-    first[1:] = ps[1:] != ps[:-1]
-    win = order[first]
-    p = pix[win]
-    better = depth[win] < zbuf[p]
-    win, p = win[better], p[better]
-    zbuf[p] = depth[win]
-    r, c, k = cell[t_idx[win], 0], cell[t_idx[win], 1], cell[t_idx[win], 2]
+    pix, u, v, t_idx = pix[hit], u[hit], v[hit], t_idx[hit]
+    depth = t[hit] * buf.ray_length[pix]
+    np.minimum.at(buf.depth, pix, depth)
+    win = depth == buf.depth[pix]  # nearest of this batch, and nearer than earlier ones
+    p, tw = pix[win], t_idx[win]
+    r, c, second = tris.row[tw], tris.col[tw], tris.second[tw]
     uu, vv = np.clip(u[win], 0, 1), np.clip(v[win], 0, 1)
-    # Triangle 0: (r,c) (r,c+1) (r+1,c); triangle 1: (r+1,c+1) (r+1,c) (r,c+1).
-    rowbuf[p] = np.where(k == 0, r + vv, r + 1 - vv)
-    colbuf[p] = np.where(k == 0, c + uu, c + 1 - uu)
+    buf.row[p] = np.where(second, r + 1 - vv, r + vv)
+    buf.col[p] = np.where(second, c + 1 - uu, c + uu)
 
 
 def _sample(grid: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
-    """Bilinear samples of a (H, W[, C]) grid at fractional (rows, cols)."""
-    coords = np.stack([rows, cols])
-    if grid.ndim == 2:
-        values: np.ndarray = ndimage.map_coordinates(grid, coords, order=1, mode="nearest")
-        return values
-    return np.stack(
-        [
-            ndimage.map_coordinates(grid[..., k], coords, order=1, mode="nearest")
-            for k in range(grid.shape[-1])
-        ],
-        axis=-1,
-    )
+    """Bilinear samples of a (H, W[, C]) grid at fractional (rows, cols) inside it.
+
+    Only the four neighbours of each point are read, so a broadcast (constant) albedo or a
+    strided normal channel is never copied whole.
+    """
+    h, w = grid.shape[:2]
+    r0 = np.clip(np.floor(rows), 0, max(h - 2, 0)).astype(np.intp)
+    c0 = np.clip(np.floor(cols), 0, max(w - 2, 0)).astype(np.intp)
+    fr, fc = rows - r0, cols - c0
+    r1, c1 = np.minimum(r0 + 1, h - 1), np.minimum(c0 + 1, w - 1)
+    if grid.ndim == 3:
+        fr, fc = fr[:, None], fc[:, None]
+    top = grid[r0, c0] * (1.0 - fc) + grid[r0, c1] * fc
+    bottom = grid[r1, c0] * (1.0 - fc) + grid[r1, c1] * fc
+    values: np.ndarray = top * (1.0 - fr) + bottom * fr
+    return values
 
 
 def perspective_view(
@@ -370,8 +515,7 @@ def perspective_view(
     whose nearest DEM cell is nodata.
     """
     cam = default_camera(elevation, cell_x, cell_y) if camera is None else camera
-    pts = world_points(elevation, cell_x, cell_y)
-    zbuf, rowf, colf = _render(pts, cam)
+    zbuf, rowf, colf = _render(elevation, cell_x, cell_y, cam)
     hw = (cam.height, cam.width)
     mask = np.isfinite(zbuf)
     idx = np.flatnonzero(mask)
