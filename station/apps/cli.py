@@ -34,13 +34,67 @@ _COMMAND_MODULES = (
 )
 
 
-def build_parser() -> argparse.ArgumentParser:
+#: The commands each module of ``_COMMAND_MODULES`` registers, with their one-line help, so
+#: that ``station COMMAND`` imports only the module of COMMAND (``station sun`` needs
+#: neither matplotlib nor SciPy nor the serial link) and ``station --help`` none of them.
+#: Only a shortcut: a module missing here is always imported, and an unknown command word
+#: builds the whole parser. tests/station/apps/test_startup.py checks it against the modules.
+_LAZY: dict[str, tuple[tuple[str, str], ...]] = {
+    "station.apps.ident": (
+        ("ident", "identify the device on a serial port and print its profile as JSON"),
+    ),
+    "station.apps.sun": (("sun", "sun azimuth and apparent elevation for a place and time"),),
+    "station.apps.scene": (
+        ("shade", "gdaldem-style hillshade of a DEM (Horn's method, float64 reference)"),
+        ("scene", "build or inspect a scene bundle"),
+    ),
+    "station.apps.render": (
+        ("render", "render an aspect of a scene on the device and write a PNG"),
+    ),
+    "station.apps.run": (("run", "run a session script against a device"),),
+    "station.apps.figures": (
+        ("figures", "render the paper's Figures 4, 5 and 6 through the device"),
+    ),
+    "station.apps.demo": (
+        ("demo", "sweep a day and a haze range on the built-in scene through the device"),
+    ),
+    "station.apps.start": (
+        ("start", "the main job: the console with a simulated trackball, or the headless demo"),
+    ),
+    "station.apps.console": (
+        ("console", "the operator console (Qt): monitor, aspect, link, error view, trackball"),
+    ),
+    "station.apps.report": (
+        ("report", "error and update-cost tables of every case, coding and method"),
+    ),
+    "station.apps.trackball": (
+        ("trackball", "print the packets a serial trackball sends (one line each)"),
+    ),
+    "station.apps.bench.cli": (("bench", "benchmarks"),),
+}
+
+
+def _command_word(argv: Sequence[str]) -> str | None:
+    """The subcommand ``argv`` names (its first word that is not an option), if any."""
+    return next((word for word in argv if not word.startswith("-")), None)
+
+
+def build_parser(command: str | None = None, *, lazy: bool = False) -> argparse.ArgumentParser:
+    """The ``station`` parser: every subcommand's module imported and registered, or with
+    ``lazy`` only the module of ``command`` (the others appear by name and help alone)."""
     parser = StationParser(
         prog="station",
         description="Host of the aspect-simulation station: scenes, physics, device programs.",
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    known = {word for entries in _LAZY.values() for word, _ in entries}
+    whole = not lazy or (command is not None and command not in known)
     for name in _COMMAND_MODULES:
+        entries = _LAZY.get(name)
+        if not whole and entries is not None and command not in {w for w, _ in entries}:
+            for word, text in entries:
+                sub.add_parser(word, help=text, add_help=False)
+            continue
         try:
             module = importlib.import_module(name)
         except ModuleNotFoundError as exc:
@@ -67,9 +121,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     RuntimeWarning (NumPy's overflow, invalid value, complex cast) is raised as an error,
     so a computation that went non-finite fails instead of writing NaN.
     """
-    parser = build_parser()
+    words = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser(_command_word(words), lazy=True)
     try:
-        args = parser.parse_args(argv)
+        args = parser.parse_args(words)
     except SystemExit as exc:  # a refused argument (one line, status 2) or --help (0)
         return 0 if exc.code is None else exc.code if isinstance(exc.code, int) else 2
     where = command_name(args)

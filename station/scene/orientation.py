@@ -9,33 +9,109 @@ derivative takes the rows in reverse. Horn (1981) weights the centre row/column 
 and the unit normal is (-dz/dx, -dz/dy, 1) normalised. Edges: the grid is padded by linear
 extrapolation (``2 a - b``), which is what ``gdaldem -compute_edges`` does and which keeps
 a plane exact up to the border; ``edges="replicate"`` repeats the border instead.
+
+Speed and memory: the grid is processed in blocks of rows small enough for the processor's
+cache (:data:`BLOCK_CELLS` cells), each padded into a scratch buffer with its two halo rows,
+so every NumPy pass runs at cache speed and the only arrays the size of the DEM are the
+results. Precision: the normals (stored float64 attributes, the renderer's reference) and
+:func:`hillshade`'s default are float64; ``hillshade(..., dtype=np.float32)`` is for an
+8-bit result, where float32's 1e-7 relative error (about 3e-5 DN) only matters for a value
+within that of a rounding boundary (x.5 DN).
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from typing import Literal
 
 import numpy as np
 
 from station.physics.sun import sun_vector
 
-__all__ = ["horn_gradients", "horn_normals", "hillshade"]
+__all__ = ["BLOCK_CELLS", "horn_gradients", "horn_normals", "hillshade", "hillshade_rows"]
 
 Edges = Literal["extrapolate", "replicate"]
 
+#: Cells per row block: 64 Ki cells of scratch per buffer (256 KiB in float32, 512 KiB in
+#: float64) stays in the L2 cache with the few buffers a block needs.
+BLOCK_CELLS = 1 << 16
 
-def _pad(z: np.ndarray, edges: Edges) -> np.ndarray:
-    if edges == "replicate":
-        return np.pad(z, 1, mode="edge")
-    if edges != "extrapolate":
+
+def _check(elevation: np.ndarray, edges: Edges) -> np.ndarray:
+    z = np.asarray(elevation)
+    if z.ndim != 2 or min(z.shape) < 2:
+        raise ValueError(f"elevation must be 2-D with both sides >= 2, got {z.shape}")
+    if edges not in ("extrapolate", "replicate"):
         raise ValueError(f"edges must be 'extrapolate' or 'replicate', not {edges!r}")
-    p = np.empty((z.shape[0] + 2, z.shape[1] + 2), dtype=np.float64)
-    p[1:-1, 1:-1] = z
-    p[0, 1:-1] = 2 * z[0] - z[1]
-    p[-1, 1:-1] = 2 * z[-1] - z[-2]
-    p[:, 0] = 2 * p[:, 1] - p[:, 2]
-    p[:, -1] = 2 * p[:, -2] - p[:, -3]
-    return p
+    return z
+
+
+def _horn_blocks(
+    z: np.ndarray,
+    cell_x: float,
+    cell_y: float,
+    z_factor: float,
+    edges: Edges,
+    dtype: type[np.floating],
+    rows: int | None = None,
+) -> Iterator[tuple[int, int, np.ndarray, np.ndarray]]:
+    """Horn's (dz/dx, dz/dy) of the row blocks ``[r0, r1)`` of ``z``, in ``dtype``.
+
+    Yields ``(r0, r1, dzdx, dzdy)``; the two arrays are scratch buffers reused for the
+    next block, so the caller uses them (in place if it likes) before asking for it.
+    """
+    h, w = z.shape
+    step = max(1, min(h, rows if rows is not None else BLOCK_CELLS // (w + 2)))
+    s_buf = np.empty((step + 2, w + 2), dtype=dtype)  # the block with its halo, padded
+    c_buf = np.empty((step + 2, w), dtype=dtype)  # east - west, per padded row
+    r_buf = np.empty((step, w + 2), dtype=dtype)  # north - south, per padded column
+    gx_buf = np.empty((step, w), dtype=dtype)
+    gy_buf = np.empty((step, w), dtype=dtype)
+    kx, ky = 1.0 / (8.0 * cell_x), 1.0 / (8.0 * cell_y)
+    extrapolate = edges == "extrapolate"
+    for r0 in range(0, h, step):
+        r1 = min(r0 + step, h)
+        n = r1 - r0
+        s = s_buf[: n + 2]
+        # Padded row a holds grid row a - 1 of the block's rows r0 - 1 .. r1 (the halo).
+        lo, hi = max(r0 - 1, 0), min(r1 + 1, h)
+        inner = s[lo - (r0 - 1) : hi - (r0 - 1), 1:-1]
+        if z_factor != 1.0:
+            np.multiply(z[lo:hi], z_factor, out=inner)
+        else:
+            inner[...] = z[lo:hi]
+        if r0 == 0:
+            if extrapolate:
+                np.subtract(2.0 * s[1, 1:-1], s[2, 1:-1], out=s[0, 1:-1])
+            else:
+                s[0, 1:-1] = s[1, 1:-1]
+        if r1 == h:
+            if extrapolate:
+                np.subtract(2.0 * s[-2, 1:-1], s[-3, 1:-1], out=s[-1, 1:-1])
+            else:
+                s[-1, 1:-1] = s[-2, 1:-1]
+        if extrapolate:
+            np.subtract(2.0 * s[:, 1], s[:, 2], out=s[:, 0])
+            np.subtract(2.0 * s[:, -2], s[:, -3], out=s[:, -1])
+        else:
+            s[:, 0] = s[:, 1]
+            s[:, -1] = s[:, -2]
+        # Separable: a [1, 2, 1] smoothing across, a central difference along.
+        cols = c_buf[: n + 2]
+        np.subtract(s[:, 2:], s[:, :-2], out=cols)
+        gx = gx_buf[:n]
+        np.add(cols[0:n], cols[1 : n + 1], out=gx)
+        gx += cols[1 : n + 1]
+        gx += cols[2 : n + 2]
+        gx *= kx
+        rws = r_buf[:n]
+        np.subtract(s[0:n], s[2 : n + 2], out=rws)
+        gy = gy_buf[:n]
+        np.add(rws[:, 0:w], rws[:, 1 : w + 1], out=gy)
+        gy += rws[:, 1 : w + 1]
+        gy += rws[:, 2 : w + 2]
+        gy *= ky
+        yield r0, r1, gx, gy
 
 
 def horn_gradients(
@@ -63,22 +139,12 @@ def horn_gradients(
     -------
     dzdx, dzdy : (H, W) float64
     """
-    z = np.asarray(elevation, dtype=np.float64)
-    if z.ndim != 2 or min(z.shape) < 2:
-        raise ValueError(f"elevation must be 2-D with both sides >= 2, got {z.shape}")
-    p = _pad(z, edges)
-    if z_factor != 1.0:
-        p = p * z_factor
-    h, w = z.shape
-    # Separable: a [1, 2, 1] smoothing across, a central difference along.
-    cols = p[:, 2:] - p[:, :-2]  # east - west, per padded row
-    dzdx = cols[0:h] + cols[2 : h + 2]
-    dzdx += 2.0 * cols[1 : h + 1]
-    dzdx *= 1.0 / (8.0 * cell_x)
-    rows = p[0:h] - p[2 : h + 2]  # north - south, per padded column
-    dzdy = rows[:, 0:w] + rows[:, 2 : w + 2]
-    dzdy += 2.0 * rows[:, 1 : w + 1]
-    dzdy *= 1.0 / (8.0 * cell_y)
+    z = _check(elevation, edges)
+    dzdx = np.empty(z.shape, dtype=np.float64)
+    dzdy = np.empty(z.shape, dtype=np.float64)
+    for r0, r1, gx, gy in _horn_blocks(z, cell_x, cell_y, z_factor, edges, np.float64):
+        dzdx[r0:r1] = gx
+        dzdy[r0:r1] = gy
     return dzdx, dzdy
 
 
@@ -90,9 +156,11 @@ def horn_normals(
     *,
     edges: Edges = "extrapolate",
 ) -> np.ndarray:
-    """Unit surface normals (H, W, 3) in the world frame (x east, y north, z up).
+    """Unit surface normals (H, W, 3) float64 in the world frame (x east, y north, z up).
 
-    ``N = (-dz/dx, -dz/dy, 1) / |.|`` with Horn's gradients; ``nz > 0`` everywhere.
+    ``N = (-dz/dx, -dz/dy, 1) / |.|`` with Horn's gradients; ``nz > 0`` everywhere. Float64:
+    the normals are the scene's stored reference attributes, and the finest coding
+    (pair88, 256 levels of each slope) must be judged against something finer than it.
 
     Examples
     --------
@@ -100,19 +168,72 @@ def horn_normals(
     >>> horn_normals(z, 1.0, 1.0)[2, 2].round(4)
     array([-0.7071, -0.    ,  0.7071])
     """
-    dzdx, dzdy = horn_gradients(elevation, cell_x, cell_y, z_factor, edges=edges)
-    n = np.empty(dzdx.shape + (3,), dtype=np.float64)
-    inv = np.multiply(dzdx, dzdx)
-    inv += dzdy * dzdy
-    inv += 1.0
-    np.sqrt(inv, out=inv)
-    np.divide(1.0, inv, out=inv)
-    np.multiply(dzdx, inv, out=n[..., 0])
-    np.negative(n[..., 0], out=n[..., 0])
-    np.multiply(dzdy, inv, out=n[..., 1])
-    np.negative(n[..., 1], out=n[..., 1])
-    n[..., 2] = inv
+    z = _check(elevation, edges)
+    n = np.empty(z.shape + (3,), dtype=np.float64)
+    inv: np.ndarray | None = None
+    for r0, r1, gx, gy in _horn_blocks(z, cell_x, cell_y, z_factor, edges, np.float64):
+        if inv is None or inv.shape != gx.shape:
+            inv, tmp = np.empty_like(gx), np.empty_like(gx)
+        np.multiply(gx, gx, out=inv)
+        np.multiply(gy, gy, out=tmp)
+        inv += tmp
+        inv += 1.0
+        np.sqrt(inv, out=inv)
+        np.divide(-1.0, inv, out=inv)  # -1 / |(-p, -q, 1)|
+        block = n[r0:r1]
+        np.multiply(gx, inv, out=block[..., 0])
+        np.multiply(gy, inv, out=block[..., 1])
+        np.negative(inv, out=block[..., 2])
     return n
+
+
+def hillshade_rows(
+    elevation: np.ndarray,
+    cell_x: float,
+    cell_y: float,
+    azimuth_deg: float = 315.0,
+    altitude_deg: float = 45.0,
+    z_factor: float = 1.0,
+    *,
+    compute_edges: bool = False,
+    dtype: type[np.floating] = np.float64,
+) -> Iterator[tuple[int, int, np.ndarray]]:
+    """:func:`hillshade` a block of rows at a time: yields ``(r0, r1, rows)``.
+
+    ``rows`` is ``hillshade(...)[r0:r1]`` in a buffer reused for the next block (copy or
+    write it out before asking for that), so a picture can be written as it is shaded,
+    with no array of its size in memory.
+    """
+    if dtype not in (np.float32, np.float64):
+        raise ValueError(f"dtype must be float32 or float64, not {dtype!r}")
+    z = _check(elevation, "extrapolate")
+    h = z.shape[0]
+    sx, sy, sz = (float(v) for v in sun_vector(azimuth_deg, altitude_deg))
+    den: np.ndarray | None = None
+    out: np.ndarray | None = None
+    for r0, r1, gx, gy in _horn_blocks(z, cell_x, cell_y, z_factor, "extrapolate", dtype):
+        if den is None or out is None or den.shape != gx.shape:
+            den, tmp, out = np.empty_like(gx), np.empty_like(gx), np.empty_like(gx)
+        np.multiply(gx, gx, out=den)
+        np.multiply(gy, gy, out=tmp)
+        den += tmp
+        den += 1.0
+        np.sqrt(den, out=den)
+        gx *= sx
+        gy *= sy
+        gx += gy
+        np.subtract(sz, gx, out=gx)  # Sz - Sx dz/dx - Sy dz/dy
+        gx /= den
+        np.maximum(gx, 0.0, out=gx)
+        np.multiply(gx, 254.0, out=out)
+        out += 1.0
+        if not compute_edges:  # the outer ring is nodata, as gdaldem leaves it
+            out[:, 0] = out[:, -1] = 0.0
+            if r0 == 0:
+                out[0] = 0.0
+            if r1 == h:
+                out[r1 - r0 - 1] = 0.0
+        yield r0, r1, out
 
 
 def hillshade(
@@ -124,17 +245,28 @@ def hillshade(
     z_factor: float = 1.0,
     *,
     compute_edges: bool = False,
+    dtype: type[np.floating] = np.float64,
 ) -> np.ndarray:
-    """gdaldem-style hillshade: ``1 + 254 max(0, S.N)`` on the float64 Horn normal.
+    """gdaldem-style hillshade: ``1 + 254 max(0, S.N)`` on Horn's normal, unrounded.
 
     As ``gdaldem hillshade`` (DESIGN section 8): values 1..255 on the terrain and the outer
     ring of cells 0 (nodata) unless ``compute_edges``, in which case the border uses the
-    linearly extrapolated neighbours as ``-compute_edges`` does. Unrounded float64.
+    linearly extrapolated neighbours as ``-compute_edges`` does. ``S.N`` is computed as
+    ``(Sz - Sx dz/dx - Sy dz/dy) / sqrt(1 + dz/dx^2 + dz/dy^2)`` in row blocks, never
+    forming the normals. ``dtype``: float64 (the reference, default) or float32 (for an
+    8-bit picture: half the memory traffic).
     """
-    n = horn_normals(elevation, cell_x, cell_y, z_factor, edges="extrapolate")
-    s = sun_vector(azimuth_deg, altitude_deg)
-    out: np.ndarray = 1.0 + 254.0 * np.maximum(0.0, n @ s)
-    if not compute_edges:
-        out[0, :] = out[-1, :] = 0.0
-        out[:, 0] = out[:, -1] = 0.0
-    return out
+    z = _check(elevation, "extrapolate")
+    result = np.empty(z.shape, dtype=dtype)
+    for r0, r1, rows in hillshade_rows(
+        z,
+        cell_x,
+        cell_y,
+        azimuth_deg,
+        altitude_deg,
+        z_factor,
+        compute_edges=compute_edges,
+        dtype=dtype,
+    ):
+        result[r0:r1] = rows
+    return result

@@ -22,7 +22,42 @@ from station.scene.quantise import padded_range
 
 __all__ = ["normal_histogram", "fit_codebook", "assign"]
 
-_CHUNK = 1 << 19
+_CHUNK = 1 << 19  # normals per block of the exact test in ``assign``
+_BLOCK = 1 << 16  # normals per block of the binning
+
+
+def _ranges(normals: np.ndarray) -> tuple[float, float, float, float]:
+    """(xl, xh, yl, yh): the padded range of the normals' x and y components."""
+    (xl, xh), (yl, yh) = padded_range(normals[:, 0]), padded_range(normals[:, 1])
+    return xl, xh, yl, yh
+
+
+def _flat_bins(
+    normals: np.ndarray, bins: int, grid: tuple[float, float, float, float]
+) -> np.ndarray:
+    """The flat (nx, ny) bin ``ix * bins + iy`` of every normal (M,), int32, computed in
+    blocks of :data:`_BLOCK` normals (no float or intp temporary the size of the input)."""
+    xl, yl, sx, sy = grid
+    m = len(normals)
+    flat = np.empty(m, dtype=np.int32)
+    fx = np.empty(min(m, _BLOCK))
+    fy = np.empty(min(m, _BLOCK))
+    iy = np.empty(min(m, _BLOCK), dtype=np.int32)
+    for start in range(0, m, _BLOCK):
+        block = normals[start : start + _BLOCK]
+        k = len(block)
+        x, y, out = fx[:k], fy[:k], flat[start : start + k]
+        np.subtract(block[:, 0], xl, out=x)
+        x *= sx
+        np.clip(x, 0, bins - 1, out=x)  # before the cast: truncation = floor for x >= 0
+        np.subtract(block[:, 1], yl, out=y)
+        y *= sy
+        np.clip(y, 0, bins - 1, out=y)
+        out[...] = x  # the casts truncate
+        iy[:k] = y
+        out *= bins
+        out += iy[:k]
+    return flat
 
 
 def _grid(
@@ -30,17 +65,14 @@ def _grid(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, tuple[float, float, float, float]]:
     """The bins x bins (nx, ny) grid over the normals' range: each normal's flat bin, the
     count per bin, the occupied bins, their compact index per bin, and (xl, yl, sx, sy)."""
-    x, y = normals[:, 0], normals[:, 1]
-    (xl, xh), (yl, yh) = padded_range(x), padded_range(y)
-    sx, sy = bins / (xh - xl), bins / (yh - yl)
-    ix = np.clip(((x - xl) * sx).astype(np.intp), 0, bins - 1)
-    iy = np.clip(((y - yl) * sy).astype(np.intp), 0, bins - 1)
-    flat = ix * bins + iy
+    xl, xh, yl, yh = _ranges(normals)
+    grid = (xl, yl, bins / (xh - xl), bins / (yh - yl))
+    flat = _flat_bins(normals, bins, grid)
     counts = np.bincount(flat, minlength=bins * bins)
     occupied = np.flatnonzero(counts)
     compact = np.full(bins * bins, -1, dtype=np.intp)
     compact[occupied] = np.arange(occupied.size)
-    return flat, counts, occupied, compact, (xl, yl, sx, sy)
+    return flat, counts, occupied, compact, grid
 
 
 def normal_histogram(normals: np.ndarray, bins: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -68,15 +100,17 @@ def _unit_from_xy(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return unit
 
 
-def _bin_centres(normals: np.ndarray, bins: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Occupied (nx, ny) bins: unit vectors at their centres, their angular radius, and the
-    bin of every normal.
+def _bin_centres(
+    bins: int, occupied: np.ndarray, grid: tuple[float, float, float, float]
+) -> tuple[np.ndarray, np.ndarray]:
+    """Unit vectors at the centres of the ``occupied`` (nx, ny) bins and their angular
+    radius.
 
     The radius is the largest angle from the centre to the bin's corners: on the upper
     hemisphere a spherical cap projects to a convex region of the (nx, ny) plane, so the
     angle to the centre is largest at a corner of the rectangular bin.
     """
-    flat, _, occupied, compact, (xl, yl, sx, sy) = _grid(normals, bins)
+    xl, yl, sx, sy = grid
     bx, by = occupied // bins, occupied % bins
     reps = _unit_from_xy(xl + (bx + 0.5) / sx, yl + (by + 0.5) / sy)
     radius = np.zeros(occupied.size)
@@ -85,7 +119,7 @@ def _bin_centres(normals: np.ndarray, bins: int) -> tuple[np.ndarray, np.ndarray
             corner = _unit_from_xy(xl + (bx + cx) / sx, yl + (by + cy) / sy)
             cos = np.clip(np.sum(corner * reps, axis=1), -1.0, 1.0)
             np.maximum(radius, np.arccos(cos), out=radius)
-    return reps, radius, compact[flat]
+    return reps, radius
 
 
 def _kmeans_pp(
@@ -177,35 +211,53 @@ def assign(normals: np.ndarray, codebook: np.ndarray, bins: int = 384) -> np.nda
     For a bin of centre ``c`` whose normals lie within angle ``r`` of it, the nearest
     codeword of any of them is within ``theta_best(c) + 2 r`` of ``c``. A bin with a single
     such candidate (most bins: they are much smaller than a codeword's cell) gives its code
-    to all its normals at once; only the normals of the other bins are tested, against
-    their bin's candidates alone.
+    to all its normals at once, through a table indexed by bin; only the normals of the
+    other bins are tested, against their bin's candidates alone. Pixels are handled in
+    blocks, so the only arrays the size of the input are the bins (int32) and the codes.
     """
     m = len(normals)
     if m == 0:
         return np.zeros(0, dtype=np.intp)
-    reps, radius, index = _bin_centres(normals, bins)
+    flat, _, occupied, _, grid = _grid(normals, bins)
+    reps, radius = _bin_centres(bins, occupied, grid)
     sim = reps @ codebook.T
     best = np.argmax(sim, axis=1)
     theta_best = np.arccos(np.clip(sim[np.arange(len(reps)), best], -1.0, 1.0))
     bound = np.cos(np.minimum(theta_best + 2.0 * radius + 1e-6, np.pi))
     ncand = (sim >= bound[:, None]).sum(axis=1)
-    out: np.ndarray = best[index]
+    code_of_bin = np.zeros(bins * bins, dtype=np.intp)
+    code_of_bin[occupied] = best
+    out: np.ndarray = code_of_bin[flat]
     ambiguous = np.flatnonzero(ncand > 1)
     if ambiguous.size == 0:
         return out
     kmax = int(min(ncand[ambiguous].max(), len(codebook)))
-    slot = np.full(len(reps), -1, dtype=np.intp)
-    slot[ambiguous] = np.arange(ambiguous.size)
+    slot_of_bin = np.full(bins * bins, -1, dtype=np.int32)
+    slot_of_bin[occupied[ambiguous]] = np.arange(ambiguous.size)
     sub = -sim[ambiguous]
     cand = (
         np.argpartition(sub, kmax - 1, axis=1)[:, :kmax]
         if kmax < sub.shape[1]
         else (np.broadcast_to(np.arange(sub.shape[1]), sub.shape))
     )
-    pixels = np.flatnonzero(slot[index] >= 0)
-    for start in range(0, pixels.size, _CHUNK):
-        px = pixels[start : start + _CHUNK]
-        c = cand[slot[index[px]]]  # (n, K)
-        dots = np.einsum("nkj,nj->nk", codebook[c], normals[px])
-        out[px] = np.take_along_axis(c, np.argmax(dots, axis=1)[:, None], axis=1)[:, 0]
+    cand_t = [np.ascontiguousarray(cand[:, k]) for k in range(kmax)]  # candidate k per slot
+    columns = [np.ascontiguousarray(codebook[:, j]) for j in range(3)]
+    for start in range(0, m, _CHUNK):
+        slots = slot_of_bin[flat[start : start + _CHUNK]]
+        px = np.flatnonzero(slots >= 0)
+        if px.size == 0:
+            continue
+        slots = slots[px]
+        px += start
+        v = [normals[px, j] for j in range(3)]
+        # Candidate by candidate, one component at a time: 1-D gathers only.
+        winner = cand_t[0][slots]
+        top = columns[0][winner] * v[0] + columns[1][winner] * v[1] + columns[2][winner] * v[2]
+        for k in range(1, kmax):
+            ck = cand_t[k][slots]
+            dot = columns[0][ck] * v[0] + columns[1][ck] * v[1] + columns[2][ck] * v[2]
+            better = dot > top
+            np.copyto(winner, ck, where=better)
+            np.maximum(top, dot, out=top)
+        out[px] = winner
     return out

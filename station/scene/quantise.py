@@ -9,7 +9,10 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["padded_range", "uniform_centres", "uniform_codes"]
+__all__ = ["BLOCK_VALUES", "padded_range", "uniform_centres", "uniform_codes"]
+
+#: Values quantised per block by :func:`uniform_codes` (a float64 scratch of 512 KiB).
+BLOCK_VALUES = 1 << 16
 
 
 def padded_range(values: np.ndarray) -> tuple[float, float]:
@@ -32,11 +35,28 @@ def padded_range(values: np.ndarray) -> tuple[float, float]:
 
 
 def uniform_codes(values: np.ndarray, lo: float, hi: float, levels: int) -> np.ndarray:
-    """The code (0 .. levels - 1) of each value: uint8 up to 256 levels, else uint16."""
-    k = np.subtract(values, lo)
-    k *= levels / (hi - lo)
-    np.clip(k, 0, levels - 1, out=k)  # before the cast: truncation = floor for k >= 0
-    codes: np.ndarray = k.astype(np.uint8 if levels <= 256 else np.uint16)
+    """The code (0 .. levels - 1) of each value: uint8 up to 256 levels, else uint16.
+
+    Computed in float64 over blocks of the leading axis (about :data:`BLOCK_VALUES` values
+    each) into the integer result, so no float temporary the size of ``values`` is made.
+    """
+    v = np.asarray(values)
+    codes: np.ndarray = np.empty(v.shape, dtype=np.uint8 if levels <= 256 else np.uint16)
+    if v.size == 0:
+        return codes
+    if v.ndim == 0:
+        return uniform_codes(v.reshape(1), lo, hi, levels).reshape(())
+    scale = levels / (hi - lo)
+    per_row = max(1, v.size // v.shape[0])
+    step = max(1, BLOCK_VALUES // per_row)
+    buf = np.empty((min(step, v.shape[0]),) + v.shape[1:], dtype=np.float64)
+    for r0 in range(0, v.shape[0], step):
+        r1 = min(r0 + step, v.shape[0])
+        k = buf[: r1 - r0]
+        np.subtract(v[r0:r1], lo, out=k)
+        k *= scale
+        np.clip(k, 0, levels - 1, out=k)  # before the cast: truncation = floor for k >= 0
+        codes[r0:r1] = k
     return codes
 
 

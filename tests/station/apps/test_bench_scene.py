@@ -38,7 +38,7 @@ def _parser(add_parser: Any) -> argparse.ArgumentParser:
 
 @pytest.fixture(scope="module")
 def scene_report() -> dict[str, Any]:
-    return bench_scene.run(True, 96, repeats=2, error_repeats=1)
+    return bench_scene.run(True, 96, repeats=2, error_repeats=1, shade_repeats=1, startup_repeats=1)
 
 
 @pytest.fixture(scope="module")
@@ -102,10 +102,12 @@ def test_scene_cli_writes_the_report(tmp_path: Path, capsys: pytest.CaptureFixtu
     out = tmp_path / "sub" / "scene.json"
     args = parser.parse_args(
         ["scene", "--size", "48", "--repeats", "1", "--skip-errors", "--json", str(out)]
+        + ["--skip-shade", "--skip-startup"]  # both are checked on the fixture's report
     )
     assert args.func(args) == 0
     report = json.loads(out.read_text())
     assert report["size"] == 48 and "errors" not in report and set(report["build"]) == set(BANKS)
+    assert "shade" not in report and "startup_s" not in report
     for b in report["build"].values():  # one build each: its stages add up to its total
         assert sum(b["stages_ms"].values()) == pytest.approx(b["total_ms"], rel=1e-6)
     assert "48x48" in capsys.readouterr().out
@@ -216,3 +218,21 @@ def test_physics_cli_writes_the_report(
     assert "reference renderer" in capsys.readouterr().out
     with pytest.raises(ValueError, match="unknown photo cases"):
         bench_physics.bench_photo(("nope",))
+
+
+def test_scene_report_has_the_shade_baselines_and_startup(scene_report: dict[str, Any]) -> None:
+    """``shade``: station, gdaldem (when installed) and NumPy, time and peak memory, the
+    pictures compared; ``startup_s``: one figure per quick command."""
+    sh = scene_report["shade"]
+    assert _positive(sh["station_s"]) and _positive(sh["numpy_s"])
+    assert _positive(sh["station_MB"]) and sh["size"] == 96
+    if sh["gdaldem"] is not None:
+        assert _positive(sh["gdaldem_s"]) and _positive(sh["gdaldem_MB"])
+        v = sh["vs_gdaldem"]
+        assert v["max_difference_after_rounding"] <= 1.0 and v["r"] > 0.9999
+        assert v["pixels_differing_after_rounding"] <= 96 * 96 // 1000
+    startup = scene_report["startup_s"]
+    assert set(startup) == set(bench_scene.STARTUP)
+    assert all(_positive(v) for v in startup.values())
+    text = bench_scene.format_table(scene_report)
+    assert "station shade" in text and "start-up" in text

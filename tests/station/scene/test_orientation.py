@@ -103,3 +103,61 @@ def test_sun_vector_convention() -> None:
     np.testing.assert_allclose(sun_vector(90, 0), [1, 0, 0], atol=1e-15)  # east
     np.testing.assert_allclose(sun_vector(0, 0), [0, 1, 0], atol=1e-15)  # north
     np.testing.assert_allclose(sun_vector(0, 90), [0, 0, 1], atol=1e-15)
+
+
+@pytest.mark.parametrize(("az", "alt"), [(315, 45), (0, 30), (90, 60), (200, 15), (45, 80)])
+def test_float32_hillshade_rounds_as_gdaldem(az: float, alt: float) -> None:
+    """The 8-bit path (float32, for a PNG) is within 1e-4 DN of the float64 formula, so it
+    rounds the same except on a value that close to a half level (gdaldem, float32 too,
+    differs there as well)."""
+    from station.scene.dem import load_dem
+
+    dem = load_dem("sample:jacksboro")
+    z = dem.elevation[100:180, 150:260]
+    ours = hillshade(z, dem.cell_x, dem.cell_y, az, alt, dtype=np.float32)
+    ref = _gdaldem_hillshade(z, dem.cell_x, dem.cell_y, az, alt)
+    assert ours.dtype == np.float32
+    np.testing.assert_allclose(ours, ref, atol=1e-4)
+    clear = np.abs(np.abs(ref - np.floor(ref)) - 0.5) > 1e-4  # not at a rounding boundary
+    assert clear.mean() > 0.99
+    assert (np.rint(ours) == np.rint(ref))[clear].all()
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    st.integers(2, 40),
+    st.integers(2, 40),
+    st.integers(1, 7),
+    st.sampled_from(["extrapolate", "replicate"]),
+    st.integers(0, 2**32 - 1),
+)
+def test_row_blocks_equal_one_block(h: int, w: int, rows: int, edges: str, seed: int) -> None:
+    """However the rows are split into blocks, the gradients are those of the whole grid."""
+    from station.scene.orientation import _horn_blocks
+
+    z = np.random.default_rng(seed).normal(size=(h, w)).cumsum(axis=0) * 10.0
+    whole = np.concatenate(
+        [gx.copy() for *_, gx, _ in _horn_blocks(z, 3.0, 2.0, 1.5, edges, np.float64, rows=h)]
+    )
+    spans, parts = [], []
+    for r0, r1, gx, _ in _horn_blocks(z, 3.0, 2.0, 1.5, edges, np.float64, rows=rows):
+        spans.append((r0, r1))
+        parts.append(gx.copy())  # the buffers are reused by the next block
+    split = np.concatenate(parts)
+    assert spans[0][0] == 0 and spans[-1][1] == h
+    np.testing.assert_array_equal(split, whole)
+    p = np.pad(z * 1.5, 1, mode="edge") if edges == "replicate" else None
+    if p is not None:  # replicate: the textbook stencil on the edge-padded grid
+        cols = p[:, 2:] - p[:, :-2]
+        ref = (cols[:-2] + 2 * cols[1:-1] + cols[2:]) / (8 * 3.0)
+        np.testing.assert_allclose(whole, ref, rtol=1e-12, atol=1e-9)
+
+
+def test_bad_dtype_and_edges_are_refused() -> None:
+    z = plane(0.1, 0.2)
+    with pytest.raises(ValueError, match="dtype"):
+        hillshade(z, 1.0, 1.0, dtype=np.float16)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="edges"):
+        horn_normals(z, 1.0, 1.0, edges="wrap")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="2-D"):
+        horn_gradients(np.zeros((1, 5)), 1.0, 1.0)
