@@ -54,6 +54,12 @@ class Aspect:
         True: ``I'_k = R_k max(0, S.N)`` (equation 3). False: case 2, ``I'_k = R_k``: no sun
         term, no orientation bank; the sun and time fields do not change the picture (the
         horizon radiance is the daylight one, see :meth:`lighting`).
+    shadows : bool
+        Cast shadows: the direct term times the share of the sun's disc above the cell's
+        horizon (a horizon bank of the sun's sector; ``station.physics.shadows``).
+    skylight : bool
+        Sky light: ``I'_k = R_k ((1 - s) direct S.N v + s sky V)`` with the sky's share
+        ``s`` and the sky-view factor ``V`` (the ``skyview`` bank).
     """
 
     sun_azimuth: float | None = None
@@ -67,6 +73,8 @@ class Aspect:
     method: str = "auto"
     monochrome: bool = False
     shading: bool = True
+    shadows: bool = False
+    skylight: bool = False
 
     def __post_init__(self) -> None:
         direct = self.sun_azimuth is not None or self.sun_elevation is not None
@@ -97,6 +105,10 @@ class Aspect:
         object.__setattr__(self, "colour", colour)
         object.__setattr__(self, "visibility_km", v)
         object.__setattr__(self, "shading", bool(self.shading))
+        object.__setattr__(self, "shadows", bool(self.shadows))
+        object.__setattr__(self, "skylight", bool(self.skylight))
+        if not self.shading and (self.shadows or self.skylight):
+            raise ValueError("shadows and sky light need shading (they light the terrain)")
 
     # ------------------------------------------------------------------ derived physics
 
@@ -160,6 +172,8 @@ class Aspect:
         out: dict[str, object] = {}
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
+            if f.name in ("shadows", "skylight") and not v:
+                continue  # off by default: recordings made before them read the same
             if isinstance(v, datetime):
                 v = v.isoformat()
             elif isinstance(v, float) and math.isinf(v):

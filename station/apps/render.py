@@ -8,7 +8,8 @@ instead, 3 bytes a pixel over the line), writes the scene region as a PNG and (w
 cost, the whole line (bytes each way of the update, the verification and any read-back, and
 their time at 9600, 115200 and 1 Mbaud) and the timing.  ``--no-shading`` is the paper's
 case 2, visibility alone: the haze over the unshaded albedo (e.g. an aerial photograph with
-its own light).
+its own light).  ``--dem FILE`` builds the scene from a DEM in memory (with ``--coding``,
+``--view`` and the options of ``station scene build``) instead of loading one (``--scene``).
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import argparse
 import math
 import sys
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from datetime import UTC
 from pathlib import Path
@@ -35,6 +37,7 @@ from station.transport.video import VideoReader
 
 if TYPE_CHECKING:  # the scene package (SciPy, scikit-image) is imported when a scene is built
     from station.scene.bundle import SceneBundle
+    from station.scene.dem import Dem
 
 __all__ = [
     "register",
@@ -42,6 +45,11 @@ __all__ = [
     "add_aspect_arguments",
     "add_scene_options",
     "add_look_options",
+    "add_dem_options",
+    "check_dem_options",
+    "add_scene_argument",
+    "read_dem_arg",
+    "scene_from_dem",
     "scene_spec",
     "check_scene_options",
     "load_scene_arg",
@@ -51,6 +59,9 @@ __all__ = [
     "aspect_from_args",
     "render",
     "Rendered",
+    "error_warnings",
+    "add_light_options",
+    "shadow_json",
 ]
 
 
@@ -61,15 +72,13 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         description="Compile an aspect (sun, haze, albedo) for the device, send it, verify "
         "the picture by CRC (or read it back) and compare it with the float64 reference.",
     )
-    p.add_argument(
-        "--scene",
-        default="sample:jacksboro",
-        help="scene bundle file (.scene, made by station scene build) or sample:NAME",
-    )
+    add_scene_argument(p)
     add_scene_options(p)
+    add_dem_options(p)
     add_profile(p, "gmr270; extended for pair88")
     add_aspect_arguments(p)
     add_look_options(p)
+    add_light_options(p)
     p.add_argument("--port", help="device port (path or pyserial URL); default: start one")
     p.add_argument(
         "--out",
@@ -91,6 +100,23 @@ CODINGS = ("paper44", "palette", "linear3", "pair88")
 VIEWS = ("plan", "perspective")
 #: What ``--coding`` and ``--view`` mean when none is given (a sample scene is built so).
 DEFAULT_CODING, DEFAULT_VIEW = "paper44", "plan"
+#: The scene shown when neither ``--scene`` nor ``--dem`` is given.
+DEFAULT_SCENE = "sample:jacksboro"
+#: ``--dem``'s build options (attribute names): each means nothing without ``--dem``.
+DEM_BUILD_OPTIONS = (
+    "photo",
+    "photo_sun",
+    "eye",
+    "look",
+    "fov",
+    "size",
+    "observer",
+    "z",
+    "cell_size",
+    "nodata",
+)
+#: What a DEM's scene is built with when the option is not given (as station scene build).
+DEFAULT_FOV, DEFAULT_SIZE = 60.0, (512, 384)
 
 
 def add_scene_options(p: argparse.ArgumentParser) -> None:
@@ -146,6 +172,156 @@ def add_look_options(p: argparse.ArgumentParser) -> None:
     )
 
 
+def add_dem_options(p: argparse.ArgumentParser, *, size: bool = True) -> None:
+    """``--dem FILE`` and the options of ``station scene build`` its scene is built with.
+
+    ``size=False`` leaves out ``--size`` (the perspective picture's) for a program that
+    has a ``--size`` of its own (the console's window); such a scene is 512 x 384.
+    """
+    g = p.add_argument_group(
+        "a DEM instead of a scene (built in memory now, as station scene build builds it)"
+    )
+    g.add_argument(
+        "--dem",
+        default=None,
+        metavar="FILE",
+        help="DEM to build the scene from: GeoTIFF (.tif), ESRI grid (.asc), .npy/.npz, "
+        "sample:NAME or synthetic:WxH; --coding and --view say how; not with --scene",
+    )
+    g.add_argument(
+        "--photo",
+        default=None,
+        help="aerial photo deshaded into the albedo (show it with --albedo photo); "
+        "'sample' for a sample DEM's own",
+    )
+    g.add_argument(
+        "--photo-sun", type=a.PHOTO_SUN, default=None, metavar="AZ,EL", help="sun of the photo"
+    )
+    g.add_argument(
+        "--eye", type=a.EYE, default=None, metavar="X,Y,Z", help="perspective eye, world metres"
+    )
+    g.add_argument(
+        "--look", type=a.LOOK, default=None, metavar="AZ,PITCH", help="look azimuth, pitch"
+    )
+    g.add_argument(
+        "--fov",
+        type=a.FIELD_OF_VIEW,
+        default=None,
+        help=f"horizontal field of view, (0, 179) degrees (default {DEFAULT_FOV:g})",
+    )
+    # which build options this parser has (check_dem_options refuses them without --dem)
+    p.set_defaults(dem_options=tuple(o for o in DEM_BUILD_OPTIONS if size or o != "size"))
+    if size:
+        g.add_argument(
+            "--size",
+            type=a.SCENE_SIZE,
+            default=None,
+            metavar="WxH",
+            help="perspective picture size (default {}x{})".format(*DEFAULT_SIZE),
+        )
+    g.add_argument(
+        "--observer", type=a.OBSERVER, default=None, metavar="X,Y,Z", help="plan view observer"
+    )
+    g.add_argument(
+        "--z",
+        type=a.Z_FACTOR,
+        default=None,
+        help=f"vertical exaggeration, > 0 and at most {a.MAX_Z_FACTOR:g} (default 1)",
+    )
+    g.add_argument(
+        "--cell-size",
+        type=a.CELL_SIZE,
+        default=None,
+        metavar="M",
+        help="cell size in metres of a DEM without georeferencing",
+    )
+    g.add_argument(
+        "--nodata",
+        type=float,
+        default=None,
+        metavar="V",
+        help="the DEM's nodata value, overriding the file's; nan: only NaN cells",
+    )
+
+
+class _Given(argparse.Action):
+    """Stores the value and notes that the option was given (its default is a value too)."""
+
+    def __call__(
+        self,
+        parser: argparse.ArgumentParser,
+        namespace: argparse.Namespace,
+        values: str | Sequence[Any] | None,
+        option_string: str | None = None,
+    ) -> None:
+        setattr(namespace, self.dest, values)
+        setattr(namespace, f"{self.dest}_given", True)
+
+
+def add_scene_argument(p: argparse.ArgumentParser) -> None:
+    """``--scene``: a bundle file or a sample, ``sample:jacksboro`` when neither it nor
+    ``--dem`` is given."""
+    p.add_argument(
+        "--scene",
+        default=DEFAULT_SCENE,
+        action=_Given,
+        help="scene bundle file (.scene, made by station scene build) or sample:NAME; "
+        "not with --dem",
+    )
+
+
+def check_dem_options(args: argparse.Namespace) -> None:
+    """Refuse ``--dem`` with ``--scene``, and a build option without ``--dem`` (ValueError)."""
+    if args.dem is not None and getattr(args, "scene_given", False):
+        raise ValueError(
+            "give --scene or --dem, not both: --scene shows a built scene, --dem builds one "
+            "from a DEM now"
+        )
+    if args.dem is None:
+        for name in getattr(args, "dem_options", DEM_BUILD_OPTIONS):
+            if getattr(args, name, None) is not None:
+                flag = "--" + name.replace("_", "-")
+                raise ValueError(
+                    f"{flag} applies to a scene built from --dem; a scene bundle keeps what "
+                    f"it was built with (rebuild it: station scene build {flag} ...)"
+                )
+
+
+def read_dem_arg(args: argparse.Namespace) -> Dem:
+    """The DEM of ``--dem`` (with ``--cell-size`` and ``--nodata``): a SceneError if unusable."""
+    from station.scene.dem import load_dem
+
+    return load_dem(args.dem, cell_size=args.cell_size, nodata=args.nodata)
+
+
+def scene_from_dem(args: argparse.Namespace, dem: Dem | None = None) -> SceneBundle:
+    """The scene of ``--dem`` (``dem`` if read already), built in memory with ``--coding``,
+    ``--view`` and the build options, as ``station scene build`` builds it; the DEM's
+    warnings and the build's are in ``SceneBundle.warnings``."""
+    from station.scene.bundle import build_scene
+
+    dem = read_dem_arg(args) if dem is None else dem
+    coding, view = scene_spec(args)
+    photo = args.photo
+    if args.albedo == "photo" and photo is None:
+        photo = "sample"  # a sample DEM's own photo, as station scene build --albedo photo
+    return build_scene(
+        dem,
+        coding=coding,
+        view=view,
+        photo=photo,
+        photo_sun=args.photo_sun,
+        albedo="photo" if photo is not None else "constant",
+        eye=args.eye,
+        look=args.look,
+        fov=DEFAULT_FOV if args.fov is None else args.fov,
+        size=getattr(args, "size", None) or DEFAULT_SIZE,
+        observer=args.observer,
+        z_factor=1.0 if args.z is None else args.z,
+        nodata=args.nodata,
+    )
+
+
 def scene_spec(args: argparse.Namespace) -> tuple[str, str]:
     """The (coding, view) to build a sample scene with: the options, or the defaults."""
     return args.coding or DEFAULT_CODING, args.view or DEFAULT_VIEW
@@ -180,8 +356,8 @@ def load_scene_arg(spec: str, args: argparse.Namespace) -> SceneBundle:
         if "not a scene bundle" not in str(exc):
             raise
         raise SceneError(
-            f"{exc}; to make one from a DEM: station scene build --dem {spec} "
-            f"--out {Path(spec).with_suffix('.scene').name}"
+            f"{exc}; to show a DEM give it as --dem {spec}, or make a scene of it: "
+            f"station scene build --dem {spec} --out {Path(spec).with_suffix('.scene').name}"
         ) from None
     check_scene_options(spec, scene, args)
     return scene
@@ -229,10 +405,17 @@ def aspect_from_args(args: argparse.Namespace) -> Aspect:
         method=args.method,
         monochrome=bool(args.monochrome),
         shading=not getattr(args, "no_shading", False),
+        shadows=bool(getattr(args, "shadows", False)),
+        skylight=bool(getattr(args, "skylight", False)),
     )
     if not common["shading"] and args.sun_az is None and args.sun_el is None and args.time is None:
         return Aspect(sun_azimuth=0.0, sun_elevation=90.0, **common)  # ignored: no shading
     if args.sun_az is not None or args.sun_el is not None:
+        if args.time is not None or args.lat is not None or args.lon is not None:
+            raise ValueError(
+                "give the sun either as --sun-az and --sun-el or as --time, --lat and --lon, "
+                "not both (one would be ignored)"
+            )
         if args.sun_az is None or args.sun_el is None:
             raise ValueError("give both --sun-az and --sun-el")
         return Aspect(sun_azimuth=args.sun_az, sun_elevation=args.sun_el, **common)
@@ -296,8 +479,67 @@ def render(
             "frame_ms": round(frame_ms, 3),
         },
         "frame": report.frame,
+        "warnings": error_warnings(str(report.plan.coding), aspect, err.rmse),
     }
+    if aspect.shadows and station.program is not None:
+        out["shadow"] = shadow_json(scene, aspect, station.program)
     return Rendered(frame, out)
+
+
+def add_light_options(p: argparse.ArgumentParser) -> None:
+    """``--shadows`` and ``--skylight`` (beyond the paper; a sample scene gets its horizon
+    banks when asked, a bundle file needs ``station scene build --horizon``)."""
+    p.add_argument(
+        "--shadows",
+        action="store_true",
+        help="cast shadows: the sun is tested against the horizon of its azimuth sector "
+        "(one horizon bank on the device)",
+    )
+    p.add_argument(
+        "--skylight",
+        action="store_true",
+        help="sky light: a share of the light comes from the sky, by each cell's sky-view "
+        "factor (one more bank)",
+    )
+
+
+def shadow_json(scene: SceneBundle, aspect: Aspect, program: Any) -> dict[str, Any]:
+    """The report's ``shadow``: the device's shadow mask against the exact reference."""
+    from station.compiler.metrics import wrong_side_share
+    from station.scene.horizon import reference_light
+
+    plan = program.plan.shadow
+    vis, _ = reference_light(scene, aspect.with_(skylight=False))
+    assert vis is not None
+    if program.shadow_factor is None:  # no horizon bank needed: nothing is shadowed
+        device = np.ones(scene.shape)
+    else:
+        name, factor = program.shadow_factor
+        device = factor[np.asarray(scene.banks[name])]
+    return {
+        "wrong_side_share": round(wrong_side_share(device, vis, scene.attributes.mask), 6),
+        "bank": plan.bank if plan is not None else None,
+        "sector": plan.sector if plan is not None else None,
+        "sectors": plan.sectors if plan is not None else None,
+        "reason": (plan.reason or None) if plan is not None else None,
+    }
+
+
+def error_warnings(coding: str, aspect: Aspect, rmse: float) -> list[str]:
+    """One line when the frame's error exceeds the bound of its orientation coding
+    (``station.scene.codings.ERROR_BOUND_DN``): the picture is worse than the coding
+    promises, so the user hears it (another coding, or a smoother DEM, would do better)."""
+    from station.scene.codings import ERROR_BOUND_DN
+
+    bound = ERROR_BOUND_DN.get(coding)
+    if bound is None or not aspect.shading or rmse <= bound:
+        return []
+    better = [c for c in ERROR_BOUND_DN if ERROR_BOUND_DN[c] < bound]
+    hint = f"; the finer codings ({', '.join(better)}) keep to less" if better else ""
+    return [
+        f"error {rmse:.2f} DN rms exceeds the {bound:g} DN rms that coding {coding} keeps to "
+        f"on ordinary terrain{hint}"
+    ]
 
 
 def plural(n: int, word: str) -> str:
@@ -326,8 +568,13 @@ def wire_json(wire: dict[str, Any]) -> dict[str, Any]:
 def _main(args: argparse.Namespace) -> int:
     from station.files.images import save_image
 
+    check_dem_options(args)
     spec = str(args.scene)
-    if spec.startswith("sample:"):
+    if args.dem is not None:
+        dem = read_dem_arg(args)  # the DEM's problems first, then the sun's, then the build
+        aspect = aspect_from_args(args)
+        scene = scene_from_dem(args, dem)
+    elif spec.startswith("sample:"):
         check_sample(spec)  # the scene's problems first, then the sun's
         aspect = aspect_from_args(args)
         scene = load_scene_arg(spec, args)
@@ -336,6 +583,10 @@ def _main(args: argparse.Namespace) -> int:
         aspect = aspect_from_args(args)
     for line in scene.warnings:  # a poor coding for this scene, a detected nodata value
         print(f"station render: warning: {line}", file=sys.stderr)
+    if aspect.shadows or aspect.skylight:
+        from station.scene.horizon import add_horizon
+
+        add_horizon(scene)  # a sample's (or --dem's) horizon banks; a bundle must have them
     coding = str(scene.manifest()["orientation"])
     profile = args.profile or ("extended" if coding == "pair88" else "gmr270")
     with connect(args.port, profile=profile) as device:
@@ -344,6 +595,8 @@ def _main(args: argparse.Namespace) -> int:
     rep = result.report
     if args.report:
         write_json(Path(args.report), rep)
+    for line in rep["warnings"]:
+        print(f"station render: warning: {line}", file=sys.stderr)
     e, t, total = rep["error"], rep["timing"], rep["line"]["total"]
     print(
         f"rendered {args.out}: {plan_summary(rep['plan'])}; error rmse "

@@ -40,15 +40,18 @@ from station.compiler.program import (
     PassSpec,
     Plan,
     ProcessorConfig,
+    ShadowPlan,
     Step,
 )
 from station.errors import PlanError
 from station.physics.atmosphere import Atmosphere
 from station.physics.lighting import Lighting
 from station.physics.reference import render_radiance
+from station.physics.shadows import SUN_RADIUS_DEG, disc_fraction, light_weights
 from station.physics.tone import ToneCurve
 from station.scene.bundle import SceneBundle
 from station.scene.codings import OrientationKind
+from station.scene.horizon import SKYVIEW_BANK, HorizonCoding, sector_bank, sector_banks, sector_of
 
 __all__ = ["compile_aspect", "frame_for"]
 
@@ -94,6 +97,9 @@ class _Ctx:
     reach: dict[Input, tuple[Bools, Bools]]  # source -> (any pixel, terrain) codes
     terrain: Bools  # (n,) bool: tuples of terrain pixels
     terrain_idx: Ints  # their indices
+    sun_elevation: float = 90.0  # apparent, degrees (the shadow test)
+    sky: float = 1.0  # the lighting model's sky scale (sky light)
+    shadow_factor: tuple[str, Floats] | None = None  # set by the shadow evaluation
 
 
 def _sky_dn(aspect: Aspect, lighting: Lighting, atm: Atmosphere | None, tone: ToneCurve) -> Floats:
@@ -147,6 +153,7 @@ def compile_aspect(
     hazy = atm is not None and not atm.is_clear
     if hazy and "depth" not in prep.banks:
         raise PlanError("haze needs a depth bank, and the scene has none")
+    shadow = _shadow_plan(scene, aspect)
     nodes, sched = plan_or_explain(
         prep.kind,
         photo,
@@ -158,6 +165,8 @@ def compile_aspect(
         profile.name,
         aspect.shading,
         "depth" if aspect.shading or photo or hazy else _mask_bank(prep),
+        shadow.bank if shadow is not None else None,
+        shadow is not None and shadow.skylight,
     )
     lighting = aspect.lighting()
     scene_names = tuple(sched.scene_banks)
@@ -168,7 +177,9 @@ def compile_aspect(
         dp=L.Datapath.of(profile),
         prep=prep,
         tone=tone,
-        sun=np.asarray(lighting.sun),
+        # No direct light (sun below the fade zone): the picture does not depend on the
+        # sun's direction, so one fixed direction keeps a night sun move free (no LUTs, passes).
+        sun=np.asarray(lighting.sun) if lighting.direct > 0.0 else np.array([0.0, 0.0, 1.0]),
         direct=lighting.direct,
         colour=aspect.albedo_colour(),
         horizon=(atm.horizon[0] * sky, atm.horizon[1] * sky, atm.horizon[2] * sky)
@@ -183,9 +194,44 @@ def compile_aspect(
         reach={},
         terrain=terrain,
         terrain_idx=np.flatnonzero(terrain),
+        sun_elevation=aspect.sun()[1],
+        sky=sky,
     )
     configs = {n.name: _build(n, ctx, sched) for n in nodes}
-    return _assemble(scene, nodes, sched, configs, prep, aspect, photo, hazy)
+    program = _assemble(scene, nodes, sched, configs, prep, aspect, photo, hazy, shadow)
+    program.shadow_factor = ctx.shadow_factor
+    return program
+
+
+def _shadow_plan(scene: SceneBundle, aspect: Aspect) -> ShadowPlan | None:
+    """Which horizon bank (if any) the aspect needs; PlanError if the scene has none.
+
+    No bank when the direct light is off (night) or the sun's lower limb stands above the
+    highest horizon of its sector (no cell can be shadowed): only the sun's sector's bank is
+    ever loaded, so a sun move within it loads none and a move into the next loads one.
+    """
+    if not aspect.shading or not (aspect.shadows or aspect.skylight):
+        return None
+    sectors = sector_banks(scene.banks)
+    if (aspect.shadows and sectors == 0) or (aspect.skylight and SKYVIEW_BANK not in scene.banks):
+        raise PlanError(
+            "shadows and sky light need a scene with horizon banks: build it with "
+            "station scene build --horizon (a sample scene gets them when asked)",
+            alternatives=(Alternative.HORIZON_SCENE, Alternative.NO_SHADOWS),
+        )
+    if not aspect.shadows:
+        return ShadowPlan(False, True)
+    az, el = aspect.sun()
+    k = sector_of(az, sectors)
+    name = sector_bank(k)
+    coding = scene.codings.get(name)
+    top = coding.top if isinstance(coding, HorizonCoding) else 90.0
+    reason = ""
+    if aspect.lighting().direct <= 0.0:
+        reason = "no direct light"
+    elif el - SUN_RADIUS_DEG >= top:
+        reason = f"the sun ({el:.1f} deg) is above every horizon of its sector ({top:.1f} deg)"
+    return ShadowPlan(True, aspect.skylight, sectors, k, None if reason else name, reason)
 
 
 def _mask_bank(prep: PreparedScene) -> str:
@@ -327,6 +373,41 @@ def _build(node: NodeSpec, ctx: _Ctx, sched: Schedule) -> ProcessorConfig:
         reach_x = np.clip(va[ra].max(initial=0.0) + vb[rb].max(initial=0.0), 0.0, 1.0)
         xmax = float(reach_x)
         colour = np.asarray(ctx.colour)
+    elif node.kind == NodeKind.SHADOW:
+        # shading x the visible share of the sun's disc, on a fixed log scale (luts)
+        if isinstance(wa, NodeInput):
+            xa = np.clip(ctx.tables[wa.node][0], 0.0, 1.0)
+        else:
+            xa = ctx.direct * np.clip(_shading(wa, ctx), 0.0, 1.0)
+        assert isinstance(node.b, BankInput)
+        horizon = vals[node.b.bank]
+        xb = disc_fraction((ctx.sun_elevation - horizon) / SUN_RADIUS_DEG)
+        lut_a, lut_b, log = L.fixed_log_luts(dp, xa, ka, xb, kb)
+        layout = log
+        ctx.shadow_factor = (node.b.bank, L.log_factor(dp, lut_b[:nb], log))
+
+        def post(r: Ints) -> Floats:
+            out: Floats = np.clip(log.value(r), 0.0, 1.0)
+            return out
+
+        xmax, colour = 1.0, np.asarray(ctx.colour)
+    elif node.kind == NodeKind.SKY:
+        # (1 - s) x lit + s sky V: a sum, as equation (3) itself (linear LUTs)
+        w_sun, w_sky = light_weights(True)
+        if isinstance(wa, NodeInput):
+            va = w_sun * np.clip(ctx.tables[wa.node][0], 0.0, 1.0)
+        else:
+            va = w_sun * ctx.direct * np.clip(_shading(wa, ctx), 0.0, 1.0)
+        assert isinstance(node.b, BankInput)
+        vb = w_sky * ctx.sky * np.clip(vals[node.b.bank], 0.0, 1.0)
+        lut_a, lut_b, lin = L.linear_luts(dp, va, ka, vb, kb, dp.shade_scale, dp.shade_offset)
+        layout = lin
+
+        def post(r: Ints) -> Floats:
+            out: Floats = np.clip(lin.value(r), 0.0, 1.0)
+            return out
+
+        xmax, colour = 1.0, np.asarray(ctx.colour)
     elif node.kind == NodeKind.PARTIAL:
         va, vb = s[0] * vals["nx"], s[1] * vals["ny"]
         t = va[ca] + vb[cb]
@@ -400,7 +481,11 @@ def _build(node: NodeSpec, ctx: _Ctx, sched: Schedule) -> ProcessorConfig:
         care_out = _output_reach(node.name, code, r, ctx)
     # A displayed linear shading has output LUTs that do not depend on the sun: send them
     # whole once, so a later sun move (reaching other output entries) needs no output LUT.
-    full = node.kind in (NodeKind.SHADE, NodeKind.FINAL) and bool(node.channels)
+    # The shadow and sky evaluations have fixed layouts and intermediate codes (their values
+    # stay in 0..1): their output LUTs too go whole once, so a sun move sends input LUTs.
+    full = (node.kind in (NodeKind.SHADE, NodeKind.FINAL) and bool(node.channels)) or (
+        node.kind in (NodeKind.SHADOW, NodeKind.SKY)
+    )
     return _config(
         node,
         sched,
@@ -529,6 +614,7 @@ def _assemble(
     aspect: Aspect,
     photo: bool,
     hazy: bool,
+    shadow: ShadowPlan | None = None,
 ) -> DeviceProgram:
     by_name = {n.name: n for n in nodes}
     coding_name = str(scene.meta.get("orientation") or _UNNAMED_CODING[prep.kind])
@@ -583,6 +669,7 @@ def _assemble(
         aliased=tuple(sched.aliased),
         not_atomic=sched.not_atomic,
         merged=tuple((b, n) for b, n in prep.merged.items() if b in sched.scene_banks),
+        shadow=shadow,
     )
     return DeviceProgram(
         frame=prep.frame,

@@ -49,6 +49,8 @@ __all__ = [
     "HazeLayout",
     "linear_luts",
     "log_luts",
+    "fixed_log_luts",
+    "log_factor",
     "haze_luts",
     "table_luts",
     "table_index",
@@ -353,6 +355,43 @@ def log_luts(
     a = np.where(ka == SKY, dp.lut_max, a)
     b = np.where(kb == SKY, 0.0, b)
     return dp.to_lut(a), dp.to_lut(b), LogLayout(k, amax * bmax, top, dp.shift(frac), dp.lo)
+
+
+#: The fixed log layout of a cast shadow: shading down to e^-9 (below 0.03 DN), the sun's
+#: visible share down to e^-7 (0.1 %); fixed so the output LUTs never follow the sun.
+SHADOW_SPANS = (MAX_RANGE_NATS, 7.0)
+
+
+def fixed_log_luts(
+    dp: Datapath, xa: Floats, ka: Kinds, xb: Floats, kb: Kinds
+) -> tuple[I16, I16, LogLayout]:
+    """Input LUTs of a product ``xa * xb`` of two values in ``[0, 1]`` on a fixed log scale.
+
+    As :func:`log_luts`, with the maximum and the spans fixed (``SHADOW_SPANS``) instead of
+    fitted to the reachable values: the layout, and so the output LUTs, are the same for
+    every sun, and a sun move sends input-LUT entries only.
+    """
+    span_a, span_b = SHADOW_SPANS
+    frac = dp.frac(LOG_FRAC)
+    top = min(dp.hi - 1, dp.zero_top(frac))
+    k = (top - (dp.lo + 1) - 4) / (span_a + span_b)
+    m = float(dp.unit(frac))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        la = np.maximum(np.log(np.clip(xa, 1e-300, 1.0)), -span_a)
+        lb = np.maximum(np.log(np.clip(xb, 1e-300, 1.0)), -span_b)
+    a = np.where(xa > 0, m * (top + k * la), dp.lut_min)
+    b = np.where(xb > 0, m * (k * lb), dp.lut_min)
+    a = np.where(ka == SKY, dp.lut_max, a)
+    b = np.where(kb == SKY, 0.0, b)
+    return dp.to_lut(a), dp.to_lut(b), LogLayout(k, 1.0, top, dp.shift(frac), dp.lo)
+
+
+def log_factor(dp: Datapath, lut: I16, layout: LogLayout) -> Floats:
+    """The factor each entry of a :func:`fixed_log_luts` path B stands for (0 at the guard)."""
+    m = float(dp.unit(dp.frac(LOG_FRAC)))
+    v = np.asarray(lut, dtype=np.float64)
+    out: Floats = np.where(v <= dp.lut_min, 0.0, np.exp(np.minimum(v, 0.0) / (m * layout.k)))
+    return out
 
 
 # ------------------------------------------------------------------ haze (equation 4)

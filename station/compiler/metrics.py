@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["ErrorStats", "error_stats"]
+__all__ = ["ErrorStats", "error_stats", "wrong_side_share"]
 
 
 @dataclass(frozen=True)
@@ -55,3 +55,19 @@ def error_stats(
     if d.size == 0:
         return ErrorStats(0.0, 0.0, 0.0)
     return ErrorStats(float(np.sqrt(np.mean(d * d))), float(np.percentile(d, 99)), float(d.max()))
+
+
+def wrong_side_share(device: np.ndarray, reference: np.ndarray, mask: np.ndarray) -> float:
+    """Share of the picture's pixels whose shadow test lands on the other side: terrain
+    pixels where the device lets through half the sun or more and the reference less, or
+    the other way round (``device``, ``reference``: the visible share of the sun, (H, W)).
+
+    Examples
+    --------
+    >>> wrong_side_share(np.array([[1.0, 0.0]]), np.array([[0.9, 0.6]]), np.ones((1, 2), bool))
+    0.5
+    """
+    d = np.asarray(device, dtype=np.float64) >= 0.5
+    r = np.asarray(reference, dtype=np.float64) >= 0.5
+    m = np.asarray(mask, dtype=bool)
+    return float(np.count_nonzero((d != r) & m) / max(m.size, 1))

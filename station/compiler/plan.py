@@ -6,6 +6,11 @@ An aspect becomes a small graph of *evaluations* (one processor, two input paths
 - ``partial`` -> ``final`` (linear3): ``Sx nx + Sy ny`` on one processor, an 8-bit code of
   it read by the next, which adds ``Sz nz``;
 - ``mult``: albedo x shading as ``exp(log a + log b)`` (Figure 5);
+- ``shadow``: shading x the share of the sun's disc above the horizon of the sun's sector
+  (a horizon bank), also in the log domain, on a fixed scale so a sun move changes only
+  input LUTs;
+- ``sky``: ``(1 - s) x`` (shading, or the shadowed shading) ``+ s sky V`` (the sky-view
+  bank), a sum like equation (3) itself;
 - ``haze``: equation (4) from an 8-bit ``I'`` and the depth bank (Figure 6), or, without
   shading (the paper's case 2, visibility alone), from the albedo bank itself (``I' = R``);
 - ``table``: a function of one bank's code, evaluated exactly per code into the output LUTs
@@ -66,6 +71,8 @@ class NodeKind(enum.Enum):
     MULT = "mult"
     HAZE = "haze"
     TABLE = "table"
+    SHADOW = "shadow"
+    SKY = "sky"
 
 
 @dataclass(frozen=True)
@@ -133,11 +140,14 @@ def make_graph(
     mono: bool,
     shading: bool = True,
     mask_bank: str = "depth",
+    shadow_bank: str | None = None,
+    skyview: bool = False,
 ) -> list[NodeSpec]:
     """The evaluations of an aspect, in dependency order.
 
     ``shading`` False is case 2 (no orientation bank); ``mask_bank`` is then the bank a
-    constant albedo without haze reads to tell terrain from sky.
+    constant albedo without haze reads to tell terrain from sky. ``shadow_bank``: the
+    horizon bank of the sun's sector (cast shadows); ``skyview``: sky light.
     """
     groups: list[tuple[tuple[int, ...], int | None]] = (
         [((0, 1, 2), None)] if mono else [((k,), k) for k in range(3)]
@@ -147,9 +157,11 @@ def make_graph(
     nodes: list[NodeSpec] = []
     orient: Input = PairInput() if kind == OrientationKind.PAIR else BankInput("orient")
     front: Input | None = None  # shading source for mult/haze
+    lit_last = not photo and not hazy  # the lit term is the picture
+    extra = shadow_bank is not None or skyview
     if kind == OrientationKind.LINEAR3:
         nodes.append(NodeSpec("partial", NodeKind.PARTIAL, BankInput("nx"), BankInput("ny")))
-        final_last = not photo and not hazy
+        final_last = lit_last and not extra
         nodes.append(
             NodeSpec(
                 "final",
@@ -160,7 +172,29 @@ def make_graph(
             )
         )
         front = NodeInput("final")
-    elif not photo:
+    if shadow_bank is not None:
+        nodes.append(
+            NodeSpec(
+                "shadow",
+                NodeKind.SHADOW,
+                front or orient,
+                BankInput(shadow_bank),
+                channels=(0, 1, 2) if lit_last and not skyview else (),
+            )
+        )
+        front = NodeInput("shadow")
+    if skyview:
+        nodes.append(
+            NodeSpec(
+                "sky",
+                NodeKind.SKY,
+                front or orient,
+                BankInput("skyview"),
+                channels=(0, 1, 2) if lit_last else (),
+            )
+        )
+        front = NodeInput("sky")
+    if front is None and not photo:
         nodes.append(
             NodeSpec(
                 "shade", NodeKind.SHADE, orient, NoInput(), channels=(0, 1, 2) if not hazy else ()
@@ -586,10 +620,12 @@ def plan_or_explain(
     profile_name: str,
     shading: bool = True,
     mask_bank: str = "depth",
+    shadow_bank: str | None = None,
+    skyview: bool = False,
 ) -> tuple[list[NodeSpec], Schedule]:
     """Graph and schedule for the request, or PlanError saying what would fit."""
     methods = ["cascade", "multipass"] if method == "auto" else [method]
-    nodes = make_graph(kind, photo, hazy, mono, shading, mask_bank)
+    nodes = make_graph(kind, photo, hazy, mono, shading, mask_bank, shadow_bank, skyview)
     # no orientation bank (None): the other codings are no alternative
     base = kind if shading else None
     needed = None
@@ -601,7 +637,17 @@ def plan_or_explain(
                 needed = exc
             continue
         if not sched.atomic and sched.not_atomic is None:
-            sched.not_atomic = _not_atomic(sched, base, photo, hazy, methods, processors, banks)
+            sched.not_atomic = _not_atomic(
+                sched,
+                base,
+                photo,
+                hazy,
+                methods,
+                processors,
+                banks,
+                shadow=shadow_bank,
+                sky=skyview,
+            )
         return nodes, sched
     assert needed is not None
     fits: list[Alternative] = []
@@ -609,20 +655,43 @@ def plan_or_explain(
         if (
             base is not None
             and alt_kind != base
-            and _fits(alt_kind, photo, hazy, mono, methods, processors, banks)
+            and _fits(
+                alt_kind,
+                photo,
+                hazy,
+                mono,
+                methods,
+                processors,
+                banks,
+                shadow=shadow_bank,
+                sky=skyview,
+            )
         ):
             fits.append(_CODING[alt_kind])
-    if not mono and _fits(base, photo, hazy, True, methods, processors, banks):
+    if not mono and _fits(
+        base, photo, hazy, True, methods, processors, banks, shadow=shadow_bank, sky=skyview
+    ):
         fits.append(Alternative.MONOCHROME)
     if method != "auto" and _fits(
-        base, photo, hazy, mono, ["cascade", "multipass"], processors, banks
+        base,
+        photo,
+        hazy,
+        mono,
+        ["cascade", "multipass"],
+        processors,
+        banks,
+        shadow=shadow_bank,
+        sky=skyview,
     ):
         fits.append(Alternative.METHOD_AUTO)
-    if _fits(base, photo, hazy, mono, methods, processors, 16):
+    if (shadow_bank or skyview) and _fits(base, photo, hazy, mono, methods, processors, banks):
+        fits.append(Alternative.NO_SHADOWS)
+    if _fits(base, photo, hazy, mono, methods, processors, 16, shadow=shadow_bank, sky=skyview):
         fits.append(Alternative.EXTENDED_PROFILE)
     what = (
         f"{'colour' if not mono else 'monochrome'} {'photo' if photo else 'constant'} "
-        f"albedo{' + haze' if hazy else ''} "
+        f"albedo{' + haze' if hazy else ''}{' + shadows' if shadow_bank else ''}"
+        f"{' + sky light' if skyview else ''} "
         + (f"with {kind.value} orientation" if shading else "without shading")
         + f" ({', '.join(methods)})"
     )
@@ -650,6 +719,7 @@ _FITS_WORDS = {
     Alternative.MONOCHROME: "monochrome",
     Alternative.METHOD_AUTO: "method auto",
     Alternative.EXTENDED_PROFILE: "the extended profile (16 banks)",
+    Alternative.NO_SHADOWS: "no shadows or sky light",
 }
 
 
@@ -661,6 +731,8 @@ def _not_atomic(
     methods: list[str],
     processors: int,
     banks: int,
+    shadow: str | None = None,
+    sky: bool = False,
 ) -> NotAtomic:
     """Why a plan is not atomic (shows a mixed frame while an update runs), and what would
     make it atomic (``base`` None: no shading)."""
@@ -673,7 +745,9 @@ def _not_atomic(
             _METHOD[m]
             for m in ("cascade", "multipass")
             if m not in methods
-            and _fits(base, photo, hazy, True, [m], processors, banks, atomic=True)
+            and _fits(
+                base, photo, hazy, True, [m], processors, banks, atomic=True, shadow=shadow, sky=sky
+            )
         ]
         if len(sched.steps) > 1:
             alts.append(Alternative.MORE_PROCESSORS)
@@ -688,7 +762,16 @@ def _not_atomic(
     alts.append(Alternative.MONOCHROME)
     for other in ("cascade", "multipass"):
         if other not in methods and _fits(
-            base, photo, hazy, False, [other], processors, banks, atomic=True
+            base,
+            photo,
+            hazy,
+            False,
+            [other],
+            processors,
+            banks,
+            atomic=True,
+            shadow=shadow,
+            sky=sky,
         ):
             alts.append(_METHOD[other])
     for alt_kind in (OrientationKind.SINGLE, OrientationKind.LINEAR3, OrientationKind.PAIR):
@@ -696,14 +779,27 @@ def _not_atomic(
             base is not None
             and alt_kind != base
             and (alt_kind != OrientationKind.PAIR or banks >= 16)
-            and _fits(alt_kind, photo, hazy, False, methods, processors, banks, atomic=True)
+            and _fits(
+                alt_kind,
+                photo,
+                hazy,
+                False,
+                methods,
+                processors,
+                banks,
+                atomic=True,
+                shadow=shadow,
+                sky=sky,
+            )
         ):
             alts.append(_CODING[alt_kind])
     if base is not None and _fits(
         None, photo, hazy, False, methods, processors, banks, atomic=True
     ):
         alts.append(Alternative.NO_SHADING)
-    if banks < 16 and _fits(base, photo, hazy, False, methods, processors, 16, atomic=True):
+    if banks < 16 and _fits(
+        base, photo, hazy, False, methods, processors, 16, atomic=True, shadow=shadow, sky=sky
+    ):
         alts.append(Alternative.EXTENDED_PROFILE)
     return NotAtomic(
         live=False,
@@ -724,9 +820,20 @@ def _fits(
     processors: int,
     banks: int,
     atomic: bool = False,
+    shadow: str | None = None,
+    sky: bool = False,
 ) -> bool:
     """Whether the request (``kind`` None: without shading) fits ``banks`` (and is atomic)."""
-    nodes = make_graph(kind or OrientationKind.SINGLE, photo, hazy, mono, kind is not None)
+    lit = kind is not None
+    nodes = make_graph(
+        kind or OrientationKind.SINGLE,
+        photo,
+        hazy,
+        mono,
+        lit,
+        shadow_bank=shadow if lit else None,
+        skyview=sky and lit,
+    )
     for m in methods:
         try:
             s = schedule(nodes, m, processors, banks)

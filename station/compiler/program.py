@@ -37,6 +37,7 @@ __all__ = [
     "Plan",
     "NotAtomic",
     "Alternative",
+    "ShadowPlan",
 ]
 
 I16 = npt.NDArray[np.int16]
@@ -146,6 +147,45 @@ class Alternative(enum.Enum):
     CONSTANT_ALBEDO = "albedo constant"
     PHOTO_SCENE = "a scene built from a photograph (albedo banks)"
     DEPTH_BANK = "a scene with a depth bank"
+    NO_SHADOWS = "no shadows or sky light"
+    HORIZON_SCENE = "a scene built with horizon banks (station scene build --horizon)"
+
+
+@dataclass(frozen=True)
+class ShadowPlan:
+    """What the compiler did for cast shadows and sky light (``Plan.shadow``)."""
+
+    shadows: bool  #: asked for
+    skylight: bool  #: asked for
+    sectors: int = 0  #: horizon sectors of the scene
+    sector: int | None = None  #: the sun's sector
+    bank: str | None = None  #: the horizon bank loaded (None: none needed)
+    reason: str = ""  #: why no horizon bank is loaded
+
+    def note(self) -> str:
+        parts = []
+        if self.shadows:
+            if self.bank is not None and self.sector is not None:
+                width = 360.0 / self.sectors
+                parts.append(
+                    f"shadows: horizon bank {self.bank} (sector {self.sector} of "
+                    f"{self.sectors}, azimuth {self.sector * width:g} +- {width / 2:g} deg)"
+                )
+            else:
+                parts.append(f"shadows: no horizon bank loaded ({self.reason})")
+        if self.skylight:
+            parts.append("sky light: sky-view bank")
+        return "; ".join(parts)
+
+    def to_json(self) -> dict[str, object]:
+        return {
+            "shadows": self.shadows,
+            "skylight": self.skylight,
+            "sectors": self.sectors,
+            "sector": self.sector,
+            "bank": self.bank,
+            "reason": self.reason or None,
+        }
 
 
 @dataclass(frozen=True)
@@ -203,6 +243,7 @@ class Plan:
     aliased: tuple[str, ...] = ()  #: work values kept in a display bank (over budget)
     not_atomic: NotAtomic | None = None
     merged: tuple[tuple[str, int], ...] = ()  #: (bank, pixels re-coded to free a sky code)
+    shadow: ShadowPlan | None = None  #: cast shadows and sky light, when asked for
 
     @property
     def banks(self) -> dict[str, int]:
@@ -232,6 +273,8 @@ class Plan:
             )
         elif self.not_atomic is not None:
             notes.append(self.not_atomic.note())
+        if self.shadow is not None:
+            notes.append(self.shadow.note())
         if self.merged:
             notes.append(
                 "codes merged to reserve a sky code: "
@@ -262,6 +305,8 @@ class Plan:
         }
         if math.isinf(self.visibility_km):
             out["visibility_km"] = "inf"
+        if self.shadow is not None:
+            out["shadow"] = self.shadow.to_json()
         return out
 
 
@@ -278,6 +323,9 @@ class DeviceProgram:
     plan: Plan
     #: (set 0, set 1) display banks R, G, B; the program as compiled writes and shows set 0
     display_sets: BankSets | None = None
+    #: the horizon bank in use and the share of the sun each of its codes lets through, as
+    #: the device's input LUT holds it (for the shadow mask's error)
+    shadow_factor: tuple[str, npt.NDArray[np.float64]] | None = None
 
     @property
     def passes(self) -> list[PassSpec]:

@@ -8,6 +8,11 @@ Per pixel and channel ``k`` (Hügli & Frei 1982):
 
 Without haze (``atmosphere`` None or clear) only equation (3) is evaluated.
 
+Cast shadows and sky light (``station.physics.shadows``): ``sun_visible`` (the share of the
+sun's disc each pixel sees) multiplies the direct term, and with ``sky_view`` (the sky-view
+factor) a share of the light comes from the sky:
+``I'_k = R_k ((1 - s) direct max(0, S.N) v + s sky V)``, ``s = SKY_SHARE``.
+
 ``shading=False`` is the paper's case 2 (visibility alone): equation (3) is replaced by
 ``I'_k = R_k`` (no sun term: neither ``direct`` nor ``S . N``), e.g. haze over an aerial
 photograph that carries its own illumination; equation (4) and the sky are as above.
@@ -29,6 +34,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from station.physics.atmosphere import Atmosphere
 from station.physics.lighting import Lighting
+from station.physics.shadows import light_weights
 from station.physics.tone import ToneCurve
 
 __all__ = ["render_radiance", "render_reference"]
@@ -66,6 +72,8 @@ def render_radiance(
     atmosphere: Atmosphere | None = None,
     constant_albedo: tuple[float, float, float] | None = None,
     shading: bool = True,
+    sun_visible: ArrayLike | None = None,
+    sky_view: ArrayLike | None = None,
 ) -> NDArray[np.float64]:
     """Equations (3)-(5) in relative radiance, shape (H, W, 3) float64, before the tone curve.
 
@@ -84,6 +92,12 @@ def render_radiance(
         # (3): Lambert shading. Off-terrain normals may be anything (NaN included): ignored.
         cos_i = np.where(terrain, np.nan_to_num(n @ lighting.sun, nan=0.0), 0.0)
         shade = lighting.direct * np.clip(cos_i, 0.0, 1.0)
+        if sun_visible is not None:  # cast shadows
+            shade = shade * np.clip(np.asarray(sun_visible, dtype=np.float64), 0.0, 1.0)
+        if sky_view is not None:  # sky light
+            w_sun, w_sky = light_weights(True)
+            sv = np.clip(np.nan_to_num(np.asarray(sky_view, dtype=np.float64)), 0.0, 1.0)
+            shade = w_sun * shade + w_sky * lighting.sky * sv
         lit: NDArray[np.float64] = refl * shade[..., None]
     else:  # case 2: the intensity is the albedo itself
         lit = np.array(refl, dtype=np.float64)
@@ -114,6 +128,8 @@ def render_reference(
     tone: ToneCurve,
     constant_albedo: tuple[float, float, float] | None = None,
     shading: bool = True,
+    sun_visible: ArrayLike | None = None,
+    sky_view: ArrayLike | None = None,
 ) -> NDArray[np.float64]:
     """Render the aspect in float64 DN on unquantised attributes (the device's ground truth).
 
@@ -139,6 +155,9 @@ def render_reference(
     shading : bool
         True: equation (3). False: case 2, ``I'_k = R_k`` (``lighting`` then matters only
         through ``sky``, the scale of the horizon radiance).
+    sun_visible, sky_view : (H, W) arrays, optional
+        Cast shadows (share of the sun's disc seen, 0..1) and sky light (sky-view factor);
+        see the module docstring. Read only with ``shading``.
 
     Returns
     -------
@@ -167,5 +186,7 @@ def render_reference(
         atmosphere=atmosphere,
         constant_albedo=constant_albedo,
         shading=shading,
+        sun_visible=sun_visible,
+        sky_view=sky_view,
     )
     return tone.apply(radiance)

@@ -16,19 +16,25 @@ class SceneAttributes:
     ``normals`` (H, W, 3) unit world-frame normals (x east, y north, z up; (0, 0, 1) on sky);
     ``albedo`` (H, W, 3) in 0..1; ``depth`` (H, W) metres from the observer (finite
     everywhere; on sky the farthest terrain depth); ``mask`` (H, W) True on terrain, False
-    on sky and nodata.
+    on sky and nodata; ``elevation`` (H, W) metres of a plan view's cells, or None: kept only
+    with horizon banks, for the exact shadow and sky-view reference (``station.scene.horizon``).
     """
 
     normals: np.ndarray
     albedo: np.ndarray
     depth: np.ndarray
     mask: np.ndarray
+    elevation: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         self.normals = np.asarray(self.normals, dtype=np.float64)
         self.albedo = np.asarray(self.albedo, dtype=np.float64)
         self.depth = np.asarray(self.depth, dtype=np.float64)
         self.mask = np.asarray(self.mask, dtype=bool)
+        if self.elevation is not None:
+            self.elevation = np.asarray(self.elevation, dtype=np.float64)
+            if self.elevation.shape != self.depth.shape:
+                raise ValueError(f"elevation {self.elevation.shape} is not {self.depth.shape}")
         h, w = self.depth.shape if self.depth.ndim == 2 else (-1, -1)
         if (
             h < 1

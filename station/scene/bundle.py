@@ -56,8 +56,15 @@ from station.scene.codings import (
 )
 from station.scene.dem import Dem, load_dem
 from station.scene.grid import MAX_CELLS
+from station.scene.horizon import add_horizon  # also registers the horizon bank codings
 from station.scene.orientation import horn_normals
-from station.scene.photo import albedo_from_photo, read_photo, sample_photo
+from station.scene.photo import (
+    albedo_from_photo,
+    photo_sun_from_time,
+    read_photo,
+    sample_photo,
+)
+from station.scene.quality import _WARN_PIXELS as WARN_PIXELS
 from station.scene.quality import coding_warning
 from station.scene.views import Camera, default_camera, perspective_view, plan_view
 
@@ -191,6 +198,8 @@ class SceneBundle:
         }
         for name in _ATTRS:
             arrays[f"attr_{name}"] = getattr(self.attributes, name)
+        if self.attributes.elevation is not None:  # with horizon banks (station.scene.horizon)
+            arrays["attr_elevation"] = self.attributes.elevation
         try:
             text = json.dumps(self.manifest(), indent=1, sort_keys=True, allow_nan=False)
         except ValueError:
@@ -247,6 +256,10 @@ class SceneBundle:
                     )
                     for name in _ATTRS
                 }
+                if "attr_elevation" in npz:  # with horizon banks (station.scene.horizon)
+                    attrs["elevation"] = _read_array(
+                        npz, "attr_elevation", "attribute 'elevation'", (h, w), "f", where
+                    )
         except SceneError:
             raise
         except (
@@ -400,6 +413,9 @@ def _photo_albedo(
     photo: Photo | None,
     photo_sun: tuple[float, float] | None,
     source: str,
+    photo_time: _dt.datetime | None = None,
+    place: tuple[float | None, float | None] = (None, None),
+    force: bool = False,
 ) -> tuple[np.ndarray, dict[str, Any]]:
     """Albedo (H, W, 3) on the DEM grid from an aerial photograph (``photo``), and what the
     manifest records of it."""
@@ -419,7 +435,22 @@ def _photo_albedo(
         image = read_photo(photo)
         sun = photo_sun
         info["photo"] = os.fspath(photo)
-    result = albedo_from_photo(image, normals, ~dem.nodata, sun=sun)
+    if photo_time is not None:  # the sun where and when the photo was taken
+        if photo_sun is not None:
+            raise SceneError("give the photo's sun or its time, not both")
+        sun, when = photo_sun_from_time(photo_time, dem.meta, *place)
+        info.update(when)
+    result = albedo_from_photo(image, normals, ~dem.nodata, sun=sun, force=force)
+    info.update(result.quality(), warnings=list(result.warnings))
+    info["photo_sun_source"] = (
+        "estimated"
+        if result.sun_estimated
+        else "time"
+        if photo_time
+        else "given"
+        if photo_sun
+        else "sample"
+    )
     info["photo_sun"] = [float(v) for v in result.sun]
     info["photo_sun_estimated"] = bool(result.sun_estimated)
     info["filled_fraction"] = float(np.mean(result.filled))
@@ -435,6 +466,9 @@ def build_scene(
     photo: Photo | None = None,
     photo_sun: tuple[float, float] | None = None,
     *,
+    photo_time: _dt.datetime | None = None,
+    photo_place: tuple[float | None, float | None] = (None, None),
+    force_photo: bool = False,
     albedo: str | None = None,
     constant_albedo: tuple[float, float, float] = (1.0, 1.0, 1.0),
     camera: Camera | None = None,
@@ -446,6 +480,7 @@ def build_scene(
     z_factor: float = 1.0,
     nodata: float | None = None,
     out: str | os.PathLike[str] | None = None,
+    horizon: bool = False,
 ) -> SceneBundle:
     """Build a scene bundle from a DEM (and optionally an aerial photograph).
 
@@ -461,11 +496,17 @@ def build_scene(
     photo : path, "sample", ndarray or None
         Aerial photograph to deshade into albedo (``"sample"`` for a sample DEM's own).
     photo_sun : (azimuth, elevation) degrees of the photo's sun; estimated when None.
+    photo_time, photo_place : when the photo was taken (naive = UTC) and (lat, lon), each
+        None for the DEM's own place: the sun from the sun model instead of ``photo_sun``.
+    force_photo : keep a photo that registers below ``photo.MIN_CORRELATION`` (warned).
     albedo : {"constant", "photo"}; default "photo" when a photo is given, else "constant".
         A constant-albedo scene has no albedo banks (``constant_albedo`` in the attributes).
     observer : plan view observer (world metres); default overhead, 3x the relief up.
     z_factor : vertical exaggeration applied to the elevations.
     nodata : the DEM's nodata value, overriding the file's (see :func:`load_dem`).
+    horizon : bool
+        Also the horizon and sky-view banks for shadows and sky light (plan view only;
+        ``station.scene.horizon``), with the elevation kept for their reference.
     out : path, optional
         Also write the bundle there (:meth:`SceneBundle.save`), timed as stage ``write``.
 
@@ -499,7 +540,9 @@ def build_scene(
     laps.lap("orientation")
     albedo_info: dict[str, Any] = {"mode": mode}
     if mode == "photo":
-        grid_albedo, photo_info = _photo_albedo(dem, normals, photo, photo_sun, source)
+        grid_albedo, photo_info = _photo_albedo(
+            dem, normals, photo, photo_sun, source, photo_time, photo_place, force_photo
+        )
         albedo_info.update(photo_info)
         laps.lap("photo_albedo")
     else:
@@ -528,8 +571,8 @@ def build_scene(
     geometry.update(cell=[dem.cell_x, dem.cell_y], z_factor=z_factor)
     laps.lap("view")
     orient = fit_orientation(coding, attrs.normals, attrs.mask)
-    warnings = list(dem.warnings)
-    poor = coding_warning(attrs.normals, attrs.mask, orient)
+    warnings = list(dem.warnings) + albedo_info.pop("warnings", [])
+    poor = coding_warning(*_warning_sample(attrs.normals, attrs.mask), orient)
     if poor is not None:
         warnings.append(poor)
     laps.lap("coding_fit")
@@ -564,12 +607,26 @@ def build_scene(
     if warnings:
         meta["warnings"] = warnings
     bundle = SceneBundle(attributes=attrs, banks=banks, codings=codings, meta=meta)
+    if horizon:
+        add_horizon(bundle, elevation)
     laps.lap("manifest")
     if out is not None:
         bundle.save(out)
         laps.lap("write")
     bundle.timings = laps.result()
     return bundle
+
+
+def _warning_sample(normals: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The terrain normals :func:`coding_warning` samples, as (M, 1, 3) with an all-True
+    mask: the same evenly spread pixels it would pick itself, found without gathering
+    every terrain normal first (400 MB at 4096^2)."""
+    flat = np.asarray(mask, dtype=bool).ravel()
+    count = int(np.count_nonzero(flat))
+    step = max(1, count // WARN_PIXELS)
+    where = np.flatnonzero(flat)[::step] if count < flat.size else np.arange(0, count, step)
+    sample = np.ascontiguousarray(normals.reshape(-1, 3)[where][:, None, :])
+    return sample, np.ones(sample.shape[:2], dtype=bool)
 
 
 def _plain(v: object) -> Any:

@@ -16,17 +16,24 @@ from pathlib import Path
 from typing import Any
 
 from station.apps.arguments import JSON_FILE, PROFILE_NAMES
+from station.apps.bench import accuracy as accuracy_bench
 from station.apps.bench import console as console_bench
 from station.apps.bench import faults as faults_bench
 from station.apps.bench import physics as physics_bench
+from station.apps.bench import scale as scale_bench
 from station.apps.bench import scene as scene_bench
+from station.apps.bench import shadows as shadows_bench
+from station.apps.bench import stress as stress_bench
 from station.apps.bench.harness import cell, table, write_json
 from station.apps.bench.link import FULL, QUICK, format_line_budget, run_link_bench
 from station.errors import StationError
 
 __all__ = ["register", "run_frame_bench", "format_table"]
 
-FRAME_BENCH_TIMEOUT_S = 900.0
+FRAME_BENCH_TIMEOUT_S = 1800.0
+FRAME_SIZES = (512, 1024, 2048, 4096)  #: the extended profile's range, for ``bench device``
+#: program shapes of ``frame[size][shape]`` (the simulator's ``SHAPE_NAMES``), in order
+FRAME_SHAPES = ("two_bank", "cascade", "pair", "three_bank", "general", "write_back")
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -53,9 +60,13 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     )
     device.set_defaults(func=_bench_device)
     scene_bench.add_parser(sub)
+    accuracy_bench.add_parser(sub)
     physics_bench.add_parser(sub)
+    scale_bench.add_parser(sub)
     faults_bench.add_parser(sub)
     console_bench.add_parser(sub)
+    stress_bench.add_parser(sub)
+    shadows_bench.add_parser(sub)
 
 
 def run_frame_bench(quick: bool) -> dict[str, Any]:
@@ -63,6 +74,7 @@ def run_frame_bench(quick: bool) -> dict[str, Any]:
     with tempfile.TemporaryDirectory(prefix="bench-frame-") as tmp:
         out = Path(tmp) / "frame.json"
         args = [sys.executable, "-m", "devicesim.bench_frame", "--json", str(out)]
+        args += ["--sizes", *(str(n) for n in FRAME_SIZES)]
         if quick:
             args.append("--quick")
         try:
@@ -104,6 +116,20 @@ def format_table(report: dict[str, Any]) -> str:
                 indent=0,
             )
         )
+        shapes = [
+            s for s in FRAME_SHAPES if any(isinstance(r.get(s), dict) for r in frames.values())
+        ]
+        if shapes:
+            parts.append(
+                table(
+                    ["program shape: ms (x copy, x two-bank)", *(f"{n}^2" for n in frames)],
+                    [
+                        [shape, *(_shape_cell(row.get(shape)) for row in frames.values())]
+                        for shape in shapes
+                    ],
+                    indent=0,
+                )
+            )
     link = report.get("link")
     if link:
         targets = link["targets"]
@@ -127,9 +153,30 @@ def format_table(report: dict[str, Any]) -> str:
             ["  same, faithful timing", link["commit_to_frame_ms_median_faithful"], "ms"],
         ]
         parts.append(table(["link", "", ""], rows, align="lrl"))
+        breakdown = link.get("rtt_breakdown_us")
+        if breakdown:
+            parts.append(
+                table(
+                    ["LUT round trip breakdown", "us (median)"],
+                    [[k, v] for k, v in breakdown.items()],
+                    align="lr",
+                )
+            )
+        moves = link.get("sun_move_ms")
+        if moves:
+            ok = targets.get("sun_move_ok")
+            rows = [[k, v] for k, v in moves.items()]
+            rows.append(["target: median <= 2 ms", "" if ok is None else cell(ok)])
+            parts.append(table(["sun move, apply -> video", "ms"], rows, align="lr"))
         if link.get("line_budget"):
             parts.append(format_line_budget(link["line_budget"]))
     return "\n".join(parts)
+
+
+def _shape_cell(figures: object) -> str:
+    if not isinstance(figures, dict):
+        return ""
+    return f"{figures['ms']:.3f} ({figures['over_copy']:.2f}, {figures['over_two_bank']:.2f})"
 
 
 def _bench_device(args: argparse.Namespace) -> int:

@@ -1,0 +1,119 @@
+"""Horizon banks: the sweep against brute force and closed forms, their codings, the bundle."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from station.errors import SceneError
+from station.physics.shadows import R_EFF, horizon_reference, sky_view_from_horizons
+from station.scene.bundle import SceneBundle, build_scene
+from station.scene.codings import coding_from_json
+from station.scene.horizon import (
+    HorizonCoding,
+    SkyViewCoding,
+    add_horizon,
+    horizon_angles,
+    horizon_banks,
+    sector_of,
+)
+from station.scene.orientation import horn_normals
+
+
+def _plane(n: int, cx: float, cy: float, gx: float, gy: float) -> np.ndarray:
+    rows, cols = np.mgrid[0:n, 0:n].astype(float)
+    return gx * cols * cx + gy * (n - 1 - rows) * cy
+
+
+@pytest.mark.parametrize("azimuth", [0.0, 37.0, 90.0, 135.0, 200.0, 300.0])
+def test_on_a_plane_the_horizon_is_the_slope_towards_the_azimuth(azimuth):
+    z = _plane(24, 40.0, 50.0, 0.3, 0.1)
+    h = horizon_angles(z, 40.0, 50.0, [azimuth])[0]
+    a = math.radians(azimuth)
+    expect = math.degrees(math.atan(0.3 * math.sin(a) + 0.1 * math.cos(a)))
+    inner = h[8:16, 8:16]
+    # the curvature lowers the far points a little (metres: a few cells)
+    np.testing.assert_allclose(inner, expect, atol=0.05)
+
+
+def test_the_sweep_is_the_exact_maximum_along_grid_lines():
+    rng = np.random.default_rng(3)
+    z = rng.normal(0, 40, size=(20, 17)).cumsum(axis=0)
+    h = horizon_angles(z, 30.0, 30.0, [0.0])[0]  # looking north: up the columns
+    for i, j in [(5, 3), (12, 8), (19, 16)]:
+        d = (i - np.arange(i)) * 30.0
+        best = np.max((z[:i, j] - z[i, j]) / d - d / (2 * R_EFF))
+        assert h[i, j] == pytest.approx(math.degrees(math.atan(best)), abs=1e-4)
+    assert (h[0] == -90.0).all()  # nothing north of the first row
+
+
+def test_a_bump_casts_the_horizon_the_reference_marches():
+    r, c = np.mgrid[0:48, 0:48].astype(float)
+    z = 300.0 * np.exp(-((r - 14) ** 2 + (c - 32) ** 2) / 30.0)
+    for az in (45.0, 20.0):
+        h = horizon_angles(z, 50.0, 50.0, [az])[0]
+        ref = horizon_reference(z, 50.0, 50.0, az, step_cells=0.1)
+        seen = ref > 1.0
+        assert np.median(np.abs(h - ref)[seen]) < 0.3
+
+
+def test_sky_view_of_flat_ground_is_one_and_of_a_slope_half_plus_half_cos():
+    n = 30
+    flat = np.zeros((n, n))
+    az = np.arange(16) * 22.5
+    hz = horizon_angles(flat, 30.0, 30.0, az)
+    up = np.zeros((n, n, 3))
+    up[..., 2] = 1.0
+    svf = sky_view_from_horizons(hz, az, up)
+    assert svf[5:-5, 5:-5] == pytest.approx(1.0, abs=1e-3)
+    # an infinite slope: only the plane itself hides the sky
+    slope = math.radians(25.0)
+    tilted = np.zeros((n, n, 3))
+    tilted[..., 0], tilted[..., 2] = math.sin(slope), math.cos(slope)
+    low = np.full((len(az), n, n), -90.0)
+    v = sky_view_from_horizons(low, az, tilted)
+    assert v[0, 0] == pytest.approx((1 + math.cos(slope)) / 2, abs=2e-3)
+
+
+def test_codings_round_trip_and_sectors_wrap():
+    hc = HorizonCoding(3, 32, -1.5, 30.0, 28.0)
+    assert coding_from_json(hc.to_json()) == hc
+    assert hc.values()[0] > -1.5 and hc.values()[-1] < 30.0
+    sv = SkyViewCoding(0.7, 1.0, 32)
+    assert coding_from_json(sv.to_json()) == sv
+    assert sector_of(359.0, 32) == 0 and sector_of(5.0, 32) == 0 and sector_of(6.0, 32) == 1
+    with pytest.raises(SceneError):
+        coding_from_json({"type": "horizon", "sector": 40, "sectors": 32, "lo": 0, "hi": 1})
+
+
+def test_banks_are_built_saved_and_loaded_with_their_quantisation(tmp_path):
+    b = build_scene("synthetic:40x32:2", horizon=True)
+    assert "horizon_00" in b.banks and "skyview" in b.banks
+    assert b.attributes.elevation is not None
+    path = b.save(tmp_path / "s.scene")
+    c = SceneBundle.load(path)
+    for name in ("horizon_05", "skyview"):
+        np.testing.assert_array_equal(c.banks[name], b.banks[name])
+        assert c.codings[name] == b.codings[name]
+    np.testing.assert_array_equal(c.attributes.elevation, b.attributes.elevation)
+
+
+def test_a_perspective_scene_is_refused():
+    b = build_scene("synthetic:40x32:2", view="perspective", size=(32, 24))
+    with pytest.raises(SceneError, match="plan-view"):
+        add_horizon(b)
+
+
+def test_horizon_banks_quantise_within_half_a_step():
+    rng = np.random.default_rng(5)
+    z = rng.normal(0, 20, size=(24, 24)).cumsum(0)
+    hb = horizon_banks(z, 30.0, 30.0, horn_normals(z, 30.0, 30.0), sectors=8)
+    hz = horizon_angles(z, 30.0, 30.0, [90.0])[0]
+    coding = hb.codings["horizon_02"]
+    assert isinstance(coding, HorizonCoding) and coding.azimuth == 90.0
+    decoded = coding.values()[hb.banks["horizon_02"]]
+    step = (coding.hi - coding.lo) / 256
+    above = hz >= coding.lo
+    assert np.abs(decoded - hz)[above].max() <= step / 2 + 1e-4
