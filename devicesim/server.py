@@ -49,8 +49,19 @@ from .video import VideoWriter, segment_name
 from .video_stream import VideoStream, parse_address
 
 __all__ = [
-    "Server", "run", "largest_frame", "output_limit", "input_limit", "held_bytes_limit",
+    "Server",
+    "run",
+    "largest_frame",
+    "output_limit",
+    "input_limit",
+    "held_bytes_limit",
 ]
+
+
+#: Fast timing: a tick that shows bank loads in progress (a blank, the frame computed,
+#: published and its CRC made) is followed by this many times its cost without one, so a
+#: long load into a large frame spends at most a fifth of the device's time re-showing it.
+SHOW_SPACING = 4.0
 
 
 def largest_frame(profile: Profile) -> int:
@@ -115,6 +126,8 @@ class Server:
             self.close()
             raise
         self._published = -1  # the endpoint's ``picture`` last published
+        self._crc_due = False  # a picture was published whose CRC was not made yet
+        self._show_after = 0.0  # fast timing: no tick shows bank loads before this time
         self.log: Callable[[str], None] = lambda text: print(text, file=sys.stderr, flush=True)
 
     def info(self) -> dict[str, Any]:
@@ -146,6 +159,19 @@ class Server:
             backlog = endpoint.backlog
             reading = self.room > 0 and backlog < self.input_limit
             timeout = 0.0 if busy else max(0.0, next_blank - time.monotonic())
+            if not busy and reading and self._crc_due:
+                # Idle with a new picture: make its CRC now (STATUS carries it, and a host
+                # asks STATUS before its next update), unless a command is already waiting.
+                readable, _ = link.poll(0.0, read=True, write=False)
+                if not readable:
+                    self._crc_due = False
+                    started = time.monotonic()
+                    try:
+                        self.endpoint.frame_crc()
+                    except Exception:  # a device bug: STATUS will report it, go on
+                        pass
+                    self._show_after += SHOW_SPACING * (time.monotonic() - started)
+                    continue
             readable, writable = link.poll(timeout, read=reading, write=bool(self._out))
             if writable:
                 self._write()
@@ -157,9 +183,17 @@ class Server:
             if now < next_blank:
                 continue
             room = max(self.room, 0)
-            out = endpoint.tick(max_output=room)
+            picture = endpoint.picture
+            if self.timing == "fast" and now < self._show_after:
+                out = endpoint.receive(b"", max_output=room)  # bank loads wait to be shown
+                self._publish()
+            else:
+                out = endpoint.tick(max_output=room)
+                self._publish()
+                if endpoint.picture != picture:  # what showing them cost spaces the next
+                    done = time.monotonic()
+                    self._show_after = done + SHOW_SPACING * (done - now)
             self._more = bool(endpoint.backlog) and len(out) >= room
-            self._publish()
             self._queue(out)
             next_blank += period
             if next_blank <= now:  # fell behind (a long command): skip, do not burst
@@ -188,6 +222,7 @@ class Server:
         if endpoint.picture == self._published or self.video is None:
             return
         self._published = endpoint.picture
+        self._crc_due = True
         try:
             frame = endpoint.frame_rgbx()  # the device's RGBX buffer: one copy to publish
         except Exception as exc:  # a device bug: the link reports it as INTERNAL, go on

@@ -128,6 +128,10 @@ def line_json(parts: Mapping[str, LineCount]) -> dict[str, object]:
     return {**{name: part.to_json() for name, part in parts.items()}, "total": total.to_json()}
 
 
+class _DeviceChanged(Exception):
+    """The session check found the device changed by someone else: rebuild it."""
+
+
 class FrameMismatchError(LinkError):
     """The device's frame CRC is not that of the frame the station programmed."""
 
@@ -232,6 +236,8 @@ class Station:
             "verify": LineCount(),
             "readback": LineCount(),
         }
+        self._check_due = False  #: the session check has not travelled yet this update
+        self._check_line = LineCount()  #: bytes of a session check made on its own
         self._target = -1  #: the frame that shows the last update
         self._status: c.StatusReply | None = None  #: STATUS once the last update is shown
         self._verified = False
@@ -305,11 +311,43 @@ class Station:
 
     def _update(self, program: DeviceProgram) -> tuple[WireCost, int, DeviceProgram]:
         """Send the difference between ``program`` and the mirrored device state (returns
-        the program as sent: on the display set it wrote)."""
-        if self._mirror is not None and self.link.device_changed():
-            self.invalidate()  # another host, a reset or a restart: the mirror is wrong
+        the program as sent: on the display set it wrote).
+
+        The mirror is trusted only after a session check (one STATUS, SPEC.md 2.6), which
+        travels in front of the update's first commands instead of costing a round trip of
+        its own (``Link.update``): when it finds the device changed by someone else, what
+        was sent with it does not matter, since the device is then reset and rebuilt.
+        """
         stats = self.link.stats
         sent0, recv0 = stats.bytes_sent, stats.bytes_received
+        self._check_due = self._mirror is not None
+        self._check_line = LineCount()
+        try:
+            counts, target, program = self._update_once(program)
+        except _DeviceChanged:
+            self.invalidate()  # another host, a reset or a restart: the mirror is wrong
+            counts, target, program = self._update_once(program)
+        # the session check is not the update's, alone or in the update's burst
+        wire_sent = stats.bytes_sent - sent0 - self._check_line.sent
+        received = stats.bytes_received - recv0 - self._check_line.received
+        wire = WireCost(wire_sent + received, *counts, wire_sent)
+        return wire, target, program
+
+    def _checked(self) -> None:
+        """Make the session check now if it is still due (before a bank load or a pass,
+        which cannot travel behind it; raises ``_DeviceChanged``)."""
+        if self._check_due:
+            self._check_due = False
+            line0 = self._count()
+            changed = self.link.device_changed()
+            self._check_line = self._check_line + (self._count() - line0)
+            if changed:
+                raise _DeviceChanged
+
+    def _update_once(
+        self, program: DeviceProgram
+    ) -> tuple[tuple[int, int, int, int], int, DeviceProgram]:
+        """One try at ``_update``: (LUT slices, banks, passes, commits), target, program."""
         if self._mirror is None:
             base = self.link.profile
             if base is None or (self.profile.width, self.profile.height) != (
@@ -328,6 +366,7 @@ class Station:
         for idx, data in program.banks.items():
             sig = "scene:" + program.bank_digest[idx]
             if m.bank_sig.get(idx) != sig:
+                self._checked()
                 raw = np.ascontiguousarray(data).reshape(-1)
                 self.link.load_bank(idx, raw)
                 shadow.execute(c.LoadBank(idx, 0, raw.tobytes()))
@@ -352,11 +391,13 @@ class Station:
                 if cfg is not None and any(path.source == c.Source.PREVIOUS for path in cfg.paths):
                     involved |= {p - 1}
             ops = diff_step(step, m, only=involved, display=si == last and not defer)
-            luts += self._send(ops)
             if ops:
-                target = max(target, self._commit())
-                commits += 1
+                frame, done = self._send(ops, commit=True)
+                luts += ops.lut_slices
+                target = max(target, frame)
+                commits += done
             for spec in run:
+                self._checked()
                 target = max(target, self.link.trigger_pass(spec.processor))
                 shadow.execute(c.TriggerPass(spec.processor))
                 m.bank_sig[spec.bank] = sigs[id(spec)]
@@ -364,14 +405,11 @@ class Station:
         if defer:
             ops = diff_step(Step({}, [], program.display), m)
             if ops:
-                self._send(ops)
-                target = max(target, self._commit())
-                commits += 1
-        wire_sent = stats.bytes_sent - sent0
-        wire = WireCost(
-            wire_sent + stats.bytes_received - recv0, luts, banks, passes, commits, wire_sent
-        )
-        return wire, target, program
+                frame, done = self._send(ops, commit=True)
+                target = max(target, frame)
+                commits += done
+        self._checked()  # nothing was sent: still make sure the device shows our state
+        return (luts, banks, passes, commits), target, program
 
     def _pick_display_set(self, program: DeviceProgram, m: DeviceMirror) -> DeviceProgram:
         """The display set an update writes: the shown one if its picture stays (nothing to
@@ -427,27 +465,28 @@ class Station:
                 bank_sig[p.bank] = sig
         return run, sigs
 
-    def _send(self, diff: Diff) -> int:
-        """Send the commands of a diff, pipelined; returns the number of LUT slices.
+    def _send(self, diff: Diff, *, commit: bool) -> tuple[int, int]:
+        """Send the commands of a diff, pipelined, then COMMIT; (first frame showing it,
+        COMMITs made).
 
         Every command of a diff writes staged state at a distinct place, so their order does
-        not matter until the COMMIT that follows: they go out as one ``send_many`` batch
-        (one round trip of latency instead of one per LUT slice).
+        not matter until the COMMIT that follows: they go out as one burst, behind the
+        session check if it is still due and, when that cannot tear the picture, with the
+        COMMIT (``Link.update``: one round trip for a sun move instead of three).
         """
         m, shadow = self._mirror, self._shadow
         assert m is not None and shadow is not None
-        if diff.commands:
-            self.link.send_many(diff.commands)
+        check, self._check_due = self._check_due, False
+        done = self.link.update(diff.commands, check=check, commit=commit)
+        self._check_line = self._check_line + LineCount(*done.check_bytes)
+        if done.changed:
+            raise _DeviceChanged
         for command in diff.commands:
             m.apply(command)
             shadow.execute(command)
-        return diff.lut_slices
-
-    def _commit(self) -> int:
-        frame = self.link.commit()
-        assert self._shadow is not None
-        self._shadow.execute(c.Commit())
-        return frame
+        for _ in range(done.commits):
+            shadow.execute(c.Commit())
+        return (-1 if done.frame is None else done.frame), done.commits
 
     # ------------------------------------------------------------------ line accounting
 
@@ -618,4 +657,15 @@ def reference_for(scene: SceneBundle, aspect: Aspect, tone: ToneCurve) -> Floats
         tone=tone,
         constant_albedo=None if albedo is not None else aspect.albedo_colour(),
         shading=aspect.shading,
+        **_light(scene, aspect),
     )
+
+
+def _light(scene: SceneBundle, aspect: Aspect) -> dict[str, Floats | None]:
+    """Cast shadows and sky light of the reference (``station.scene.horizon``), if asked."""
+    if not (aspect.shadows or aspect.skylight):
+        return {}
+    from station.scene.horizon import reference_light
+
+    vis, svf = reference_light(scene, aspect)
+    return {"sun_visible": vis, "sky_view": svf}

@@ -19,14 +19,16 @@ commands into replies over a line that may be bad (the module docstring of
 
 from __future__ import annotations
 
+import os
 import random
+import select
 import threading
 import time
 from collections import OrderedDict, deque
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import Protocol
+from typing import ClassVar, Protocol
 
 import serial
 
@@ -45,7 +47,7 @@ from station.transport.bulk import BulkJob
 from station.transport.pacing import IN_FLIGHT, MAX_CHUNK, MIN_RTO, Pacer
 from station.transport.stats import LinkStats, raw_entry
 
-__all__ = ["Exchange", "Gate", "SerialPort", "POLL", "READER_IDLE"]
+__all__ = ["Exchange", "Gate", "SerialPort", "RoundTrip", "POLL", "READER_IDLE"]
 
 MAX_BACKOFF = 16.0  #: repeated timeouts of one frame stretch its wait up to this factor
 READER_IDLE = 0.25  #: seconds the reader thread outlives the last request
@@ -75,6 +77,102 @@ class SerialPort(Protocol):
     def close(self) -> None: ...
 
 
+def _local_fd(port: SerialPort) -> int | None:
+    """The descriptor of a local serial port (a pty or tty opened by pyserial), else None."""
+    fileno = getattr(port, "fileno", None)
+    if not callable(fileno) or type(port).__module__ != "serial.serialposix":
+        return None
+    if not getattr(port, "is_open", False):
+        return None
+    fd = fileno()
+    return fd if isinstance(fd, int) else None
+
+
+def _read_some(port: SerialPort) -> bytes:
+    """What the port holds, waiting up to ``POLL`` for the first byte (``b""`` if none).
+
+    A local port is read straight from its descriptor: one ``select`` and one ``read`` of
+    everything waiting.  pyserial's ``read(in_waiting or 1)`` makes an ioctl, then reads
+    a reply's first byte alone and the rest on the next turn: two wakeups and two passes
+    through the decoder per reply, which showed in the LUT round trip.  ``cancel_read``
+    still wakes the wait (pyserial's abort pipe is watched too).
+    """
+    fd = _local_fd(port)
+    if fd is None:
+        return port.read(port.in_waiting or 1)
+    abort = getattr(port, "pipe_abort_read_r", None)
+    watch = [fd] if not isinstance(abort, int) else [fd, abort]
+    ready, _, _ = select.select(watch, [], [], POLL)
+    if abort in ready:
+        os.read(abort, 1000)
+        return b""
+    if not ready:
+        return b""
+    data = os.read(fd, 1 << 16)
+    if not data:  # pyserial's own words for a line that vanished
+        raise serial.SerialException(
+            "device reports readiness to read but returned no data "
+            "(device disconnected or multiple access on port?)"
+        )
+    return data
+
+
+def _write_all(port: SerialPort, data: bytes) -> None:
+    """Write a frame: straight to a local port's descriptor when the line takes it whole
+    at once (the usual case), through the port's own ``write`` (which waits, and keeps its
+    ``write_timeout``) for whatever is left.  pyserial's ``write`` alone adds a ``select``
+    after every write, one more system call per round trip."""
+    fd = _local_fd(port)
+    if fd is not None:
+        try:
+            done = os.write(fd, data)
+        except BlockingIOError:
+            done = 0
+        if done == len(data):
+            return
+        data = data[done:]
+    port.write(data)
+
+
+@dataclass(frozen=True)
+class RoundTrip:
+    """Where one request's round trip went, in microseconds, stage after stage."""
+
+    encode: float  #: the job cut and the frame encoded and queued
+    write: float  #: the frame written to the port
+    line_and_device: float  #: from written to the reply's bytes read: pty, device, wakeups
+    decode: float  #: the reader decoding the reply and handing it over
+    wakeup: float  #: from handed over (event set) to the caller running again
+    total: float  #: from ``began`` to the caller running again
+    start: float = 0.0  #: ``time.perf_counter()`` seconds when it began (not a stage)
+
+    #: the stages, in order (the fields that add up to ``total``)
+    STAGES: ClassVar[tuple[str, ...]] = ("encode", "write", "line_and_device", "decode", "wakeup")
+
+    @classmethod
+    def of(cls, req: _Request, woken: float) -> RoundTrip:
+        """The stages of ``req``, answered and seen by its caller at ``woken``.
+
+        The threads race: the reply may be read before the writer notes its write done,
+        and a caller woken by another reply may see this one before its event is set; a
+        stage that overlaps the next is counted in the earlier one, so every stage is
+        non-negative and they add up to the total.
+        """
+        us = 1e6
+        handed = min(req.handed, woken)
+        read_at = min(req.read_at, handed)
+        written = min(req.written, read_at)
+        return cls(
+            encode=(req.sent - req.began) * us,
+            write=(written - req.sent) * us,
+            line_and_device=(read_at - written) * us,
+            decode=(handed - read_at) * us,
+            wakeup=(woken - handed) * us,
+            total=(woken - req.began) * us,
+            start=req.began,
+        )
+
+
 @dataclass(eq=False)
 class _Request:
     """One frame waiting for its reply (the future the reader thread completes)."""
@@ -101,6 +199,12 @@ class _Request:
     shrank: bool = False  #: its loss made the chunks smaller
     reply: c.Reply | None = None
     error: LinkError | None = None
+    #: perf_counter times of its round trip: encoding began, frame written, reply bytes
+    #: read by the reader, reply decoded and handed over (``wake`` set)
+    began: float = 0.0
+    written: float = 0.0
+    read_at: float = 0.0
+    handed: float = 0.0
 
 
 class Gate:
@@ -186,11 +290,14 @@ class Exchange:
         self.retries = retries
         self.pacer = Pacer(line_rate)
         self.stats = LinkStats()
+        #: when a list: one ``RoundTrip`` per request answered first time (benchmarks)
+        self.trace: list[RoundTrip] | None = None
         self.gate = Gate()
         self._lock = threading.Lock()  # pending requests, counters, estimates
         self._write_lock = threading.Lock()  # one frame on the line at a time
         self._conn_lock = threading.Lock()  # the sans-I/O connection
         self._slots = threading.Semaphore(IN_FLIGHT)
+        self._wakes = threading.local()  #: each calling thread's wake-up event
         self._seq = random.randrange(0x10000)  # unlike any earlier session's numbers
         self.closed = True
 
@@ -271,6 +378,48 @@ class Exchange:
         state changes."""
         return self._generation
 
+    def begin_check(self) -> tuple[int, int]:
+        """Mark the start of a burst whose first command is a STATUS (``rebase`` then).
+
+        Returns the prediction now: our generation and the count of given-up changes.  The
+        requests given up so far are forgotten: the STATUS resolves them (they ran before
+        it or never), so a late reply to one must not move the prediction again.
+        """
+        with self._lock:
+            self._abandoned.clear()
+            return self._generation, self._uncertain
+
+    def rebase(self, generation: int, mark: tuple[int, int]) -> bool:
+        """A STATUS sent first in a burst (``mark`` from ``begin_check``) reported
+        ``generation``: whether our own commands account for it.  Either way the prediction
+        goes on from it, plus the changes of the burst acknowledged since ``mark``."""
+        before, uncertain = mark
+        with self._lock:
+            known = (generation - before) % _GENERATIONS <= uncertain
+            mine = (self._generation - before) % _GENERATIONS
+            self._generation = (generation + mine) % _GENERATIONS
+            self._uncertain = max(0, self._uncertain - uncertain)
+        return known
+
+    def next_seq(self) -> int:
+        """The sequence number the next request gets (exact while no other thread sends)."""
+        with self._lock:
+            seq = (self._seq + 1) & 0xFFFF
+            while seq in self._pending:
+                seq = (seq + 1) & 0xFFFF
+            return seq
+
+    @property
+    def losses(self) -> int:
+        """Frames sent again or cut again so far: while it stays the same, every frame went
+        once and the device ran the commands in the order they were sent."""
+        return self.stats.retries + self.stats.resplits
+
+    def one_frame(self, command: c.Command) -> bool:
+        """Whether ``command`` would leave as a single frame now (not cut into chunks)."""
+        job = BulkJob(command)
+        return job.size == 0 or job.size <= self._chunk_for(job)
+
     def sync(self, generation: int) -> bool:
         """Take the device's ``generation`` as ours; whether our own commands account for
         it (given-up ones were either done by now or lost for good)."""
@@ -305,7 +454,7 @@ class Exchange:
         idle_since = time.perf_counter()
         while not stopping.is_set():
             try:
-                data = port.read(port.in_waiting or 1)
+                data = _read_some(port)
             except (OSError, serial.SerialException, ValueError, TypeError) as exc:
                 with self._lock:
                     self._reader = None
@@ -316,7 +465,7 @@ class Exchange:
             if data:
                 idle_since = now
                 try:
-                    self._receive(data)
+                    self._receive(data, now)
                 except Exception as exc:  # a bug must not leave callers waiting forever
                     with self._lock:
                         self._reader = None
@@ -330,7 +479,7 @@ class Exchange:
                     self._reader = None  # the next request starts a new one
                     return
 
-    def _receive(self, data: bytes) -> None:
+    def _receive(self, data: bytes, read_at: float = 0.0) -> None:
         events: list[Received] = []
         rejected: list[int | None] = []
         with self._conn_lock:
@@ -363,6 +512,9 @@ class Exchange:
                         self._token = event.message.session
                     else:
                         foreign = True
+                req = self._pending.get(event.seq)
+                if req is not None:
+                    req.read_at = read_at
                 self._deliver(event.seq, event.message, now)
         if foreign:  # another host's IDENTIFY reply read off a shared line: not our session
             with self._conn_lock:
@@ -371,6 +523,8 @@ class Exchange:
     def _deliver(self, seq: int, reply: c.Reply, now: float) -> None:
         """A reply for ``seq`` (lock held)."""
         req = self._pending.pop(seq, None)
+        if req is not None:
+            req.handed = time.perf_counter()  # before ``reply``: a caller seeing it sees this
         if req is None:
             self.stats.stale += 1
             late = self._abandoned.pop(seq, None)
@@ -490,7 +644,10 @@ class Exchange:
         ``SessionLostError`` at once.
         """
         self._check_usable()
-        wake = threading.Event()
+        wake = getattr(self._wakes, "event", None)
+        if wake is None:  # one per thread, reused: a request's future is its (req, event)
+            wake = self._wakes.event = threading.Event()
+        wake.clear()
         inflight: dict[int, _Request] = {}
         failure: c.ErrorReply | None = None
         todo = deque(jobs)
@@ -516,6 +673,8 @@ class Exchange:
                     if req.error is not None:
                         raise req.error
                     if req.reply is not None:
+                        if self.trace is not None and req.attempts == 1:
+                            self.trace.append(RoundTrip.of(req, now))
                         del inflight[req.seq]
                         self._retire(req, given_up=False)
                         failure = self._answered(req, failure, todo)
@@ -533,8 +692,10 @@ class Exchange:
                 self._retire(req, given_up=True)
 
     def _issue(self, job: BulkJob, wake: threading.Event) -> _Request:
+        began = time.perf_counter()
         start, length = job.next_part(self._chunk_for(job))
-        command = job.part(start, length)
+        # a part that is the whole command is the command itself (no copy of its data)
+        command = job.command if start == 0 and length == job.size else job.part(start, length)
         if not self._slots.acquire(timeout=self.timeout):
             job.give_back(start, length)
             raise LinkTimeoutError(f"{IN_FLIGHT} requests in flight for {self.timeout:g} s")
@@ -553,6 +714,7 @@ class Exchange:
             raise ValueError(f"cannot send {command!r:.200}: {exc}") from None
         now = time.perf_counter()
         req = _Request(seq, command, wire, wake, job, start, length, job.size > 0, now, self._moved)
+        req.began = began
         with self._lock:
             self._pending[seq] = req
             self.stats.requests += 1
@@ -583,13 +745,14 @@ class Exchange:
                 if req.attempts == 1:
                     req.give_up = now + self.timeout + 2 * (ahead + transfer)
             try:
-                self.port.write(req.wire)
+                _write_all(self.port, req.wire)
             except serial.SerialTimeoutException:
                 return  # the device does not read: the frame is as good as lost
             except (OSError, serial.SerialException, ValueError) as exc:
                 reason = f"serial write to {self.url or 'the port'} failed: {exc}"
                 self._lose(reason)
                 raise DeviceGoneError(f"device gone: {reason}") from None
+            req.written = time.perf_counter()
             with self._lock:
                 self.stats.log.append(raw_entry(time.time(), True, req.seq, req.command))
                 self.stats.bytes_sent += len(req.wire)

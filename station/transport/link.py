@@ -28,7 +28,9 @@ offers one method per command.  All bytes go through a host-role
 - **Sessions.** The device hands out a session token at every IDENTIFY (the connection
   stamps it on every later command) and counts state changes in a generation.  The link
   predicts the generation from what it had acknowledged, so ``device_changed()`` (one
-  STATUS) tells whether anyone else drove, reset or restarted the device.  A command
+  STATUS) tells whether anyone else drove, reset or restarted the device; ``update()``
+  sends that STATUS in one burst with an update's commands (and its COMMIT, when that
+  cannot tear the picture), so an incremental update waits one round trip.  A command
   refused as STALE_SESSION raises ``SessionLostError``.
 - **Failure.** EIO, a hang-up or a device that stops answering raise ``DeviceGoneError``
   once; later calls fail at once until ``reconnect()``.
@@ -39,23 +41,27 @@ from __future__ import annotations
 import os
 import stat
 import zlib
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import serial
 
+from protocol import codec
 from protocol import commands as c
 from protocol.codec import inflate_frame, max_data
 from protocol.errors import PayloadError
 from protocol.profile import Profile
 from station.errors import DeviceRejectedError, LinkError, PortBusyError, SessionLostError
-from station.transport.exchange import POLL, READER_IDLE, Exchange, SerialPort
+from station.transport.exchange import POLL, READER_IDLE, Exchange, RoundTrip, SerialPort
 from station.transport.pacing import CHUNK_STEP, IN_FLIGHT, MAX_CHUNK, MIN_CHUNK
 from station.transport.stats import LinkStats, LogEntry
 
 __all__ = [
     "Link",
+    "Update",
     "LinkStats",
     "SerialPort",
     "DEFAULT_TIMEOUT",
@@ -73,6 +79,33 @@ DEFAULT_WINDOW = 8  #: bulk chunks in flight (more when chunks are small)
 _PTY_MAJORS = range(136, 144)  #: Linux Unix98 pty slaves (no baud rate: as fast as memory)
 
 Opener = Callable[[str], SerialPort]
+
+
+@dataclass(frozen=True)
+class Update:
+    """What ``Link.update`` did.
+
+    Attributes
+    ----------
+    changed
+        The session check found the device changed by someone else (or restarted): what
+        it holds is unknown, nothing was committed after the burst, and the link holds a
+        session again.
+    replies
+        The commands' replies, in order (empty when ``changed`` came from STALE_SESSION).
+    frame
+        The first frame that shows the commit (``None`` without one).
+    commits
+        COMMITs acknowledged: 2 when the burst's commit was made again after a resend.
+    check_bytes
+        (sent, received): the wire bytes of the session check's STATUS and its reply.
+    """
+
+    changed: bool
+    replies: list[c.Reply]
+    frame: int | None
+    commits: int
+    check_bytes: tuple[int, int] = (0, 0)
 
 
 # ---------------------------------------------------------------------- the link
@@ -240,6 +273,16 @@ class Link:
         """The last frames sent and received, oldest first (``LinkStats.protocol_log``)."""
         return self.stats.protocol_log()
 
+    @contextmanager
+    def tracing(self, into: list[RoundTrip]) -> Iterator[list[RoundTrip]]:
+        """Within the block, append where each request's round trip went (``RoundTrip``,
+        first attempts only) to ``into``: for benchmarks, which look inside the link."""
+        before, self._exchange.trace = self._exchange.trace, into
+        try:
+            yield into
+        finally:
+            self._exchange.trace = before
+
     def __enter__(self) -> Link:
         return self
 
@@ -335,6 +378,67 @@ class Link:
                 self.identify()
                 return True
             return not self._exchange.sync(int(status.generation))
+
+    def update(
+        self, commands: Sequence[c.Command], *, check: bool = False, commit: bool = False
+    ) -> Update:
+        """Send ``commands`` (pipelined, order-free like ``send_many``), optionally after a
+        session check and followed by a COMMIT, waiting as few round trips as it can.
+
+        ``check`` puts a STATUS in front of the burst: it runs before the commands, so it
+        tells, like ``device_changed``, whether anyone else drove the device since our last
+        command; the commands are sent without waiting for it, since a caller told
+        ``changed`` rebuilds the device state anyway (their effect on a state that was not
+        ours does not matter).  ``commit`` commits what the commands staged.  The COMMIT
+        joins the burst when no frame can show half of the update: at most one command,
+        sent as one frame (lost, it makes the COMMIT show the old picture, and it is
+        committed once more after its resend).  Otherwise, and whenever a frame of the
+        burst had to be sent again (the device may then have run the commands in another
+        order), the COMMIT follows once every command is acknowledged.  With ``changed``
+        nothing is committed after the burst.
+        """
+        exchange = self._exchange
+        with exchange.gate.exclusive():
+            batch: list[c.Command] = [c.Status()] if check else []
+            batch += commands
+            joined = commit and (
+                not commands or (len(commands) == 1 and exchange.one_frame(commands[0]))
+            )
+            if joined:
+                batch.append(c.Commit())
+            mark = exchange.begin_check() if check else (0, 0)
+            losses = exchange.losses
+            seq = exchange.next_seq()
+            try:
+                replies = exchange.call(batch, self.window)
+            except SessionLostError:
+                if not check:
+                    raise
+                self.identify()  # someone else's session: ours again, the state unknown
+                return Update(True, [], None, 0)
+            head, replies = (replies[0], replies[1:]) if check else (None, replies)
+            check_bytes = (0, 0)
+            if head is not None:
+                status = self._expect(head, c.StatusReply)
+                check_bytes = (
+                    len(codec.encode(seq, c.Status(), session=self.session or 0)),
+                    len(codec.encode(seq, status)),
+                )
+                known = exchange.rebase(int(status.generation), mark)
+                if status.session != self.session:
+                    self.identify()
+                    return Update(True, [], None, 0, check_bytes)
+                if not known:
+                    return Update(True, replies[: len(commands)], None, 0, check_bytes)
+            frame: int | None = None
+            commits = 0
+            if joined:
+                frame = int(self._expect(replies.pop(), c.CommitReply).frame)
+                commits = 1
+            if commit and (not joined or exchange.losses != losses):
+                frame = self.commit()  # ordered now: every command was acknowledged
+                commits += 1
+            return Update(False, replies, frame, commits, check_bytes)
 
     # ------------------------------------------------------------------ one method per command
 
@@ -523,7 +627,8 @@ class Link:
             lo, hi, wire_dtype = -32768, 32767, np.dtype("<i2")
         else:
             lo, hi, wire_dtype = 0, 255, np.dtype("u1")
-        if array.size and (array.min() < lo or array.max() > hi):
+        fits = array.dtype == wire_dtype or array.dtype == wire_dtype.newbyteorder("=")
+        if array.size and not fits and (array.min() < lo or array.max() > hi):
             raise ValueError(f"{kind.name} LUT values must lie in {lo}..{hi}")
         self.send(c.LoadLut(kind, processor, index, offset, array.astype(wire_dtype).tobytes()))
 

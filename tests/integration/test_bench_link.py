@@ -58,6 +58,14 @@ def test_the_report_is_made_of_its_own_samples() -> None:
     assert targets["bank_load_ok"] == (link["bank_load_vs_raw"] >= TARGETS["bank_load_vs_raw_min"])
     assert targets["lut_rtt_ok"] == (link["lut_rtt_us_median"] < TARGETS["lut_rtt_us_max"])
     assert link["config"]["repeats"] == TINY.repeats
+    breakdown = link["rtt_breakdown_us"]
+    stages = ("link_wrapper", "encode", "write", "line_and_device", "decode", "wakeup")
+    assert all(breakdown[k] >= 0 for k in stages)
+    assert breakdown["raw_pty_rtt"] > 0 and breakdown["device_handling"] > 0
+    assert breakdown["total"] == link["lut_rtt_us_median"]
+    moves = link["sun_move_ms"]
+    assert moves["median"] > 0 and moves["round_trips"] >= 1
+    assert targets["sun_move_ok"] == (moves["median"] <= TARGETS["sun_move_ms_median_max"])
 
 
 def test_a_bank_that_does_not_read_back_stops_the_benchmark(

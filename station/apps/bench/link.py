@@ -8,7 +8,20 @@ processes with nothing else on the line (the ceiling of any protocol over a pty)
 per second.
 
 - ``lut_rtt_us_*``: one LOAD_LUT of a 256-entry input LUT (the trackball's usual change),
-  from the call to its acknowledgement;
+  from the call to its acknowledgement, through the link and its reader thread;
+- ``rtt_breakdown_us``: where that round trip goes (medians): ``link_wrapper`` (argument
+  checks and the job around the exchange), ``encode``, ``write``, ``line_and_device`` (from
+  the frame written to the reply's bytes read by the reader thread), ``decode`` (the reader
+  decoding it and handing it over), ``wakeup`` (the caller running again); beside them the
+  baselines ``raw_pty_rtt`` (the same bytes there and back through a fresh pty to an echo
+  process: two process wakeups, nothing else) and ``device_handling`` (the device's own
+  work, measured in process by ``python -m devicesim.bench_frame --endpoint``), and
+  ``device_select_and_wakeups`` = write + line_and_device - raw_pty_rtt - device_handling;
+- ``sun_move_ms``: ``Station.apply`` of a sun move on Jacksboro (paper44) until the new
+  frame is in the video output, split into ``compile``, ``link`` (the time spent waiting
+  for replies; requests in flight together, a pipelined burst, count once) and ``rest``
+  (the shadow model, the wait for the video output); ``round_trips`` is the number of
+  such waits (1 when the session check, the LUT and the COMMIT go in one burst);
 - ``commit_to_frame_ms_median``: from sending COMMIT after staging an output-LUT change
   until the new picture is in the video output (shared memory, polled as the console's
   monitor would); the same in faithful timing is reported beside it for comparison with
@@ -32,11 +45,19 @@ from typing import Any
 import numpy as np
 
 from protocol import commands as c
-from station.apps.bench.harness import median, paired_ratio, percentile, table, take_turns
+from station.apps.bench.harness import (
+    device_bench,
+    median,
+    paired_ratio,
+    percentile,
+    table,
+    take_turns,
+)
 from station.aspect import Aspect
 from station.controller import BAUD_RATES, LineCount, Station
 from station.errors import StationError
 from station.transport.connect import connect
+from station.transport.exchange import RoundTrip
 from station.transport.link import Link
 from station.transport.video import VideoReader
 
@@ -53,7 +74,14 @@ __all__ = [
 ]
 
 MB = 1e6
-TARGETS = {"bank_load_vs_raw_min": 0.35, "lut_rtt_us_max": 1000.0}
+TARGETS = {
+    "bank_load_vs_raw_min": 0.35,
+    "lut_rtt_us_max": 1000.0,
+    "lut_rtt_us_median_max": 100.0,
+    "lut_rtt_us_p99_max": 1000.0,
+    "sun_move_ms_median_max": 2.0,
+}
+DEVICE_SHARE_TIMEOUT_S = 300.0
 
 
 @dataclass(frozen=True)
@@ -63,13 +91,24 @@ class LinkBenchConfig:
     banks_per_repeat: int  #: full banks loaded per bank-load repeat
     lut_round_trips: int
     commits: int
+    sun_moves: int = 30
 
 
 QUICK = LinkBenchConfig(
-    raw_bytes=8 << 20, repeats=5, banks_per_repeat=8, lut_round_trips=400, commits=20
+    raw_bytes=8 << 20,
+    repeats=5,
+    banks_per_repeat=8,
+    lut_round_trips=400,
+    commits=20,
+    sun_moves=12,
 )
 FULL = LinkBenchConfig(
-    raw_bytes=16 << 20, repeats=9, banks_per_repeat=24, lut_round_trips=3000, commits=60
+    raw_bytes=16 << 20,
+    repeats=9,
+    banks_per_repeat=24,
+    lut_round_trips=3000,
+    commits=60,
+    sun_moves=40,
 )
 
 # The far end of the raw measurement: read exactly N bytes from the pty master it inherits,
@@ -84,6 +123,94 @@ for line in sys.stdin:
         got += len(os.read(fd, 1 << 20))
     print("done", flush=True)
 """
+
+
+# The far end of the raw round trip: read a request of N bytes, answer M bytes, until EOF.
+_ECHO = """
+import os, sys
+fd, need, reply = int(sys.argv[1]), int(sys.argv[2]), bytes(int(sys.argv[3]))
+try:
+    while True:
+        got = 0
+        while got < need:
+            data = os.read(fd, 1 << 16)
+            if not data:
+                sys.exit(0)
+            got += len(data)
+        os.write(fd, reply)
+except OSError:
+    pass
+"""
+
+
+def raw_pty_rtt_us(count: int, request: int, reply: int) -> list[float]:
+    """Round trips of ``request`` bytes out and ``reply`` bytes back through a fresh pty to
+    an echo process (microseconds each): the floor under any protocol's round trip."""
+    master, slave = os.openpty()
+    try:
+        tty.setraw(slave)
+        echo = subprocess.Popen(
+            [sys.executable, "-c", _ECHO, str(master), str(request), str(reply)],
+            pass_fds=(master,),
+            stdin=subprocess.DEVNULL,
+        )
+    except BaseException:
+        os.close(master)
+        os.close(slave)
+        raise
+    os.close(master)
+    payload = bytes(request)
+    times: list[float] = []
+    try:
+        for i in range(count + 20):  # the first ones start the echo process
+            start = time.perf_counter()
+            os.write(slave, payload)
+            got = 0
+            while got < reply:
+                got += len(os.read(slave, 1 << 16))
+            if i >= 20:
+                times.append((time.perf_counter() - start) * 1e6)
+    finally:
+        os.close(slave)
+        try:
+            echo.wait(10)
+        except subprocess.TimeoutExpired:
+            echo.kill()
+            echo.wait()
+    return times
+
+
+def device_share(quick: bool) -> dict[str, float]:
+    """The device's own share of a round trip and of a commit, measured in the simulator's
+    process (``python -m devicesim.bench_frame --endpoint``): the station never imports it."""
+    options = ["--endpoint", *(["--quick"] if quick else [])]
+    figures = device_bench(options, "endpoint", DEVICE_SHARE_TIMEOUT_S, "device timing")
+    return {str(k): float(v) for k, v in figures.items()}
+
+
+def rtt_breakdown(
+    totals: list[float], trace: list[RoundTrip], raw: list[float], device: dict[str, float]
+) -> dict[str, float]:
+    """Medians of each stage of the LUT round trip, with the baselines beside them."""
+    stages = {
+        name: median([getattr(t, name) for t in trace]) for name in (*RoundTrip.STAGES, "total")
+    }
+    total = median(totals)
+    handling = device.get("lut_handling_us", 0.0)
+    raw_rtt = median(raw)
+    return {
+        "total": total,
+        "total_p99": percentile(totals, 99),
+        "link_wrapper": max(0.0, total - stages["total"]),
+        **{k: v for k, v in stages.items() if k != "total"},
+        "exchange_total": stages["total"],
+        "raw_pty_rtt": raw_rtt,
+        "device_handling": handling,
+        "device_select_and_wakeups": stages["write"]
+        + stages["line_and_device"]
+        - raw_rtt
+        - handling,
+    }
 
 
 class RawPty:
@@ -189,16 +316,66 @@ def _throughputs(link: Link, config: LinkBenchConfig) -> tuple[list[float], list
     return rates["raw"], rates["bank"]
 
 
-def _lut_round_trips(link: Link, count: int) -> list[float]:
+def _lut_round_trips(link: Link, count: int) -> tuple[list[float], list[RoundTrip], int]:
+    """LOAD_LUT round trips (us each), their traced stages, and the frame's wire bytes."""
     rng = np.random.default_rng(2)
     tables = [rng.integers(-4000, 4000, 256).astype(np.int16) for _ in range(8)]
     link.load_lut(c.LutKind.INPUT, 0, 0, tables[0])  # warm-up
+    sent0 = link.stats.bytes_sent
+    link.load_lut(c.LutKind.INPUT, 0, 0, tables[1])
+    wire = link.stats.bytes_sent - sent0
     times = []
+    trace: list[RoundTrip] = []
+    with link.tracing(trace):
+        for i in range(count):
+            start = time.perf_counter()
+            link.load_lut(c.LutKind.INPUT, 0, 0, tables[i % len(tables)])
+            times.append((time.perf_counter() - start) * 1e6)
+    return times, trace, wire
+
+
+def sun_moves(link: Link, video: VideoReader | None, count: int) -> dict[str, float]:
+    """``Station.apply`` of sun moves on Jacksboro (paper44) to the frame in the video
+    output: medians of the whole (ms) and of its parts."""
+    from station.scene.bundle import load_scene
+
+    scene = load_scene("sample:jacksboro", coding="paper44")
+    station = Station(link, scene, video=video)
+    station.apply(_SUN)
+    totals: list[float] = []
+    compiles: list[float] = []
+    links: list[float] = []
+    trips: list[float] = []
     for i in range(count):
-        start = time.perf_counter()
-        link.load_lut(c.LutKind.INPUT, 0, 0, tables[i % len(tables)])
-        times.append((time.perf_counter() - start) * 1e6)
-    return times
+        trace: list[RoundTrip] = []
+        with link.tracing(trace):
+            report = station.apply(_SUN.with_(sun_azimuth=300.0 + (i % 2) * 15.0 + i * 0.01))
+        totals.append(report.update_ms)
+        compiles.append(report.compile_ms)
+        spans = _waits(trace)
+        links.append(sum(end - start for start, end in spans) * 1e3)
+        trips.append(float(len(spans)))
+    total = median(totals)
+    return {
+        "median": total,
+        "p99": percentile(totals, 99),
+        "compile": median(compiles),
+        "link": median(links),
+        "round_trips": median(trips),
+        "rest": max(0.0, total - median(compiles) - median(links)),
+    }
+
+
+def _waits(trace: list[RoundTrip]) -> list[tuple[float, float]]:
+    """The round trips a caller waited for, as (start, end) seconds: requests in flight
+    together (a pipelined burst) make one wait."""
+    spans: list[tuple[float, float]] = []
+    for start, end in sorted((t.start, t.start + t.total / 1e6) for t in trace):
+        if spans and start <= spans[-1][1]:
+            spans[-1] = (spans[-1][0], max(spans[-1][1], end))
+        else:
+            spans.append((start, end))
+    return spans
 
 
 def _commit_to_frame(link: Link, reader: VideoReader | None, count: int) -> list[float]:
@@ -314,13 +491,17 @@ def run_link_bench(config: LinkBenchConfig, profile: str = "gmr270") -> dict[str
     """
     with connect(profile=profile, timing="fast") as device:
         raw, banks = _throughputs(device.link, config)
-        luts = _lut_round_trips(device.link, config.lut_round_trips)
+        luts, trace, wire = _lut_round_trips(device.link, config.lut_round_trips)
+        raw_rtt = raw_pty_rtt_us(config.lut_round_trips, wire, 24)
         commits = _commit_to_frame(device.link, device.video, config.commits)
+        moves = sun_moves(device.link, device.video, config.sun_moves)
         budget = line_budget(device.link, device.video) if profile == "gmr270" else []
     with connect(profile=profile, timing="faithful") as device:
         faithful = _commit_to_frame(device.link, device.video, max(5, config.commits // 4))
     vs_raw = paired_ratio(banks, raw)
     lut_median = median(luts)
+    share = device_share(config.lut_round_trips < FULL.lut_round_trips)
+    breakdown = rtt_breakdown(luts, trace, raw_rtt, share)
     return {
         "raw_pty_MBps": median(raw),
         "bank_load_MBps": median(banks),
@@ -329,12 +510,18 @@ def run_link_bench(config: LinkBenchConfig, profile: str = "gmr270") -> dict[str
         "commit_to_frame_ms_median": median(commits),
         "commit_to_frame_ms_p99": percentile(commits, 99),
         "commit_to_frame_ms_median_faithful": median(faithful),
+        "rtt_breakdown_us": breakdown,
+        "sun_move_ms": moves,
+        "device_share_us": share,
         "bank_load_vs_raw": vs_raw,
         "line_budget": budget,
         "targets": {
             **TARGETS,
             "bank_load_ok": vs_raw >= TARGETS["bank_load_vs_raw_min"],
             "lut_rtt_ok": lut_median < TARGETS["lut_rtt_us_max"],
+            "lut_rtt_median_ok": lut_median <= TARGETS["lut_rtt_us_median_max"],
+            "lut_rtt_p99_ok": breakdown["total_p99"] <= TARGETS["lut_rtt_us_p99_max"],
+            "sun_move_ok": moves["median"] <= TARGETS["sun_move_ms_median_max"],
         },
         "samples": {
             "raw_pty_MBps": raw,

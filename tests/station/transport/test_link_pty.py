@@ -11,6 +11,7 @@ import pytest
 
 from protocol import commands as c
 from station.errors import DeviceGoneError, LinkTimeoutError, PortBusyError
+from station.transport.exchange import RoundTrip
 from station.transport.link import Link
 
 from ..fake_device import TINY, FakeDevice, PtyServer
@@ -85,3 +86,23 @@ def test_a_device_that_dies_is_gone_once(start: Start) -> None:
             link.status()
         with pytest.raises(DeviceGoneError, match="reconnect"):
             link.status()
+
+
+def test_traced_round_trips_account_for_their_whole_time(start: Start) -> None:
+    """``Link.tracing`` records one ``RoundTrip`` per request answered at its first attempt,
+    read straight off the pty; its stages are in order and add up to its total."""
+    device, server = start()
+    with Link.open(server.path, timeout=0.5) as link:
+        link.reset()
+        trace: list[RoundTrip] = []
+        with link.tracing(trace):
+            for i in range(5):
+                link.load_lut(c.LutKind.INPUT, 0, 0, np.arange(16) * i)
+            device.faults.drop_replies = 1
+            link.commit()  # answered at its second attempt: not traced
+        link.load_lut(c.LutKind.INPUT, 0, 0, np.arange(16))  # after the block: not traced
+        assert len(trace) == 5
+        for trip in trace:
+            stages = (trip.encode, trip.write, trip.line_and_device, trip.decode, trip.wakeup)
+            assert all(s >= 0 for s in stages)
+            assert sum(stages) == pytest.approx(trip.total, rel=1e-6, abs=1e-3)
