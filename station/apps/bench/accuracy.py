@@ -29,9 +29,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import subprocess
-import sys
-import tempfile
 import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, replace
@@ -45,6 +42,7 @@ import numpy.typing as npt
 from station.apps.arguments import JSON_FILE, PNG_FILE, Integer
 from station.apps.bench.harness import (
     blas_note,
+    device_bench,
     environment,
     median,
     paired_ratio,
@@ -783,23 +781,8 @@ def measure_baselines(s: Settings, scenes: Scenes, bar: Tracker) -> list[dict[st
 def frame_times(sizes: Sequence[int], quick: bool) -> dict[str, dict[str, float]]:
     """The device's frame figures per size (``python -m devicesim.bench_frame``, a separate
     program: the station never imports the device)."""
-    with tempfile.TemporaryDirectory(prefix="bench-accuracy-") as tmp:
-        out = Path(tmp) / "frame.json"
-        args = [sys.executable, "-m", "devicesim.bench_frame", "--json", str(out), "--sizes"]
-        args += [str(n) for n in sizes] + (["--quick"] if quick else [])
-        try:
-            done = subprocess.run(
-                args,
-                capture_output=True,
-                text=True,
-                timeout=FRAME_BENCH_TIMEOUT_S,
-                stdin=subprocess.DEVNULL,
-            )
-            if done.returncode != 0:
-                raise StationError(f"frame benchmark failed: {done.stderr.strip()[-300:]}")
-            frames = json.loads(out.read_text())["frame"]
-        except (OSError, subprocess.TimeoutExpired, ValueError, KeyError) as exc:
-            raise StationError(f"frame benchmark did not run: {exc}") from None
+    options = ["--sizes", *(str(n) for n in sizes), *(["--quick"] if quick else [])]
+    frames = device_bench(options, "frame", FRAME_BENCH_TIMEOUT_S, "frame benchmark")
     keys = ("fast_ms", "cascade_ms", "pass_ms", "copy_ms", "float32_ms")
     return {n: {k: float(v[k]) for k in keys if k in v} for n, v in frames.items()}
 

@@ -8,11 +8,6 @@ imports the device; the link figures come from ``station.apps.bench.link``.
 from __future__ import annotations
 
 import argparse
-import json
-import subprocess
-import sys
-import tempfile
-from pathlib import Path
 from typing import Any
 
 from station.apps.arguments import JSON_FILE, PROFILE_NAMES
@@ -24,9 +19,8 @@ from station.apps.bench import scale as scale_bench
 from station.apps.bench import scene as scene_bench
 from station.apps.bench import shadows as shadows_bench
 from station.apps.bench import stress as stress_bench
-from station.apps.bench.harness import cell, table, write_json
+from station.apps.bench.harness import cell, device_bench, table, write_json
 from station.apps.bench.link import FULL, QUICK, format_line_budget, run_link_bench
-from station.errors import StationError
 
 __all__ = ["register", "run_frame_bench", "format_table"]
 
@@ -71,34 +65,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 
 def run_frame_bench(quick: bool) -> dict[str, Any]:
     """The simulator's frame benchmark, run as a separate program; its per-size results."""
-    with tempfile.TemporaryDirectory(prefix="bench-frame-") as tmp:
-        out = Path(tmp) / "frame.json"
-        args = [sys.executable, "-m", "devicesim.bench_frame", "--json", str(out)]
-        args += ["--sizes", *(str(n) for n in FRAME_SIZES)]
-        if quick:
-            args.append("--quick")
-        try:
-            done = subprocess.run(
-                args,
-                capture_output=True,
-                text=True,
-                timeout=FRAME_BENCH_TIMEOUT_S,
-                stdin=subprocess.DEVNULL,
-            )
-        except (OSError, subprocess.TimeoutExpired) as exc:
-            raise StationError(f"frame benchmark did not run: {exc}") from None
-        if done.returncode != 0:
-            raise StationError(
-                f"frame benchmark failed (exit {done.returncode}): {done.stderr.strip()[-500:]}"
-            )
-        try:
-            result = json.loads(out.read_text())
-        except (OSError, json.JSONDecodeError) as exc:
-            raise StationError(f"frame benchmark wrote no JSON: {exc}") from None
-    frames = result.get("frame") if isinstance(result, dict) else None
-    if not isinstance(frames, dict):
-        raise StationError("frame benchmark JSON has no per-size results")
-    return frames
+    options = ["--sizes", *(str(n) for n in FRAME_SIZES), *(["--quick"] if quick else [])]
+    return device_bench(options, "frame", FRAME_BENCH_TIMEOUT_S, "frame benchmark")
 
 
 def format_table(report: dict[str, Any]) -> str:

@@ -12,10 +12,14 @@ that took effect.
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import platform
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
 import timeit
 from collections.abc import Callable, Mapping, Sequence
@@ -24,6 +28,7 @@ from typing import Any
 
 from station.apps import BLAS_PINNED, BLAS_THREADS_VARIABLE
 from station.apps.jsonout import write_json as write_json_file
+from station.errors import StationError
 
 __all__ = [
     "Samples",
@@ -204,3 +209,36 @@ def write_json(report: Mapping[str, Any], path: Path | None) -> None:
     if path is None:
         return
     write_json_file(path, report)  # non-finite figures as null, never NaN (station.apps.jsonout)
+
+
+def run_json_program(args: Sequence[str], out: Path, timeout_s: float, what: str) -> Any:
+    """Run a program that writes its figures as JSON to ``out`` and return them.
+
+    The device's benchmarks run this way (``python -m devicesim.bench_frame``): the station
+    never imports the device. A program that does not start, times out, fails or writes no
+    JSON is a ``StationError`` naming ``what``, with the end of its stderr.
+    """
+    try:
+        done = subprocess.run(
+            list(args), capture_output=True, text=True, timeout=timeout_s, stdin=subprocess.DEVNULL
+        )
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        raise StationError(f"{what} did not run: {exc}") from None
+    if done.returncode != 0:
+        raise StationError(f"{what} failed (exit {done.returncode}): {done.stderr.strip()[-500:]}")
+    try:
+        return json.loads(out.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise StationError(f"{what} wrote no JSON: {exc}") from None
+
+
+def device_bench(options: Sequence[str], key: str, timeout_s: float, what: str) -> dict[str, Any]:
+    """The ``key`` part of ``python -m devicesim.bench_frame OPTIONS --json FILE``."""
+    with tempfile.TemporaryDirectory(prefix="bench-device-") as tmp:
+        out = Path(tmp) / "device.json"
+        args = [sys.executable, "-m", "devicesim.bench_frame", *options, "--json", str(out)]
+        result = run_json_program(args, out, timeout_s, what)
+    part = result.get(key) if isinstance(result, dict) else None
+    if not isinstance(part, dict):
+        raise StationError(f"{what}: its JSON has no {key!r} figures")
+    return part

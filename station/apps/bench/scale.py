@@ -35,7 +35,6 @@ import gc
 import json
 import math
 import os
-import subprocess
 import sys
 import tempfile
 import time
@@ -45,7 +44,15 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from station.apps.arguments import JSON_FILE, PNG_FILE
-from station.apps.bench.harness import blas_note, environment, median, table, write_json
+from station.apps.bench.harness import (
+    blas_note,
+    device_bench,
+    environment,
+    median,
+    run_json_program,
+    table,
+    write_json,
+)
 from station.apps.progress import progress
 from station.errors import StationError
 from station.scene.codings import ORIENTATION_CODINGS
@@ -263,32 +270,10 @@ def _child_main(argv: Sequence[str]) -> int:
 # --------------------------------------------------------------------------- the parent
 
 
-def _run_json(args: list[str], out: Path, timeout: float, what: str) -> Any:
-    """Run a program that writes JSON to ``out``; its JSON, or a StationError saying why."""
-    try:
-        done = subprocess.run(
-            args, capture_output=True, text=True, timeout=timeout, stdin=subprocess.DEVNULL
-        )
-    except (OSError, subprocess.TimeoutExpired) as exc:
-        raise StationError(f"{what} did not run: {exc}") from None
-    if done.returncode != 0:
-        raise StationError(f"{what} failed (exit {done.returncode}): {done.stderr.strip()[-500:]}")
-    try:
-        return json.loads(out.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise StationError(f"{what} wrote no JSON: {exc}") from None
-
-
-def _frame_bench(sizes: Sequence[int], quick: bool, tmp: Path) -> dict[str, Any]:
+def _frame_bench(sizes: Sequence[int], quick: bool) -> dict[str, Any]:
     """The device's frame benchmark at ``sizes``, per size as it reports it."""
-    out = tmp / "frame.json"
-    args = [sys.executable, "-m", "devicesim.bench_frame", "--json", str(out), "--sizes"]
-    args += [str(n) for n in sizes] + (["--quick"] if quick else [])
-    result = _run_json(args, out, FRAME_TIMEOUT_S, "frame benchmark")
-    frames = result.get("frame") if isinstance(result, dict) else None
-    if not isinstance(frames, dict):
-        raise StationError("frame benchmark JSON has no per-size results")
-    return frames
+    options = ["--sizes", *(str(n) for n in sizes), *(["--quick"] if quick else [])]
+    return device_bench(options, "frame", FRAME_TIMEOUT_S, "frame benchmark")
 
 
 def _frame_figures(frame: dict[str, Any] | None) -> dict[str, Any]:
@@ -383,7 +368,7 @@ def run(
         bar.note("device frames")
         frames: dict[str, Any] = {}
         try:
-            frames = _frame_bench(ns, quick, Path(tmp))
+            frames = _frame_bench(ns, quick)
         except StationError as exc:  # the rest still measures; the report says why
             notes.append(f"no device frame figures: {exc}")
         bar.advance()
@@ -392,7 +377,7 @@ def run(
             out = Path(tmp) / f"size{n}.json"
             args = [sys.executable, "-m", "station.apps.bench.scale"]
             args += [str(n), coding, "1" if quick else "0", str(out)]
-            row = _run_json(args, out, CHILD_TIMEOUT_S, f"the {n}^2 measurement")
+            row = run_json_program(args, out, CHILD_TIMEOUT_S, f"the {n}^2 measurement")
             row.update(_frame_figures(frames.get(str(n))))
             rows.append(row)
             bar.advance()
