@@ -74,10 +74,23 @@ def using_it_commands(text: str) -> list[Command]:
     return commands
 
 
+#: Benchmarks whose ``--quick`` run a test of their own already makes (the same command, with
+#: its JSON checked): run once, not twice.
+COVERED = {
+    ("station", "bench", "accuracy"): "tests/station/apps/bench/test_accuracy.py",
+    ("station", "bench", "stress"): "tests/station/apps/bench/test_stress.py",
+    ("station", "bench", "scale"): "tests/station/apps/bench/test_scale.py",
+}
+
+
 def skip_reason(cmd: Command) -> str | None:
     """Why a command cannot run here, or None."""
     if any(w.startswith("/dev/tty") for w in cmd.argv):
         return "needs a real serial trackball (hardware)"
+    covered = COVERED.get(tuple(cmd.argv[:3]))
+    if covered is not None:
+        assert (README.parent / covered).is_file(), covered
+        return f"its --quick run is {covered}"
     if cmd.argv[:2] == ["devicesim", "serve"]:
         return "serves until Ctrl-C; the test starts this same server and uses its port"
     return None
