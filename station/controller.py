@@ -161,8 +161,8 @@ class UpdateReport:
 
 
 def classify_change(old: Aspect | None, new: Aspect) -> str:
-    """Which parts of the aspect changed: sun, time, haze, albedo, shading, method
-    ("+"-joined)."""
+    """Which parts of the aspect changed: sun, time, haze, albedo, shading, shadows,
+    skylight, method ("+"-joined)."""
     if old is None:
         return "scene"
     parts = []
@@ -176,6 +176,10 @@ def classify_change(old: Aspect | None, new: Aspect) -> str:
         parts.append("albedo")
     if old.shading != new.shading:
         parts.append("shading")
+    if old.shadows != new.shadows:
+        parts.append("shadows")
+    if old.skylight != new.skylight:
+        parts.append("skylight")
     if old.method != new.method:
         parts.append("method")
     return "+".join(parts) if parts else "none"

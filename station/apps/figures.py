@@ -6,7 +6,10 @@ and the frame's error against the float64 reference:
 
 - Figure 4: a sun sweep on constant albedo (the plan view of Jacksboro);
 - Figure 5: albedo from the deshaded aerial photograph, under several suns;
-- Figure 6: a perspective view under a range of visibilities.
+- Figure 6: a perspective view under a range of visibilities;
+- beyond the paper, ``--only shadows``: a low sun over Jacksboro without and with cast
+  shadows and sky light (``shadows.png``; its exact reference marches the DEM and integrates
+  the sky densely, about a minute of work, so the default run leaves it out).
 
 ``DIR/figures.json`` holds the per-frame errors and update costs. The sweep and the sheet
 are the demo's (``station.apps.recording``).
@@ -18,7 +21,7 @@ import argparse
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -30,7 +33,15 @@ from station.apps.progress import Tracker, progress
 from station.apps.recording import Recording, SheetLayout, contact_sheet, plan_json
 from station.sessions.api import Session
 
-__all__ = ["register", "FigureSpec", "FIGURES", "render_figures"]
+__all__ = [
+    "register",
+    "FigureSpec",
+    "FIGURES",
+    "SHADOW_SHEET",
+    "SHADOW_SUNS",
+    "render_figures",
+    "render_shadow_sheet",
+]
 
 
 @dataclass(frozen=True)
@@ -92,6 +103,13 @@ FIGURES: tuple[FigureSpec, ...] = (
         panels=tuple(Panel(135, 35, v) for v in (math.inf, 400, 200, 100, 50, 20)),
     ),
 )
+
+
+#: The key of the shadow sheet (beyond the paper; not rendered unless asked for).
+SHADOW_SHEET = "shadows"
+#: Low suns of the shadow sheet (azimuth, elevation): the issue's 10 degrees from the
+#: north-west, and a morning sun from the south-east.
+SHADOW_SUNS = ((300.0, 10.0), (135.0, 12.0))
 
 
 def _layout(n: int, shape: tuple[int, ...]) -> SheetLayout:
@@ -168,6 +186,83 @@ def render_figure(
     }
 
 
+def render_shadow_sheet(
+    session: Session,
+    out: Path,
+    *,
+    scene_spec: str = "sample:jacksboro",
+    suns: tuple[tuple[float, float], ...] = SHADOW_SUNS,
+    bar: Tracker | None = None,
+) -> dict[str, Any]:
+    """The shadow sheet: each sun without, then with cast shadows and sky light.
+
+    Its own station on the session's link (the session's station is not used after it).
+    Each panel is titled with its error against the float64 reference of its own aspect;
+    a shadowed one also with its share of wrong-side shadow pixels.
+    """
+    from station.apps.render import shadow_json
+    from station.aspect import Aspect
+    from station.controller import Station
+    from station.scene.bundle import load_scene
+    from station.scene.horizon import add_horizon
+
+    scene = load_scene(scene_spec)
+    add_horizon(scene)  # a sample scene's horizon banks, once (a bundle file has them)
+    station = Station(session.link, scene, tone=session.tone, video=session.video)
+    frames: list[np.ndarray] = []
+    titles: list[str] = []
+    records: list[dict[str, Any]] = []
+    for az, el in suns:
+        plain = Aspect(sun_azimuth=az, sun_elevation=el)
+        for aspect in (plain, plain.with_(shadows=True, skylight=True)):
+            report = station.apply(aspect)
+            frame = np.asarray(station.frame())
+            err = station.error(frame).to_json()
+            record: dict[str, Any] = {
+                "sun": [az, el],
+                "shadows": aspect.shadows,
+                "skylight": aspect.skylight,
+                "error": err,
+                "wire": {"bytes": report.wire.bytes, "banks": report.wire.banks},
+            }
+            label = f"az {az:g} el {el:g}"
+            if aspect.shadows:
+                program = station.program
+                assert program is not None
+                record["shadow"] = shadow_json(scene, aspect, program)
+                wrong = 100 * record["shadow"]["wrong_side_share"]
+                label += f", shadows + sky light (wrong side {wrong:.2f} %)"
+            else:
+                label += ", shading only"
+            record["title"] = f"{label}\nRMS {err['rmse']:.2f} DN, max {err['max']:.3g}"
+            titles.append(record["title"])
+            frames.append(frame)
+            records.append(record)
+            if bar is not None:
+                bar.advance(note=f"{SHADOW_SHEET} {label}")
+    file = f"{SHADOW_SHEET}.png"
+    program = station.program
+    plan = program.plan.to_json() if program is not None else {}
+    subtitle = (
+        f"{scene_spec}, plan view, {plan.get('coding', '?')} coding, constant albedo, "
+        f"through the {session.profile.name} device"
+    )
+    contact_sheet(
+        out / file,
+        frames,
+        titles,
+        f"Low sun without and with cast shadows and sky light\n{subtitle}",
+        replace(_layout(len(frames), frames[0].shape), panel_height=_panel_height(frames[0])),
+    )
+    return {"title": "cast shadows and sky light", "file": file, "frames": records}
+
+
+def _panel_height(frame: np.ndarray) -> float:
+    """A panel of the shadow sheet: the frame's aspect and two title lines."""
+    h, w = frame.shape[:2]
+    return 4.0 * float(h) / float(w) + 0.75
+
+
 def render_figures(
     out: Path,
     *,
@@ -177,13 +272,20 @@ def render_figures(
     coding: str | None = None,
     echo: Callable[[str], object] | None = print,
 ) -> dict[str, Any]:
-    """Write ``out/fig4.png``, ``fig5.png``, ``fig6.png`` and ``out/figures.json``."""
+    """Write ``out/fig4.png``, ``fig5.png``, ``fig6.png`` and ``out/figures.json``
+    (``only`` naming ``SHADOW_SHEET``: also ``out/shadows.png``)."""
     started = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
     result: dict[str, Any] = {}
     specs = [spec for spec in FIGURES if not only or spec.key in only]
     count = sum(len(spec.panels[:panels] if panels else spec.panels) for spec in specs)
+    shadows = SHADOW_SHEET in only
+    count += 2 * len(SHADOW_SUNS) if shadows else 0
     with Session.open(port) as session, progress("figures", count) as bar:
+        if shadows:  # its own station on the link: the session's figures come after it
+            result[SHADOW_SHEET] = render_shadow_sheet(session, out, bar=bar)
+            if echo is not None:
+                echo(f"{SHADOW_SHEET}: {out / result[SHADOW_SHEET]['file']}")
         for spec in specs:
             result[spec.key] = render_figure(session, spec, out, panels, coding, bar)
             if echo is not None:
@@ -211,9 +313,10 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.add_argument(
         "--only",
         nargs="+",
-        choices=[f.key for f in FIGURES],
+        choices=[*(f.key for f in FIGURES), SHADOW_SHEET],
         default=(),
-        help="render only these figures",
+        help=f"render only these figures ({SHADOW_SHEET}: the low-sun sheet with and "
+        "without cast shadows and sky light, beyond the paper and not in the default run)",
     )
     p.add_argument(
         "--coding", help="orientation coding (paper44, palette, linear3, ...; default: the scene's)"

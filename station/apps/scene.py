@@ -175,6 +175,12 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     add_cell_size(build)
     build.add_argument("--nodata", type=float, default=None, metavar="V", help=_NODATA_HELP)
     build.add_argument(
+        "--horizon",
+        action="store_true",
+        help="also the horizon banks (one per azimuth sector) and the sky-view bank, for "
+        "render --shadows --skylight (plan view only)",
+    )
+    build.add_argument(
         "--out", type=a.SCENE_FILE, required=True, help="scene bundle file (.scene) to write"
     )
     build.set_defaults(func=_cmd_build)
@@ -281,6 +287,7 @@ def _cmd_build(args: argparse.Namespace) -> int:
         observer=args.observer,
         z_factor=args.z,
         nodata=args.nodata,
+        horizon=args.horizon,
     )
     for line in bundle.warnings[len(dem.warnings) :]:  # the DEM's were printed already
         print(f"station scene build: warning: {line}", file=sys.stderr)

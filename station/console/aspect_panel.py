@@ -1,4 +1,4 @@
-"""The aspect panel: date, time, place or the sun directly, haze, albedo, colour, method.
+"""The aspect panel: date, time, place or the sun directly, haze, albedo, light, method.
 
 The panel mirrors the model's desired aspect (``show``, with the widgets' signals blocked
 so mirroring never echoes back) and turns every operator edit into one ``model.change``.
@@ -118,6 +118,12 @@ class AspectPanel(QGroupBox):
         alb_row.addWidget(self.albedo)
         alb_row.addWidget(self.monochrome)
         form.addRow("albedo", alb_row)
+        self.shadows = QCheckBox("cast shadows")
+        self.skylight = QCheckBox("sky light")
+        light_row = QHBoxLayout()
+        light_row.addWidget(self.shadows)
+        light_row.addWidget(self.skylight)
+        form.addRow("light", light_row)
         self.method = QComboBox()
         self.method.addItems(list(METHODS))
         form.addRow("method", self.method)
@@ -125,7 +131,8 @@ class AspectPanel(QGroupBox):
         box.addLayout(form)
         self._inputs: list[QWidget] = [
             self.by_time, self.by_sun, self.day, self.minute, self.lat, self.lon, self.az,
-            self.el, self.visibility, self.albedo, self.monochrome, self.method,
+            self.el, self.visibility, self.albedo, self.monochrome, self.shadows,
+            self.skylight, self.method,
         ]  # fmt: skip
         self.by_time.toggled.connect(self._mode_changed)
         self.day.valueChanged.connect(self._time_changed)
@@ -139,6 +146,8 @@ class AspectPanel(QGroupBox):
         )
         self.albedo.currentTextChanged.connect(lambda t: self._send(albedo=t))
         self.monochrome.toggled.connect(lambda b: self._send(monochrome=bool(b)))
+        self.shadows.toggled.connect(lambda b: self._send(shadows=bool(b)))
+        self.skylight.toggled.connect(lambda b: self._send(skylight=bool(b)))
         self.method.currentTextChanged.connect(lambda t: self._send(method=t))
 
     # ------------------------------------------------------------------ model -> widgets
@@ -166,6 +175,8 @@ class AspectPanel(QGroupBox):
             self.visibility.setValue(slider_from_visibility(aspect.visibility_km))
             self.albedo.setCurrentText(aspect.albedo)
             self.monochrome.setChecked(aspect.monochrome)
+            self.shadows.setChecked(aspect.shadows)
+            self.skylight.setChecked(aspect.skylight)
             self.method.setCurrentText(aspect.method)
             for w in (self.day, self.minute):
                 w.setEnabled(dated)

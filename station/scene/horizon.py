@@ -13,7 +13,10 @@ one's from the tangent point on: so each cell keeps a pointer to its own horizon
 the next cell walks that chain while the slope still rises (exact, amortised a few steps a
 cell).  Every line of a direction is swept at once, one row (or column) of the grid per step:
 the grid is sheared so that the digital lines of the direction become columns (their cells
-deviate at most half a cell sideways from the ideal line).  Earth curvature (with standard
+deviate at most half a cell sideways from the ideal line); for an oblique direction the lines
+are ``LINE_DENSITY`` times as dense as the columns, which halves the sideways error (the
+share of wrong-side shadow pixels against the marched reference halves with it, see
+``bench shadows``) for twice the work.  Earth curvature (with standard
 refraction, ``R_EFF``) enters as ``z - u^2 / (2 R)`` on the distance ``u`` along the line,
 which keeps the hull exact, and a ``-u / R`` correction of each cell's slope.
 
@@ -58,9 +61,11 @@ __all__ = [
 
 Floats = NDArray[np.float64]
 
-#: Sectors of the horizon banks: 32 sectors of 11.25 degrees (see ``bench shadows``: the
-#: sector error at 10 degrees of sun on Jacksboro stays well inside 0.5 % wrong-side pixels,
-#: where 16 sectors leave up to about twice as many).
+#: Sectors of the horizon banks: 32 sectors of 11.25 degrees. ``bench shadows`` measures
+#: the wrong-side pixels at 10 degrees of sun on Jacksboro: about 0.3-0.5 % at a sector's
+#: centre (the sweep and the 8-bit code) and about 3 % at its edge (the sun 5.6 degrees off
+#: the bank's azimuth). Interpolating the two neighbouring banks would bring the edge to
+#: about 0.7-0.9 % with 32 sectors and 0.4-0.5 % with 64 (measured offline on the banks).
 SECTORS = 32
 #: Horizons below this many degrees are coded as this value: the direct light is faded out
 #: before the sun sinks that low (``station.physics.lighting.DIRECT_FADE``).
@@ -69,6 +74,8 @@ SKYVIEW_BANK = "skyview"
 #: Rows next to a cell whose terrain is marched on the cell's own line (the sweep's lines
 #: pass up to a column beside a cell, which matters most close by).
 NEAR_ROWS = 2
+#: Lines per column of an oblique sweep (an axis direction's lines are its columns).
+LINE_DENSITY = 2
 
 
 def sector_bank(k: int) -> str:
@@ -233,14 +240,15 @@ def _sweep(z: Floats, s: float, row_m: float, col_m: float) -> NDArray[np.float3
     along the column: the profile of the bilinear surface at every grid line it crosses
     (samples ``2 i + 1`` and ``2 i``). A cell between lines ``floor(l)`` and ``floor(l) + 1``
     takes the slope from its own height to each line's horizon point, weighted by its
-    distance to the lines.
+    distance to the lines; lines are ``LINE_DENSITY`` to a column when ``s > 0``.
     """
     n, w = z.shape
     step = math.hypot(row_m, s * col_m)  # metres along the line per row
     shift = np.arange(n) * s
-    wc = w + int(math.ceil(shift[-1])) + 1
+    dens = LINE_DENSITY if s > 0 else 1
+    wc = (w + int(math.ceil(shift[-1])) + 1) * dens
     curv = 1.0 / (2.0 * R_EFF)
-    lam = np.arange(wc, dtype=np.float64)
+    lam = np.arange(wc, dtype=np.float64) / dens  # line positions, in columns at row 0
     zs = np.full((2 * n, wc), np.nan)
     us = np.zeros((2 * n, wc))
     # row crossings
@@ -287,7 +295,7 @@ def _sweep(z: Floats, s: float, row_m: float, col_m: float) -> NDArray[np.float3
             if c.size:
                 view[i, c] = _walk(flat, uf, hull, wc, kr, c, np.full(c.size, kr - back, np.intp))
     # each cell from its own height to the horizon points of its two neighbouring lines
-    cl = np.arange(w)[None, :] + shift[:, None]
+    cl = (np.arange(w)[None, :] + shift[:, None]) * dens
     l0 = np.floor(cl).astype(np.intp)
     fl = cl - l0
     zcell = z - (u_row * u_row * curv)[:, None]

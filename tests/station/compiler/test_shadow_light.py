@@ -79,3 +79,12 @@ def test_the_budget_says_what_fits(lit_scene):
     with pytest.raises(PlanError, match="would fit") as exc:
         compile_aspect(scene, get_profile("gmr270"), LOW.with_(albedo="photo", visibility_km=5.0))
     assert "no shadows or sky light" in str(exc.value) or "monochrome" in str(exc.value)
+
+
+def test_a_shadow_or_sky_light_toggle_is_named_as_such():
+    from station.controller import classify_change
+
+    plain = LOW.with_(shadows=False, skylight=False)
+    assert classify_change(plain, LOW.with_(skylight=False)) == "shadows"
+    assert classify_change(plain, LOW.with_(shadows=False)) == "skylight"
+    assert classify_change(plain, LOW.with_(sun_azimuth=301.0)) == "sun+shadows+skylight"

@@ -1,0 +1,62 @@
+"""The shadow sheet and ``scene build --horizon``: a low sun without and with cast shadows
+and sky light, rendered through a real device, each frame measured against its reference."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from station.apps.cli import main
+from station.apps.figures import render_shadow_sheet
+from station.scene.bundle import SceneBundle
+from station.sessions.api import Session
+
+pytestmark = pytest.mark.integration
+
+
+@pytest.fixture(scope="module")
+def horizon_scene(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("scene") / "ridges.scene"
+    assert (
+        main(["scene", "build", "--dem", "synthetic:48x40:3", "--horizon", "--out", str(out)]) == 0
+    )
+    return out
+
+
+def test_scene_build_horizon_writes_the_banks(horizon_scene: Path) -> None:
+    bundle = SceneBundle.load(horizon_scene)
+    assert bundle.meta["horizon"]["sectors"] == 32
+    assert {"horizon_00", "horizon_31", "skyview"} <= set(bundle.banks)
+    assert bundle.attributes.elevation is not None
+
+
+def test_scene_build_horizon_refuses_a_perspective_view(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    args = ["scene", "build", "--dem", "synthetic:48x40:3", "--view", "perspective"]
+    out = tmp_path / "p.scene"
+    assert main([*args, "--size", "32x24", "--horizon", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "plan-view" in err[0] and not out.exists()
+
+
+def test_the_shadow_sheet_shows_each_sun_without_and_with_shadows(
+    horizon_scene: Path, tmp_path: Path
+) -> None:
+    with Session.open(None) as session:
+        record = render_shadow_sheet(
+            session, tmp_path, scene_spec=str(horizon_scene), suns=((300.0, 10.0),)
+        )
+    plain, lit = record["frames"]
+    assert (plain["shadows"], lit["shadows"], lit["skylight"]) == (False, True, True)
+    assert "shadow" not in plain and 0.0 <= lit["shadow"]["wrong_side_share"] <= 0.05
+    assert lit["shadow"]["sector"] == 27  # 300 deg: nearest 303.75, sector 27 of 32
+    # each against its own reference: the shadowed frame is not far worse than the plain one
+    assert 0.0 < plain["error"]["rmse"] and lit["error"]["rmse"] < 1.5 * plain["error"]["rmse"]
+    assert lit["title"].startswith("az 300 el 10, shadows + sky light")
+    with Image.open(tmp_path / record["file"]) as img:
+        pixels = np.asarray(img.convert("L"))
+    assert pixels.shape[1] > pixels.shape[0] > 100  # two panels side by side
