@@ -6,13 +6,19 @@ different 8-bit banks of random content, all three output LUTs, LIVE display.  R
 
 ``fast_ms``
     the fast engine after a one-byte write into one of the two input banks: the frame is
-    recomputed in full (one gather of RGBX words into the frame); the cached index is
+    recomputed in full (one gather of RGBX words into the frame); the cached key is
     updated where written; default threads (one thread up to 1024^2);
 ``fast_bank_ms``
-    the same after rewriting a whole input bank: the index is rebuilt too;
+    the same after rewriting a whole input bank (on a device of its own, rewritten before
+    each frame): the cached 16-bit key of the two banks is rebuilt too, in the gather's own
+    blocks;
+``fast_settle_ms``
+    the first frame after a rewrite that is not itself after one (a rewrite, its frame and
+    a one-byte write come first): from ``FastEngine.WIDE_PIXELS`` (4096^2 here) the key's
+    ``intp`` widening for the single gather is written then, once;
 ``fast_lut_ms``
     the fast engine after a committed output-LUT change (a sun or haze move): composed table
-    rebuilt, cached index reused;
+    rebuilt, cached key reused;
 ``pass_ms``
     a write-back pass of the same processor into a third bank, after a one-byte input write;
 ``fast_ms_1thread`` / ``fast_ms_2threads``
@@ -41,9 +47,9 @@ different 8-bit banks of random content, all three output LUTs, LIVE display.  R
     ``copy_ms``'s copy repeated back to back on its own (its buffers stay hot in the caches,
     unlike a frame's inputs after other work: the strictest baseline).
 
-The copies count the logical bytes only: the fast path actually reads an 8-byte cached
-``intp`` index a pixel instead of the two bank bytes (the price of skipping the key
-computation), so its own traffic is about 8 + 4 bytes a pixel.
+The copies count the logical bytes the frame must move, which is what the fast path moves
+too: a cached 2-byte key a pixel in place of the two bank bytes, and 4 bytes out (its
+widening to ``intp`` for the gather happens a cached block at a time).
 
 The cases take turns within each round of repeats, and every ratio is the median over
 rounds of the ratio within one round (``speedup_vs_float32`` = float32 / fast,
@@ -53,11 +59,14 @@ shared machine hits both sides alike; ``fast_over_copy_best`` compares the faste
 ``fast_over_copy_hot`` compares with ``copy_hot_ms``.
 
 Every program shape the station's compiler emits (``SHAPES``: ``two_bank``, ``cascade``,
-``pair``, ``three_bank``, ``general``, and ``write_back``, a pass into a bank) is also timed
-after a one-byte write into the last bank it reads, each taking turns with the two-bank
-frame and the copy: ``frame[size][shape]`` holds ``ms``, ``over_copy`` and
-``over_two_bank`` (paired ratios); ``bank_over_frame`` is the whole-bank rewrite against
-the frame itself.
+``pair``, ``three_bank``, ``general``, and ``write_back``, a pass into a bank; and
+``pair_ranked``, ``pair`` with a pair LUT of 256 levels, the engine's two-gather path for
+it) is also timed after a one-byte write into the last bank it reads, each taking turns
+with the two-bank frame and the copy: ``frame[size][shape]`` holds ``ms``, ``over_copy``
+and ``over_two_bank`` (paired ratios), and ``best_over_two_bank`` (the fastest rounds: on a
+loaded machine a time slice lost to another process lands more often in a longer frame,
+which inflates the paired ratio); ``bank_over_frame`` is the whole-bank rewrite against
+the frame itself (``bank_over_frame_best`` the fastest rounds).
 
 Run as ``python -m devicesim.bench_frame --sizes 512 1024 [--quick] [--json FILE]``;
 ``--endpoint`` instead times the device's own share of a LUT round trip and of a commit
@@ -146,16 +155,24 @@ def _random_luts(dev: Device, processor: int, rng: np.random.Generator, pair: bo
 
 
 def _touch_bank(dev: Device, counter: list[int]) -> None:
-    """Change one byte of input bank 0 (invalidates the frame and the cached index)."""
+    """Change one byte of input bank 0 (invalidates the frame and the cached key)."""
     counter[0] += 1
     dev.load_bank(0, 0, bytes([counter[0] % 256]))
 
 
 def _rewrite_bank(dev: Device, counter: list[int]) -> None:
-    """Rewrite the whole of input bank 0 (the cached index must be rebuilt)."""
+    """Rewrite the whole of input bank 0 (the cached key must be rebuilt)."""
     counter[0] += 1
     data = dev.read_bank(0, 0, dev.profile.width * dev.profile.height)
     dev.load_bank(0, 0, bytes([counter[0] % 256]) + data[1:])
+
+
+def _settle(dev: Device, counter: list[int]) -> None:
+    """A whole-bank rewrite and its frame, then a one-byte write: the next frame is the
+    first one after the rewrite that has no rebuild of its own."""
+    _rewrite_bank(dev, counter)
+    dev.frame()
+    _touch_bank(dev, counter)
 
 
 def _new_frame(dev: Device, counter: list[int]) -> None:
@@ -239,6 +256,8 @@ SHAPES: dict[str, tuple[tuple[tuple[Path, Path], ...], int]] = {
     "three_bank": (((("pair", 0, 1), ("bank", 0, 0)), (("prev", 1, 0), ("bank", 2, 0))), 1),
     # pair88 x albedo cascaded into a haze: the widest chain, four banks
     "general": (((("pair", 0, 1), ("bank", 2, 0)), (("prev", 1, 0), ("bank", 3, 0))), 1),
+    # ``pair`` with a pair LUT of 256 levels (a coarse shading table): ranks, two gathers
+    "pair_ranked": (((("pair", 0, 1), ("bank", 2, 0)),), 0),
 }
 #: shapes of the ``frame[size][shape]`` report: the programs above, and a write-back pass
 SHAPE_NAMES = (*SHAPES, "write_back")
@@ -250,7 +269,9 @@ def shape_device(
 ) -> Device:
     """A device running program shape ``shape`` (``SHAPE_NAMES``) on random banks and LUTs.
 
-    ``write_back`` is the two-bank program routed to write its G channel into bank 4.
+    ``write_back`` is the two-bank program routed to write its G channel into bank 4;
+    ``pair_ranked``'s pair LUT takes 256 distinct values (the others' random LUTs take
+    about 6,000, so a pair goes through sums).
     """
     rng = np.random.default_rng(seed)
     dev = Device(get_profile("extended").with_size(size, size), engine, **options)
@@ -261,6 +282,9 @@ def shape_device(
         for path, (kind, index, index2) in enumerate(paths):
             dev.set_selector(p, path, _SOURCES[kind], index, index2)
         _random_luts(dev, p, rng, pair=any(s[0] == "pair" for s in paths))
+    if shape == "pair_ranked":
+        levels = rng.integers(-3000, 3000, 256).astype("<i2")
+        dev.load_lut(LutKind.INPUT, 0, 0, 0, rng.choice(levels, 65536).tobytes())
     if shape == "write_back":
         dev.set_routing(0, Route.WRITEBACK, 1, 4)
     dev.set_display(DisplayMode.LIVE, display)
@@ -276,9 +300,7 @@ def _shape_step(dev: Device, shape: str, counter: list[int]) -> Callable[[], obj
     again while the cached indices of the earlier banks stay valid (as after a sun move,
     which changes LUTs and keeps every bank).
     """
-    bank = {"two_bank": 0, "cascade": 2, "pair": 2, "three_bank": 2, "general": 3, "write_back": 0}[
-        shape
-    ]
+    bank = {"cascade": 2, "pair": 2, "three_bank": 2, "general": 3, "pair_ranked": 2}.get(shape, 0)
 
     def touch() -> None:
         counter[0] += 1
@@ -313,6 +335,7 @@ def _measure_shapes(size: int, repeats: int) -> dict[str, dict[str, float]]:
                 "ms": statistics.median(times["shape"]),
                 "over_copy": _paired(times["shape"], times["copy"]),
                 "over_two_bank": _paired(times["shape"], times["two_bank"]),
+                "best_over_two_bank": min(times["shape"]) / min(times["two_bank"]),
             }
     finally:
         base.close()
@@ -343,12 +366,15 @@ def _measure(size: int, quick: bool) -> dict[str, object]:
     src_rgb = np.ones(5 * size * size, np.uint8)  # 2 banks in, RGB out
     dst_rgb = np.empty_like(src_rgb)
     fresh = _device(size, "fast", np.random.default_rng(size))
+    bank = _device(size, "fast", np.random.default_rng(size))
+    settle = _device(size, "fast", np.random.default_rng(size))
     cases: dict[str, Case] = {
         "fast_ms": (main.frame, lambda: _touch_bank(main, counter)),
         "float32_ms": (float_frame, None),
         "copy_ms": (lambda: np.copyto(dst, src), None),
         "copy_rgb_ms": (lambda: np.copyto(dst_rgb, src_rgb), None),
-        "fast_bank_ms": (main.frame, lambda: _rewrite_bank(main, counter)),
+        "fast_bank_ms": (bank.frame, lambda: _rewrite_bank(bank, counter)),
+        "fast_settle_ms": (settle.frame, lambda: _settle(settle, counter)),
         "fast_lut_ms": (lut.frame, lambda: _touch_lut(lut, counter)),
         "cached_ms": (main.frame, None),
         "rgb_ms": (fresh.frame_rgb, lambda: _new_frame(fresh, counter)),
@@ -360,7 +386,7 @@ def _measure(size: int, quick: bool) -> dict[str, object]:
     try:
         times = _interleaved(cases, repeats)
     finally:
-        for dev in (main, lut, passes, cascade, one, two, fresh):
+        for dev in (main, lut, passes, cascade, one, two, fresh, bank, settle):
             dev.close()
     staged = _device(size, "staged", np.random.default_rng(size))
     times["staged_ms"] = _interleaved(
@@ -385,9 +411,13 @@ def _measure(size: int, quick: bool) -> dict[str, object]:
     result["lut_speedup_vs_float32"] = ratio("float32_ms", "fast_lut_ms")
     result["lut_over_copy"] = ratio("fast_lut_ms", "copy_ms")
     result["bank_over_frame"] = ratio("fast_bank_ms", "fast_ms")
+    result["bank_over_frame_best"] = min(times["fast_bank_ms"]) / min(times["fast_ms"])
+    result["settle_over_frame"] = ratio("fast_settle_ms", "fast_ms")
     result["cascade_over_two_bank"] = ratio("cascade_ms", "fast_ms")
     result["fast_2threads_over_copy"] = ratio("fast_ms_2threads", "copy_ms")
-    result.update(_measure_shapes(size, repeats))
+    # more rounds for the shapes: their fastest rounds are the figure a loaded machine
+    # leaves least disturbed
+    result.update(_measure_shapes(size, repeats if quick else 2 * repeats - 1))
     return result
 
 
@@ -402,6 +432,7 @@ def run(sizes: Sequence[int], quick: bool = False) -> Results:
 COLUMNS = [
     "fast_ms",
     "fast_bank_ms",
+    "fast_settle_ms",
     "fast_lut_ms",
     "cached_ms",
     "rgb_ms",
@@ -421,6 +452,8 @@ COLUMNS = [
     "fast_over_copy_hot",
     "lut_over_copy",
     "bank_over_frame",
+    "bank_over_frame_best",
+    "settle_over_frame",
     "cascade_over_two_bank",
     "fast_2threads_over_copy",
 ]
@@ -436,16 +469,15 @@ def format_table(results: Results) -> str:
     widths = [max(len(h), *(len(row[i]) for row in rows)) for i, h in enumerate(header)]
     lines = ["  ".join(h.rjust(w) for h, w in zip(header, widths, strict=True))]
     lines += ["  ".join(v.rjust(w) for v, w in zip(row, widths, strict=True)) for row in rows]
-    lines += ["", "program shapes: ms (x copy, x two-bank frame)"]
+    lines += ["", "program shapes: ms (x copy, x two-bank frame; fastest rounds x two-bank)"]
     sizes = list(results["frame"])
-    lines.append("".join(["shape".ljust(12), *(f"{s}^2".rjust(26) for s in sizes)]))
+    lines.append("".join(["shape".ljust(12), *(f"{s}^2".rjust(32) for s in sizes)]))
     for shape in SHAPE_NAMES:
         cells = []
         for size in sizes:
             f = results["frame"][size][shape]
-            cells.append(
-                f"{f['ms']:.3f} ({f['over_copy']:.2f}, {f['over_two_bank']:.2f})".rjust(26)
-            )
+            cell = f"{f['ms']:.3f} ({f['over_copy']:.2f}, {f['over_two_bank']:.2f}; "
+            cells.append(f"{cell}{f['best_over_two_bank']:.2f})".rjust(32))
         lines.append("".join([shape.ljust(12), *cells]))
     return "\n".join(lines)
 

@@ -60,11 +60,12 @@ class Device:
     profile : Profile
         The device's limits and default frame size; ``reset`` may change the frame size.
     engine : {"fast", "staged"}
-        ``"fast"``: composed tables, cached indices and frames, threads on large frames.
+        ``"fast"``: composed tables, cached 16-bit keys and frames, threads on large frames.
         ``"staged"``: the stage-by-stage reference.  Both give the same bytes.
-    threads, thread_pixels, block_pixels : int
-        Fast engine only: worker threads, the frame size from which they are used, and the
-        pixels per block of a chain of gathers.
+    threads, thread_pixels, block_pixels, wide_pixels : int
+        Fast engine only: worker threads, the frame size from which they are used, the
+        pixels per block of a chain of gathers, and the frame size from which a displayed
+        bank pair's key is also kept widened for a single gather.
 
     Examples
     --------
@@ -85,6 +86,7 @@ class Device:
         threads: int = 2,
         thread_pixels: int = FastEngine.THREAD_PIXELS,
         block_pixels: int = BLOCK_PIXELS,
+        wide_pixels: int = FastEngine.WIDE_PIXELS,
     ) -> None:
         if engine not in ENGINES:
             raise ValueError(f"unknown engine {engine!r}; known: {', '.join(ENGINES)}")
@@ -99,7 +101,7 @@ class Device:
         self._view: tuple[U8, U8] | None = None  # (RGBX frame, its RGB view)
         self._rgb: tuple[U8, U8, int | None] | None = None  # (RGBX frame, RGB copy, CRC)
         self._engine: FastEngine | ReferenceEngine = (
-            FastEngine(threads, thread_pixels, block_pixels)
+            FastEngine(threads, thread_pixels, block_pixels, wide_pixels)
             if engine == "fast"
             else ReferenceEngine()
         )

@@ -1,40 +1,51 @@
-"""The fast engine: composed tables, cached indices, chains of two-key gathers, threads.
+"""The fast engine: composed tables, cached 16-bit keys, chains of two-key gathers, threads.
 
 A processor whose output depends on at most two 8-bit banks (its *key banks*, followed
 through the PREVIOUS cascade) is a pure function of ``256 * bank_k0 + bank_k1``: one table
 of 65,536 packed RGBX words composes its input LUTs, ALU, saturation and the three output
-LUTs (and those of the processors it cascades from).  A frame is then one gather through a
-cached ``intp`` index straight into the frame, which is kept as RGBX words (4 bytes a pixel,
-X = 0, like an XRGB8888 framebuffer).
+LUTs (and those of the processors it cascades from).  A frame is then one gather of RGBX
+words (4 bytes a pixel, X = 0, like an XRGB8888 framebuffer) through the cached 16-bit key
+of its two banks (or one bank's own bytes), a block of pixels at a time.
 
-Anything wider is a *chain* of such gathers, evaluated a block of pixels at a time so that
-every intermediate stays in the core's cache:
+Anything wider is a *chain* of such gathers, evaluated in the same blocks so that every
+intermediate stays in the core's cache:
 
 - two 8-bit addresses (a bank, or the previous processor's channel): the key
   ``256 * A + B`` is built in a uint16 block (the previous processor's channel gathered
   straight from its own composed table, already shifted), then one gather through the
   processor's 65,536-entry table: a cascade of three banks costs two gathers;
-- a bank pair next to anything: both input-LUT values are gathered (a previous channel's
-  table composed with the LUT), less their smallest values, summed, and one gather through
-  a post-sum table over just the sums the two LUTs can make does the shift, saturation
-  and output LUTs.
+- a bank pair next to an 8-bit address, when the pair's input LUT takes at most 256
+  distinct values (after clipping those that saturate the ALU whatever the other operand):
+  the pair's key is gathered into the *rank* of its value, shifted, and the rank and the
+  other byte key a 65,536-entry table, so this is two gathers as well;
+- any other bank pair: both input-LUT values are gathered (a previous channel's table
+  composed with the LUT) less their smallest values, summed (in uint16 when the sums fit),
+  and one gather through a post-sum table over just the sums the two LUTs can make does
+  the shift, saturation and output LUTs.
 
-A whole-bank rewrite rebuilds a cached index in the same block loop as the frame's gather
-(the block's index is still in cache when it is read), in place and threaded.  Frames are
-gathered into a buffer recycled from the frame before last when nobody holds it any more
-(a fresh 64 MB array costs its page faults: about 10 ms on top of a 16 ms gather at
-4096^2, measured here).  A write-back pass gathers straight into its bank.  A change of
-output LUTs alone (a haze move, a tone curve) reuses the output-LUT entry of every key
-and rebuilds a composed table with one small gather.
+Every table is built from 65,536 entries at most, once per configuration of the processors
+involved (a sun move rebuilds tables, never per-pixel state).  The cached 16-bit key of a
+bank pair is updated where the state's write log says bytes changed; a whole-bank rewrite
+rebuilds it in place inside the block loop of the next gather that reads it (one pass:
+the block's key is still in cache when it is gathered through), threaded like the gather.
+On large frames (``WIDE_PIXELS``) the key a single gather reads is also kept widened to
+``intp``, written by the first frame after a rewrite that has no rebuild of its own.
+Frames are gathered into a buffer recycled from the frame before last when nobody holds it
+any more (a fresh 64 MB array costs its page faults: about 10 ms on top of a 16 ms gather
+at 4096^2).  A write-back pass gathers straight into its bank.  A change of output LUTs
+alone (a haze move, a tone curve) reuses the output-LUT entry of every key and rebuilds a
+composed table with one small gather.
 
 Every result equals ``reference.ReferenceEngine`` byte for byte; the property tests check it.
 
 Facts this design rests on (DESIGN section 8): ``np.take`` is fastest with ``mode='wrap'``
-where every index is known to be in range, and with an ``intp`` index (a uint16 index is
-converted inside the call: cheap on a cached block, a whole extra pass on a frame); one
-packed table gathers colour in one pass; ``take`` releases the GIL, so two threads pay on
-large frames (about 1.9x from 2048^2; at 1024^2 a loss with a busy second core, so not by
-default; a dispatch costs ~50 us).  The engine is not thread-safe: its caller serialises.
+where every index is known to be in range, and with an ``intp`` index, which a block's key
+is widened into (in cache) just before its gather (``ndarray.take``: ``np.take`` adds ~1 us
+a call); a 2-byte key writes a quarter of the memory of a cached ``intp`` one, which on a
+whole-bank rewrite at 4096^2 was 30 ms against 48 ms (the frame: 18 ms); one packed table
+gathers colour in one pass; ``take`` releases the GIL, so two threads pay on large frames
+(about 1.9x from 2048^2; at 1024^2 a loss with a busy second core, so not by default; a
+dispatch costs ~50 us).  The engine is not thread-safe: its caller serialises.
 """
 
 from __future__ import annotations
@@ -44,7 +55,7 @@ from collections import OrderedDict
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import numpy.typing as npt
@@ -54,7 +65,7 @@ from protocol.profile import Profile
 
 from .state import Alu, Config, DeviceState, Selector
 
-__all__ = ["FastEngine", "closure"]
+__all__ = ["FastEngine", "closure", "RANKS"]
 
 U8 = npt.NDArray[np.uint8]
 U16 = npt.NDArray[np.uint16]
@@ -63,12 +74,15 @@ I32 = npt.NDArray[np.int32]
 IDX = npt.NDArray[np.intp]
 AnyInt = npt.NDArray[np.integer[Any]]
 AnyArray = npt.NDArray[Any]
+Key = U8 | U16  #: a per-pixel key: a bank's own bytes, or the cached key of a bank pair
 
 _INDEX_CACHE = 4
 _TABLE_CACHE = 96
 _ENTRIES_CACHE = 8
-#: pixels per block of a chain: a uint16 key, an intp sum and their inputs stay in L2
+#: pixels per block of a chain: a uint16 key, its intp widening and their inputs stay in L2
 BLOCK_PIXELS = 1 << 15
+#: distinct (clipped) values of a pair's input LUT up to which the pair goes through ranks
+RANKS = 256
 
 
 def closure(cfg: Config, processor: int) -> frozenset[int]:
@@ -132,6 +146,28 @@ def _open_grid(keys: tuple[int, ...]) -> dict[int, IDX]:
     }
 
 
+def _unsaturated(values: I32, shift: int, other: I32, prof: Profile) -> I32:
+    """``values`` clipped to where their sum with some value of ``other`` can still escape
+    the ALU's saturation: a value beyond gives ``alu_max`` (or ``alu_min``) after
+    ``sat((v + o) >> shift)`` for every ``o`` in ``other``, as the clipped value does."""
+    top = (prof.alu_max << shift) - int(other.min())
+    bottom = ((prof.alu_min + 1) << shift) - 1 - int(other.max())
+    out: I32 = np.clip(values, bottom, top)
+    return out
+
+
+def _ranks(values: I32, limit: int) -> tuple[I32, I32] | None:
+    """``(rank of every value, the distinct values ascending)``, or None beyond ``limit``
+    distinct values (a histogram over the values' span: no sort)."""
+    low = int(values.min())
+    present = np.bincount(values - low) > 0
+    distinct = np.flatnonzero(present)
+    if len(distinct) > limit:
+        return None
+    rank = (np.cumsum(present, dtype=np.int32) - 1)[values - low]
+    return rank.astype(np.int32), (distinct + low).astype(np.int32)
+
+
 # --------------------------------------------------------------------- evaluation plans
 #
 # A plan says how to compute, for pixels lo:hi, the index into a processor's final table;
@@ -139,51 +175,72 @@ def _open_grid(keys: tuple[int, ...]) -> dict[int, IDX]:
 
 
 class _Scratch:
-    """Per-thread block buffers, one set per (node, slot)."""
+    """One thread's block buffers, handed out per (node, slot) for one frame and kept for
+    the next: a fresh buffer costs its page faults on every frame (~100 us at 512^2)."""
 
-    def __init__(self, block: int) -> None:
-        self.block = block
-        self._buffers: dict[tuple[int, str], AnyArray] = {}
+    def __init__(self) -> None:
+        self._pool: dict[np.dtype[Any], list[AnyArray]] = {}
+        self._given: dict[tuple[int, str], AnyArray] = {}
+        self._used: dict[np.dtype[Any], int] = {}
+
+    def reset(self) -> None:
+        """A new frame: every buffer may be handed out again."""
+        self._given.clear()
+        self._used.clear()
 
     def get(self, owner: object, slot: str, dtype: type[np.generic], n: int) -> AnyArray:
         key = (id(owner), slot)
-        buf = self._buffers.get(key)
-        if buf is None or buf.dtype != dtype:
-            buf = self._buffers[key] = np.empty(self.block, dtype=dtype)
+        buf = self._given.get(key)
+        if buf is None or buf.dtype != dtype or len(buf) < n:
+            kind = np.dtype(dtype)
+            pool = self._pool.setdefault(kind, [])
+            used = self._used.get(kind, 0)
+            if used == len(pool):
+                pool.append(np.empty(n, dtype=kind))
+            elif len(pool[used]) < n:  # as large as the blocks asked for, no larger
+                pool[used] = np.empty(n, dtype=kind)
+            buf = self._given[key] = pool[used]
+            self._used[kind] = used + 1
         return buf[:n]
 
 
-def _wide(index: AnyInt, scratch: _Scratch, owner: object) -> AnyInt:
+def _wide(index: AnyInt, scratch: _Scratch, owner: object) -> IDX:
     """``index`` as intp, through a block buffer: ``take`` converts any other index type
     itself, but into a new array on every call, which made a chain half as fast again."""
     if index.dtype == np.intp:
-        return index
-    out = scratch.get(owner, "wide", np.intp, len(index))
+        return cast(IDX, index)
+    out: IDX = scratch.get(owner, "wide", np.intp, len(index))
     np.copyto(out, index)
     return out
 
 
 @dataclass(eq=False)
-class _Keyed:
-    """A processor of at most two key banks: one gather through their cached index."""
+class _Source:
+    """A per-pixel key read as it is: a bank's bytes or the cached key of a bank pair."""
 
-    table: U32
-    source: IDX  #: the cached intp index of its key banks
+    key: Key
 
     def index(self, lo: int, hi: int, scratch: _Scratch) -> AnyInt:
-        return self.source[lo:hi]
+        return self.key[lo:hi]
+
+
+@dataclass(eq=False)
+class _Keyed(_Source):
+    """A processor of at most two key banks: one gather through their key."""
+
+    table: U32
 
 
 @dataclass(eq=False)
 class _Gathered:
-    """An 8-bit or LUT value per pixel: ``table[node's index]`` (a derived table)."""
+    """An 8-bit, rank or LUT value per pixel: ``table[node's index]`` (a derived table)."""
 
-    node: _Node
+    node: _Node | _Source
     table: AnyArray
 
     def into(self, lo: int, hi: int, scratch: _Scratch, out: AnyArray) -> AnyArray:
         index = _wide(self.node.index(lo, hi, scratch), scratch, self)
-        np.take(self.table, index, out=out, mode="wrap")
+        self.table.take(index, out=out, mode="wrap")  # (np.take adds ~1 us a call)
         return out
 
 
@@ -192,8 +249,9 @@ class _Bytes:
     """Two 8-bit addresses: ``key = 256 * high + low`` into the 65,536-entry table."""
 
     table: U32
-    high: U8 | _Gathered  #: a bank row, or a previous channel gathered shifted (<< 8)
+    high: U8 | _Gathered  #: a bank row, or a channel or rank gathered shifted (<< 8)
     low: U8 | _Gathered
+    ranked: bool = False  #: high is a pair's rank (for keying derived tables)
 
     def index(self, lo: int, hi: int, scratch: _Scratch) -> AnyInt:
         n = hi - lo
@@ -213,31 +271,17 @@ class _Bytes:
 @dataclass(eq=False)
 class _Sum:
     """A bank pair involved: ``(lut_A[a] - low_A) + (+-lut_B[b] - low_B)`` into the post-sum
-    table."""
+    table (both terms and the sum in uint16 when the sums fit, else int32)."""
 
     table: U32
-    a: _Gathered | tuple[AnyArray, AnyInt]  #: (LUT values as int32, address row or index)
-    b: _Gathered | tuple[AnyArray, AnyInt]
-
-    @staticmethod
-    def _value(
-        term: _Gathered | tuple[AnyArray, AnyInt],
-        lo: int,
-        hi: int,
-        scratch: _Scratch,
-        out: I32,
-    ) -> I32:
-        if isinstance(term, _Gathered):
-            term.into(lo, hi, scratch, out)
-        else:
-            index = _wide(term[1][lo:hi], scratch, term)
-            np.take(term[0], index, out=out, mode="wrap")
-        return out
+    a: _Gathered
+    b: _Gathered
 
     def index(self, lo: int, hi: int, scratch: _Scratch) -> AnyInt:
         n = hi - lo
-        key = self._value(self.a, lo, hi, scratch, scratch.get(self, "a", np.int32, n))
-        b = self._value(self.b, lo, hi, scratch, scratch.get(self, "b", np.int32, n))
+        dtype = self.a.table.dtype.type
+        key = self.a.into(lo, hi, scratch, scratch.get(self, "a", dtype, n))
+        b = self.b.into(lo, hi, scratch, scratch.get(self, "b", dtype, n))
         np.add(key, b, out=key)
         return key
 
@@ -247,21 +291,29 @@ _Node = _Keyed | _Bytes | _Sum
 
 @dataclass
 class _Rebuild:
-    """A cached index to rebuild block by block inside the loop of the gather that reads it."""
+    """A cached pair key to rebuild block by block inside the loop of the gather that reads
+    it: ``256 * high + low`` written in place, where the gather reads it next."""
 
-    index: IDX
+    key: U16
     high: U8
-    low: U8 | None  #: None: a one-bank index, the bank's bytes widened
+    low: U8
     done: bool = field(default=False)
 
-    def block(self, lo: int, hi: int, scratch: _Scratch) -> None:
-        if self.low is None:
-            np.copyto(self.index[lo:hi], self.high[lo:hi])
-            return
-        wide: U16 = scratch.get(self, "wide", np.uint16, hi - lo)
-        np.left_shift(self.high[lo:hi], 8, out=wide, dtype=np.uint16)
-        np.bitwise_or(wide, self.low[lo:hi], out=wide)
-        np.copyto(self.index[lo:hi], wide)
+    def block(self, lo: int, hi: int) -> None:
+        key = self.key[lo:hi]
+        np.left_shift(self.high[lo:hi], 8, out=key, dtype=np.uint16)
+        np.bitwise_or(key, self.low[lo:hi], out=key)
+
+
+@dataclass(eq=False)
+class _KeyEntry:
+    """A cached pair key: the bank versions it holds, and on large frames its ``intp``
+    widening for a single gather (valid once a frame widened it after its last rebuild)."""
+
+    versions: tuple[int, ...]
+    key: U16
+    wide: IDX | None = None
+    wide_valid: bool = False
 
 
 class FastEngine:
@@ -274,7 +326,7 @@ class FastEngine:
     thread_pixels : int
         Frames of at least this many pixels are split across the threads.
     block_pixels : int
-        Pixels per block of a chain of gathers or an index rebuild.
+        Pixels per block of a gather, a chain of gathers or a key rebuild.
     """
 
     name = "fast"
@@ -282,18 +334,24 @@ class FastEngine:
     #: gather gained at most ~0.5 ms from a second thread with an idle core and lost more
     #: when another process had it (a two-core machine, shared)
     THREAD_PIXELS = 1024 * 1024 + 1
+    #: default frame size from which a displayed pair key is kept widened to ``intp`` too:
+    #: a single gather through it beat widening block by block by 10-15% at 4096^2 (the
+    #: same at 2048^2), for 8 bytes a pixel more memory and one frame that writes them
+    WIDE_PIXELS = 2048 * 2048 + 1
 
     def __init__(
         self,
         threads: int = 2,
         thread_pixels: int = THREAD_PIXELS,
         block_pixels: int = BLOCK_PIXELS,
+        wide_pixels: int = WIDE_PIXELS,
     ) -> None:
         self.threads = max(1, threads)
+        self.wide_pixels = wide_pixels
         self.thread_pixels = thread_pixels
         self.block_pixels = max(1, block_pixels)
         self._pool: ThreadPoolExecutor | None = None
-        self._indices: OrderedDict[tuple[int, ...], tuple[tuple[int, ...], IDX]] = OrderedDict()
+        self._keys: OrderedDict[tuple[int, ...], _KeyEntry] = OrderedDict()
         self._tables: dict[tuple[object, ...], tuple[tuple[int, ...], npt.NDArray[np.generic]]] = {}
         self._rebuilds: list[_Rebuild] = []
         self._entries: dict[
@@ -302,6 +360,7 @@ class FastEngine:
         self._frame_key: tuple[object, ...] | None = None
         self._frame: U8 | None = None
         self._spare: list[U32] = []  # frame buffers that may be reused when nobody holds them
+        self._scratch: list[_Scratch] = []  # block buffers, one set per span of a frame
 
     def close(self) -> None:
         """Stop the worker threads; a later frame starts them again if needed."""
@@ -317,50 +376,91 @@ class FastEngine:
         bounds = [n * i // parts for i in range(parts + 1)]
         return [(bounds[i], bounds[i + 1]) for i in range(parts)]
 
-    def _run(self, n: int, work: Callable[[int, int], None]) -> None:
-        """Run ``work(lo, hi)`` over row spans of ``n`` pixels, in parallel when large."""
+    def _run(self, n: int, work: Callable[[int, int, _Scratch], None]) -> None:
+        """Run ``work(lo, hi, scratch)`` over row spans of ``n`` pixels, in parallel when
+        large, each span with its own block buffers."""
         spans = self._spans(n)
+        while len(self._scratch) < len(spans):
+            self._scratch.append(_Scratch())
+        for scratch in self._scratch:
+            scratch.reset()
         if len(spans) == 1:
-            work(0, n)
+            work(0, n, self._scratch[0])
             return
         if self._pool is None:
             self._pool = ThreadPoolExecutor(self.threads - 1, thread_name_prefix="devicesim")
-        futures = [self._pool.submit(work, lo, hi) for lo, hi in spans[1:]]
+        futures = [
+            self._pool.submit(work, lo, hi, scratch)
+            for (lo, hi), scratch in zip(spans[1:], self._scratch[1:], strict=False)
+        ]
         try:
-            work(*spans[0])
+            work(*spans[0], self._scratch[0])
         finally:
             for future in futures:
                 future.result()
 
     def _execute(self, node: _Node, table: AnyArray, out: AnyArray) -> None:
-        """``out[i] = table[node's index at i]`` for every pixel, pending rebuilds first.
+        """``out[i] = table[node's index at i]`` for every pixel, block by block, pending
+        key rebuilds first in each block.
 
-        A cached index that is already valid and has no chain behind it is gathered a whole
-        span at a time; anything else goes block by block.
+        A single gather through a pair key on a large frame goes through the key's ``intp``
+        widening: in one call per span where it is valid, else widening it block by block
+        (unless the key is being rebuilt: a frame after each whole-bank rewrite never
+        writes the 8 bytes a pixel).
         """
         rebuilds = [r for r in self._rebuilds if not r.done]
-        n = len(out)
         block = self.block_pixels
-        whole: AnyInt | None = None
-        if isinstance(node, _Keyed) and not rebuilds:
-            whole = node.source
+        entry = self._wide_entry(node, len(out)) if not rebuilds else None
+        wide = None if entry is None else entry.wide
+        valid = entry is not None and entry.wide_valid
 
-        def work(lo: int, hi: int) -> None:
-            if whole is not None:
-                np.take(table, whole[lo:hi], out=out[lo:hi], mode="wrap")
+        def keyed(lo: int, hi: int, scratch: _Scratch) -> None:
+            # one gather holds no chain's buffers: blocks twice as long cost less dispatch
+            assert isinstance(node, _Keyed)
+            key, step = node.key, 2 * block
+            if valid:
+                assert wide is not None
+                table.take(wide[lo:hi], out=out[lo:hi], mode="wrap")
                 return
-            scratch = _Scratch(min(block, hi - lo))
+            # widened into the key's own buffer (kept), or into a block buffer
+            size = min(step, hi - lo)
+            buffer = scratch.get(node, "wide", np.intp, size) if wide is None else None
+            for start in range(lo, hi, step):
+                end = min(hi, start + step)
+                if buffer is not None:
+                    index = buffer[: end - start]
+                else:
+                    assert wide is not None
+                    index = wide[start:end]
+                np.copyto(index, key[start:end])
+                table.take(index, out=out[start:end], mode="wrap")
+
+        def work(lo: int, hi: int, scratch: _Scratch) -> None:
             for start in range(lo, hi, block):
                 end = min(hi, start + block)
                 for rebuild in rebuilds:
-                    rebuild.block(start, end, scratch)
+                    rebuild.block(start, end)
                 index = _wide(node.index(start, end, scratch), scratch, node)
-                np.take(table, index, out=out[start:end], mode="wrap")
+                table.take(index, out=out[start:end], mode="wrap")
 
-        self._run(n, work)
+        self._run(len(out), keyed if isinstance(node, _Keyed) and not rebuilds else work)
+        if entry is not None:
+            entry.wide_valid = True
         for rebuild in rebuilds:
             rebuild.done = True
         self._rebuilds = [r for r in self._rebuilds if not r.done]
+
+    def _wide_entry(self, node: _Node, n: int) -> _KeyEntry | None:
+        """The cache entry of a single gather's pair key, with room for its widening, when
+        the frame is large enough for one."""
+        if not isinstance(node, _Keyed) or n < self.wide_pixels or node.key.dtype != np.uint16:
+            return None
+        for entry in self._keys.values():
+            if entry.key is node.key:
+                if entry.wide is None or len(entry.wide) != n:
+                    entry.wide, entry.wide_valid = np.empty(n, dtype=np.intp), False
+                return entry
+        return None
 
     # ----------------------------------------------------------------- caches
 
@@ -383,26 +483,28 @@ class FastEngine:
         self._tables[key] = (version, table)
         return table
 
-    def _index(self, state: DeviceState, banks: tuple[int, ...]) -> IDX:
-        """The cached ``intp`` key-bank address of every pixel: ``256 * bank_k0 + bank_k1``
-        (or ``bank_k0``), the fastest index to gather through.
+    def _key(self, state: DeviceState, banks: tuple[int, ...]) -> Key:
+        """The per-pixel key of one bank (its own bytes) or of two: ``256 * bank_k0 +
+        bank_k1``, cached as uint16.
 
-        The index is updated where
-        the state's write log says bytes changed, when that is less than half of it; else it
-        is rebuilt in place, block by block inside the next gather that reads it.
+        The cached key is updated where the state's write log says bytes changed, when that
+        is less than half of it; else it is rebuilt in place, block by block inside the next
+        gather that reads it.
         """
+        if len(banks) == 1:
+            return state.banks[banks[0]]
         versions = tuple(state.bank_versions[b] for b in banks)
-        hit = self._indices.get(banks)
+        hit = self._keys.get(banks)
         if hit is not None:
-            self._indices.move_to_end(banks)
-            if hit[0] == versions:
-                return hit[1]
+            self._keys.move_to_end(banks)
+            if hit.versions == versions:
+                return hit.key
         n = state.pixels
         spans: list[tuple[int, int]] | None = None
-        if hit is not None and len(hit[1]) == n:
-            index = hit[1]
+        if hit is not None and len(hit.key) == n:
+            entry = hit
             spans = []
-            for bank, old in zip(banks, hit[0], strict=True):
+            for bank, old in zip(banks, hit.versions, strict=True):
                 changed = state.changes_since(bank, old)
                 if changed is None:
                     spans = None
@@ -411,21 +513,23 @@ class FastEngine:
             if spans is not None and sum(hi - lo for lo, hi in spans) > n // 2:
                 spans = None
         else:
-            index = np.empty(n, dtype=np.intp)
-        rows = [state.banks[b] for b in banks]
-        rebuild = _Rebuild(index, rows[0], rows[-1] if len(rows) == 2 else None)
-        self._rebuilds = [r for r in self._rebuilds if r.index is not index]
+            entry = _KeyEntry(versions, np.empty(n, dtype=np.uint16))
+        key = entry.key
+        rebuild = _Rebuild(key, state.banks[banks[0]], state.banks[banks[1]])
+        self._rebuilds = [r for r in self._rebuilds if r.key is not key]
         if spans is None:
             self._rebuilds.append(rebuild)
+            entry.wide_valid = False
         else:
-            scratch = _Scratch(self.block_pixels)
             for lo, hi in spans:
-                for start in range(lo, hi, self.block_pixels):
-                    rebuild.block(start, min(hi, start + self.block_pixels), scratch)
-        self._indices[banks] = (versions, index)
-        while len(self._indices) > _INDEX_CACHE:
-            self._indices.popitem(last=False)  # a pending rebuild of it still runs: harmless
-        return index
+                rebuild.block(lo, hi)
+                if entry.wide is not None and entry.wide_valid:
+                    np.copyto(entry.wide[lo:hi], key[lo:hi])
+        entry.versions = versions
+        self._keys[banks] = entry
+        while len(self._keys) > _INDEX_CACHE:
+            self._keys.popitem(last=False)  # a pending rebuild of it still runs: harmless
+        return key
 
     # ----------------------------------------------------------------- composed tables
 
@@ -441,7 +545,7 @@ class FastEngine:
             return np.ascontiguousarray(np.broadcast_to(table, full)).ravel()
 
         table = self._cached(state, p, ("key", keys), build)
-        return table  # type: ignore[return-value]
+        return cast(U32, table)
 
     def _alu_entries(self, state: DeviceState, p: int, keys: tuple[int, ...]) -> IDX:
         """The output-LUT entry for every value of the key banks of a processor reading
@@ -508,7 +612,7 @@ class FastEngine:
 
     def _out_lut(self, state: DeviceState, p: int) -> U32:
         table = self._cached(state, p, ("out",), lambda: _packed_output_lut(state.live, p))
-        return table  # type: ignore[return-value]
+        return cast(U32, table)
 
     def _byte_pair_table(self, state: DeviceState, p: int, swapped: bool) -> U32:
         """Output of ``p`` over ``256 * address_A + address_B`` (``256 * B + A`` swapped)."""
@@ -519,7 +623,7 @@ class FastEngine:
             return np.ascontiguousarray(table.T if swapped else table).ravel()
 
         table = self._cached(state, p, ("bytes", swapped), build)
-        return table  # type: ignore[return-value]
+        return cast(U32, table)
 
     def _post_table(self, state: DeviceState, p: int, low: int, span: int) -> U32:
         """Output of ``p`` over ``s - low`` for every sum ``s`` in ``low .. low + span``.
@@ -534,7 +638,7 @@ class FastEngine:
             return _saturate_lookup(state.profile, self._out_lut(state, p), s, shift)
 
         table = self._cached(state, p, ("post", low, span), build)
-        return table  # type: ignore[return-value]
+        return cast(U32, table)
 
     def _derived(
         self,
@@ -545,6 +649,13 @@ class FastEngine:
     ) -> AnyArray:
         return self._cached(state, owner, ("derived", *name), build)
 
+    def _signed_lut(self, state: DeviceState, p: int, path: int) -> I32:
+        """A path's input LUT as int32, negated on B for SUB: the term added to A."""
+        cfg = state.live
+        sign = -1 if path == 1 and cfg.alus[p].op == AluOp.SUB else 1
+        values: I32 = cfg.input_luts[p, path].astype(np.int32) * np.int32(sign)
+        return values
+
     # ----------------------------------------------------------------- plans
 
     def _plan(self, state: DeviceState, p: int) -> _Node:
@@ -553,9 +664,10 @@ class FastEngine:
         deps = closure(cfg, p)
         if len(deps) <= 2:
             keys = tuple(sorted(deps))
-            return _Keyed(self._key_table(state, p, keys), self._index(state, keys))
+            return _Keyed(self._key(state, keys), self._key_table(state, p, keys))
         sels = cfg.selectors[p]
-        if all(sel.source != Source.BANK_PAIR for sel in sels):
+        pairs = [path for path, sel in enumerate(sels) if sel.source == Source.BANK_PAIR]
+        if not pairs:
             high = self._byte_source(state, p, 0, shifted=True)
             low = self._byte_source(state, p, 1, shifted=False)
             swapped = not isinstance(high, _Gathered) and isinstance(low, _Gathered)
@@ -563,9 +675,54 @@ class FastEngine:
                 high = self._byte_source(state, p, 1, shifted=True)
                 low = self._byte_source(state, p, 0, shifted=False)
             return _Bytes(self._byte_pair_table(state, p, swapped), high, low)
+        if len(pairs) == 1:
+            ranked = self._ranked(state, p, pairs[0])
+            if ranked is not None:
+                return ranked
         a, low_a, span_a = self._lut_term(state, p, 0)
         b, low_b, span_b = self._lut_term(state, p, 1)
+        if span_a + span_b <= 0xFFFF:  # the sums fit in uint16: half the bytes to move
+            a = _Gathered(a.node, self._narrow(state, p, a.table, ("a", span_a)))
+            b = _Gathered(b.node, self._narrow(state, p, b.table, ("b", span_b)))
         return _Sum(self._post_table(state, p, low_a + low_b, span_a + span_b), a, b)
+
+    def _narrow(self, state: DeviceState, p: int, table: AnyArray, name: tuple[object, ...]) -> U16:
+        """A term table (values from 0) as uint16, cached beside it."""
+        narrow: U16 = self._derived(state, p, ("u16", *name), lambda: table.astype(np.uint16))
+        return narrow
+
+    def _ranked(self, state: DeviceState, p: int, pair: int) -> _Bytes | None:
+        """Processor ``p`` with one bank pair (path ``pair``) and one 8-bit address, as the
+        rank of the pair's LUT value and the byte: or None if the LUT takes more than
+        ``RANKS`` distinct values where they matter."""
+        cfg = state.live
+        prof = state.profile
+        other = 1 - pair
+        shift = cfg.alus[p].shift
+
+        def build() -> AnyArray:
+            own = self._signed_lut(state, p, pair)[: prof.pair_lut_entries]
+            byte_terms = self._signed_lut(state, p, other)[: prof.input_lut_entries]
+            ranked = _ranks(_unsaturated(own, shift, byte_terms, prof), RANKS)
+            if ranked is None:
+                return np.zeros(0, np.uint16)
+            rank, values = ranked
+            table = np.zeros((256, 256), dtype=np.uint32)
+            s = values[:, np.newaxis] + byte_terms[np.newaxis, :]
+            table[: len(values)] = _saturate_lookup(prof, self._out_lut(state, p), s, shift)
+            # one array: the 65,536 shifted ranks, then the table's words as uint16 halves
+            return np.concatenate(((rank << 8).astype(np.uint16), table.ravel().view(np.uint16)))
+
+        both = self._derived(state, p, ("rank", pair), build)
+        if len(both) == 0:
+            return None
+        entries = prof.pair_lut_entries
+        shifted_rank: U16 = both[:entries]
+        table: U32 = both[entries:].view(np.uint32)
+        sel = cfg.selectors[p][pair]
+        source = _Source(self._key(state, (sel.index, sel.index2)))
+        low = self._byte_source(state, p, other, shifted=False)
+        return _Bytes(table, _Gathered(source, shifted_rank), low, ranked=True)
 
     def _byte_source(self, state: DeviceState, p: int, path: int, shifted: bool) -> U8 | _Gathered:
         """The 8-bit address of a BANK or PREVIOUS path: the row, or the channel gathered."""
@@ -582,9 +739,7 @@ class FastEngine:
 
         return _Gathered(node, self._derived(state, p, (_kind(node), channel, shifted), build))
 
-    def _lut_term(
-        self, state: DeviceState, p: int, path: int
-    ) -> tuple[_Gathered | tuple[AnyArray, AnyInt], int, int]:
+    def _lut_term(self, state: DeviceState, p: int, path: int) -> tuple[_Gathered, int, int]:
         """A path's input-LUT value (negated on B for SUB) as int32, less its smallest value:
         ``(term, smallest, largest - smallest)``.
 
@@ -593,13 +748,12 @@ class FastEngine:
         """
         cfg = state.live
         sel = cfg.selectors[p][path]
-        sign = -1 if path == 1 and cfg.alus[p].op == AluOp.SUB else 1
-        lut = cfg.input_luts[p, path]
+        lut = self._signed_lut(state, p, path)
 
         def as_values(addresses: AnyInt) -> I32:
-            values: I32 = lut[addresses].astype(np.int32) * np.int32(sign)
+            values: I32 = lut[addresses]
             low = int(values.min())
-            values -= np.int32(low)
+            values = values - np.int32(low)
             packed: I32 = np.concatenate((np.array([low, int(values.max())], np.int32), values))
             return packed
 
@@ -618,15 +772,15 @@ class FastEngine:
             )
             return _Gathered(node, table), low, span
         if sel.source == Source.BANK:
-            addresses: AnyInt = state.banks[sel.index]
+            key = self._key(state, (sel.index,))
             size = state.profile.input_lut_entries
         else:
-            addresses = self._index(state, (sel.index, sel.index2))
+            key = self._key(state, (sel.index, sel.index2))
             size = state.profile.pair_lut_entries
         values, low, span = split(
             self._derived(state, p, ("lutdirect", path, size), lambda: as_values(np.arange(size)))
         )
-        return (values, addresses), low, span
+        return _Gathered(_Source(key), values), low, span
 
     # ----------------------------------------------------------------- outputs
 
@@ -707,5 +861,6 @@ def _kind(node: _Node) -> tuple[object, ...]:
     if isinstance(node, _Keyed):
         return ("key", len(node.table))
     if isinstance(node, _Bytes):
-        return ("bytes", isinstance(node.high, _Gathered) and not isinstance(node.low, _Gathered))
+        swapped = isinstance(node.high, _Gathered) and not isinstance(node.low, _Gathered)
+        return ("bytes", swapped, node.ranked)
     return ("sum",)

@@ -171,5 +171,25 @@ def test_the_report_holds_every_shape_with_its_ratios(tmp_path: Path) -> None:
     assert bench_frame.main(["--sizes", "8", "--quick", "--json", str(out)]) == 0
     figures = json.loads(out.read_text())["frame"]["8"]
     for shape in bench_frame.SHAPE_NAMES:
-        assert set(figures[shape]) == {"ms", "over_copy", "over_two_bank"}
+        assert set(figures[shape]) == {"ms", "over_copy", "over_two_bank", "best_over_two_bank"}
         assert all(np.isfinite(v) and v > 0 for v in figures[shape].values())
+
+
+def test_the_settle_case_follows_a_rewrite_with_a_one_byte_write() -> None:
+    """Its frame is the first after a rewrite with no rebuild of its own (kept widened here
+    as a large frame's would be), and it is the reference's picture."""
+    fast = bench_frame._device(SIZE, "fast", np.random.default_rng(5), wide_pixels=1)
+    staged = bench_frame._device(SIZE, "staged", np.random.default_rng(5))
+    try:
+        counters = [[0], [0]]
+        for _ in range(3):
+            bench_frame._settle(fast, counters[0])
+            bench_frame._settle(staged, counters[1])
+            assert fast.bank(0)[0, 0] == counters[0][0] % 256  # the last write: one byte
+            np.testing.assert_array_equal(fast.frame(), staged.frame())
+            bench_frame._touch_bank(fast, counters[0])  # a frame through the widened key
+            bench_frame._touch_bank(staged, counters[1])
+            np.testing.assert_array_equal(fast.frame(), staged.frame())
+    finally:
+        fast.close()
+        staged.close()

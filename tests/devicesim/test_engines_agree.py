@@ -137,6 +137,15 @@ def _apply(dev: Device, op: tuple[Any, ...]) -> object:
             values = rng.integers(-scale, scale, size - offset)
             values = np.clip(values, -32768, 32767).astype("<i2")
             dev.load_lut(LutKind.INPUT, p, path, offset, values.tobytes())
+        elif kind == "levels":  # an input LUT of ``levels`` distinct values at most
+            p, path, seed, levels, scale = args
+            rng = np.random.default_rng(seed)
+            size = max(dev.profile.input_lut_entries, dev.profile.pair_lut_entries)
+            span = np.arange(-scale, min(scale, 32768))
+            choices = rng.choice(span, min(levels, len(span)), replace=False)
+            dev.load_lut(
+                LutKind.INPUT, p, path, 0, rng.choice(choices, size).astype("<i2").tobytes()
+            )
         elif kind == "out_lut":
             p, c, seed, ramp = args
             rng = np.random.default_rng(seed)
@@ -305,5 +314,65 @@ def test_command_objects_drive_the_model_as_the_methods_do() -> None:
 @given(PROGRAMS)
 def test_fast_equals_staged_in_small_blocks(ops: list[tuple[Any, ...]]) -> None:
     # Blocks of 5 pixels over a 16 x 8 frame split across two threads: every chain of
-    # gathers and every in-place index rebuild crosses block and span boundaries.
-    _check("extended", (16, 8), ops, threads=2, thread_pixels=1, block_pixels=5)
+    # gathers and every in-place key rebuild crosses block and span boundaries; every pair
+    # key a single gather reads is kept widened too (as on large frames).
+    _check("extended", (16, 8), ops, threads=2, thread_pixels=1, block_pixels=5, wide_pixels=1)
+
+
+def _wide_program() -> st.SearchStrategy[list[tuple[Any, ...]]]:
+    """Programs of three or four banks through every chain the fast engine builds: a bank
+    pair beside a byte (its LUT of few distinct values or of many, around the 256 the ranks
+    allow), cascades into a byte, a pair or a previous channel, any ALU, a pass back into
+    an input bank, then partial writes and a LUT change between frames."""
+    seed = st.integers(0, 2**32 - 1)
+    levels = st.sampled_from([1, 17, 256, 257, 4000, 65536])
+    scale = st.sampled_from([3, 4096, 32768])
+    lut = st.tuples(seed, levels, scale)
+    sources = st.sampled_from([(Source.BANK_PAIR, Source.BANK), (Source.BANK, Source.BANK_PAIR)])
+    later = st.sampled_from(
+        [
+            (Source.PREVIOUS, Source.BANK),
+            (Source.BANK, Source.PREVIOUS),
+            (Source.PREVIOUS, Source.BANK_PAIR),
+            (Source.BANK_PAIR, Source.BANK),
+            (Source.PREVIOUS, Source.PREVIOUS),
+        ]
+    )
+    pair_banks = st.tuples(BANKS, BANKS)
+    alu = st.tuples(st.sampled_from(list(AluOp)), st.integers(0, 15))
+
+    def build(parts: tuple[Any, ...]) -> list[tuple[Any, ...]]:
+        banks, srcs, luts, picks, alus, display, writes, relut = parts
+        ops: list[tuple[Any, ...]] = [("bank", b, s, False) for b, s in enumerate(banks)]
+        for p in range(2):
+            for path in range(2):
+                ops.append(("levels", p, path, *luts[2 * p + path]))
+                high, low = picks[2 * p + path]
+                ops.append(("selector", p, path, srcs[p][path], high, low))
+            ops.append(("alu", p, *alus[p]))
+            ops += [("out_lut", p, c, s, False) for c, s in enumerate(banks[:3])]
+        ops += [("routing", 1, Route.WRITEBACK, 1, picks[0][0]), ("display", *display)]
+        ops += [("go_live",), ("frame",), ("pass", 1), ("frame",)]
+        ops += [("bank", b, s, True) for b, s in writes] + [("frame",)]
+        ops += [("levels", *relut), ("go_live",), ("frame",)]
+        return ops
+
+    return st.tuples(
+        st.tuples(*[seed] * 4),
+        st.tuples(sources, later),
+        st.tuples(*[lut] * 4),
+        st.tuples(*[pair_banks] * 4),
+        st.tuples(alu, alu),
+        st.tuples(st.just(DisplayMode.LIVE), st.integers(0, 1), st.just((0, 0, 0))),
+        st.lists(st.tuples(BANKS, seed), max_size=3),
+        st.tuples(
+            st.integers(0, 1), st.integers(0, 1), *[st.integers(0, 2**32 - 1)], levels, scale
+        ),
+    ).map(build)
+
+
+@settings(max_examples=60, deadline=None)
+@given(_wide_program())
+def test_fast_equals_staged_for_wide_programs(ops: list[tuple[Any, ...]]) -> None:
+    # Blocks of 7 pixels over a 16 x 8 frame split across two threads.
+    _check("extended", (16, 8), ops, threads=2, thread_pixels=1, block_pixels=7)

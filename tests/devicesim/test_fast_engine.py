@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 from devicesim.core import Device
 from devicesim.core.device import rgb_from_rgbx
-from protocol.commands import DisplayMode, Route, Source
+from protocol.commands import AluOp, DisplayMode, Route, Source
 
 from .helpers import go_live, in_lut, load, out_lut, small
 
@@ -58,10 +58,13 @@ def test_unchanged_inputs_reuse_the_frame() -> None:
     assert second.tobytes() == reference.frame().tobytes()
 
 
+@pytest.mark.parametrize("wide", [0, 1])
 @pytest.mark.parametrize("display", [0, 1])
-def test_chunked_loads_between_frames(display: int) -> None:
-    """Many partial writes (more than the write log keeps) with frames in between."""
-    devices = [small("extended", 32, 16, engine) for engine in ("fast", "staged")]
+def test_chunked_loads_between_frames(display: int, wide: int) -> None:
+    """Many partial writes (more than the write log keeps) with frames in between, the
+    displayed key kept widened too or not."""
+    options = {"wide_pixels": 1} if wide else {}
+    devices = [small("extended", 32, 16, "fast", **options), small("extended", 32, 16, "staged")]
     rng = np.random.default_rng(7)
     for dev in devices:
         _program(dev)
@@ -168,4 +171,75 @@ def test_a_write_back_pass_may_read_the_bank_it_writes() -> None:
             d.trigger_pass(1)
         np.testing.assert_array_equal(fast.bank(bank), staged.bank(bank))
         np.testing.assert_array_equal(fast.frame(), staged.frame())
+        fast.close()
+
+
+def _plan_kind(dev: Device, processor: int) -> str:
+    """Which chain the fast engine builds for ``processor`` (white box)."""
+    from dpmodel import fast
+
+    engine = dev._engine
+    assert isinstance(engine, fast.FastEngine)
+    node = engine._plan(dev._state, processor)
+    if isinstance(node, fast._Sum):
+        return f"sum {node.a.table.dtype}"
+    if isinstance(node, fast._Bytes):
+        return "ranked" if node.ranked else "bytes"
+    return "keyed"
+
+
+@pytest.mark.parametrize(
+    ("values", "scale", "byte_scale", "kind"),
+    [
+        (1, 100, 100, "ranked"),
+        (256, 3000, 3000, "ranked"),
+        (257, 3000, 3000, "sum uint16"),
+        (3000, 30000, 30000, "sum int32"),
+        (1500, 30000, 100, "ranked"),  # all but ~200 values saturate the ALU: 2 classes
+    ],
+)
+def test_a_pair_beside_a_bank_goes_through_ranks_when_its_lut_has_few_values(
+    values: int, scale: int, byte_scale: int, kind: str
+) -> None:
+    """Ranks (two gathers) while the pair's LUT takes at most 256 values where they matter,
+    sums otherwise; the same bytes either way, in processor 0 and cascaded into 1."""
+    devices = [
+        small("extended", 16, 9, engine, threads=2, thread_pixels=1, block_pixels=11)
+        for engine in ("fast", "staged")
+    ]
+    rng = np.random.default_rng(values)
+    banks = [rng.integers(0, 256, 16 * 9) for _ in range(4)]
+    levels = rng.choice(np.arange(-scale, scale), values, replace=False)
+    pair_lut = rng.choice(levels, 65536)
+    pair_lut[:values] = levels  # every level present
+    luts = [rng.integers(-byte_scale, byte_scale, 256)] + [
+        rng.integers(-2000, 2000, 256) for _ in "ab"
+    ]
+    outs = rng.integers(0, 256, (2, 3, 8192))
+    for dev in devices:
+        for b, data in enumerate(banks):
+            load(dev, b, data)
+        dev.set_selector(0, 0, Source.BANK_PAIR, 0, 1)
+        dev.set_selector(0, 1, Source.BANK, 2)
+        in_lut(dev, 0, 0, pair_lut.tolist())
+        in_lut(dev, 0, 1, luts[0].tolist())
+        dev.set_alu(0, AluOp.SUB, 0)
+        dev.set_selector(1, 0, Source.PREVIOUS, 1)
+        dev.set_selector(1, 1, Source.BANK, 3)
+        in_lut(dev, 1, 0, luts[1].tolist())
+        in_lut(dev, 1, 1, luts[2].tolist())
+        for p in range(2):
+            for c in range(3):
+                out_lut(dev, p, c, outs[p, c])
+        go_live(dev)
+    fast, staged = devices
+    try:
+        assert _plan_kind(fast, 0) == kind
+        assert _plan_kind(fast, 1) == "bytes"
+        for display in (0, 1):
+            for dev in devices:
+                dev.set_display(DisplayMode.LIVE, display)
+                go_live(dev)
+            assert fast.frame_rgbx().tobytes() == staged.frame_rgbx().tobytes()
+    finally:
         fast.close()

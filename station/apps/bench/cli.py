@@ -27,7 +27,15 @@ __all__ = ["register", "run_frame_bench", "format_table"]
 FRAME_BENCH_TIMEOUT_S = 1800.0
 FRAME_SIZES = (512, 1024, 2048, 4096)  #: the extended profile's range, for ``bench device``
 #: program shapes of ``frame[size][shape]`` (the simulator's ``SHAPE_NAMES``), in order
-FRAME_SHAPES = ("two_bank", "cascade", "pair", "three_bank", "general", "write_back")
+FRAME_SHAPES = (
+    "two_bank",
+    "cascade",
+    "pair",
+    "pair_ranked",
+    "three_bank",
+    "general",
+    "write_back",
+)
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
