@@ -26,6 +26,7 @@ __all__ = ["register", "run_frame_bench", "format_table"]
 
 FRAME_BENCH_TIMEOUT_S = 1800.0
 FRAME_SIZES = (512, 1024, 2048, 4096)  #: the extended profile's range, for ``bench device``
+QUICK_FRAME_SIZES = (512, 1024)  #: ``--quick``: the sizes that take seconds, not minutes
 #: program shapes of ``frame[size][shape]`` (the simulator's ``SHAPE_NAMES``), in order
 FRAME_SHAPES = (
     "two_bank",
@@ -73,7 +74,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 
 def run_frame_bench(quick: bool) -> dict[str, Any]:
     """The simulator's frame benchmark, run as a separate program; its per-size results."""
-    options = ["--sizes", *(str(n) for n in FRAME_SIZES), *(["--quick"] if quick else [])]
+    sizes = QUICK_FRAME_SIZES if quick else FRAME_SIZES
+    options = ["--sizes", *(str(n) for n in sizes), *(["--quick"] if quick else [])]
     return device_bench(options, "frame", FRAME_BENCH_TIMEOUT_S, "frame benchmark")
 
 
