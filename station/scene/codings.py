@@ -24,6 +24,14 @@ its last :data:`OUTLIER_CODES` codes, values fitted to its outliers. Clipping th
 instead would show a cliff face lit as a gentle slope, tens of DN off on every cliff pixel.
 A fit keeps the plain full-range coding when that predicts the smaller shading error
 (:func:`predicted_shade_rms`), so ordinary scenes (Jacksboro) code exactly as before.
+
+Speed (a 4096^2 scene in a few tenths of a second): a fit's ranges and the codes are
+computed over blocks of :data:`BLOCK_NORMALS` normals with reused scratch, split between
+two threads (``station.scene.parallel``), so no temporary the size of the scene is made.
+The fences' quartiles come from an evenly spread sample and whether any value lies beyond
+them from the ranges alone, so a scene without outliers is read once to fit and once to
+encode; only one with outliers takes a second pass to split them off. The codes are those
+of the whole-array formulas, bit for bit.
 """
 
 from __future__ import annotations
@@ -31,7 +39,7 @@ from __future__ import annotations
 import enum
 import math
 from abc import ABC, abstractmethod
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -39,7 +47,14 @@ import numpy as np
 
 from station.errors import SceneError
 from station.scene.palette import assign, fit_codebook, normal_histogram
-from station.scene.quantise import padded_range, uniform_centres, uniform_codes
+from station.scene.parallel import in_threads
+from station.scene.quantise import (
+    padded_bounds,
+    padded_range,
+    uniform_centres,
+    uniform_codes,
+    uniform_codes_into,
+)
 
 __all__ = [
     "BankCoding",
@@ -62,6 +77,11 @@ __all__ = [
 ]
 
 _FIT_SAMPLES = 1 << 21  # the palette is fitted on at most this many normals
+_QUARTILE_SAMPLES = 1 << 20  # values the outlier fences' quartiles are taken from
+#: Normals per block of the passes over a whole scene (fits' ranges, encoding): the
+#: block's float64 scratch (512 KiB an array) stays in the cache, and no temporary the
+#: size of the scene is made.
+BLOCK_NORMALS = 1 << 16
 #: A value further than this many interquartile ranges beyond its quartile is an outlier.
 OUTLIER_FENCE = 6.0
 #: Codes a component of linear3 gives its outliers, when it has any.
@@ -76,10 +96,149 @@ def _bulk(values: np.ndarray) -> np.ndarray:
     """True for the values inside the outlier fences (all of them when there are none)."""
     if values.size < 8:
         return np.ones(values.shape, dtype=bool)
-    q1, q3 = np.percentile(_spread_sample(values, 1 << 20), [25.0, 75.0])  # quartiles: a sample
-    iqr = max(float(q3 - q1), 1e-12 * max(1.0, abs(float(q1)), abs(float(q3))))
-    out: np.ndarray = (values >= q1 - OUTLIER_FENCE * iqr) & (values <= q3 + OUTLIER_FENCE * iqr)
+    lo, hi = _fences(_spread_sample(values, _QUARTILE_SAMPLES))
+    out: np.ndarray = (values >= lo) & (values <= hi)
     return out
+
+
+def _fences(sample: np.ndarray) -> tuple[np.floating[Any], np.floating[Any]]:
+    """The outlier fences of values whose evenly spread sample is ``sample``: the
+    quartiles (of the sample) minus and plus ``OUTLIER_FENCE`` interquartile ranges."""
+    q1, q3 = np.percentile(sample, [25.0, 75.0])
+    iqr = max(float(q3 - q1), 1e-12 * max(1.0, abs(float(q1)), abs(float(q3))))
+    return q1 - OUTLIER_FENCE * iqr, q3 + OUTLIER_FENCE * iqr
+
+
+def _no_outliers(
+    count: int, fences: tuple[np.floating[Any], np.floating[Any]], lo: float, hi: float
+) -> bool:
+    """Whether :func:`_bulk` of ``count`` values ranging ``lo .. hi`` (``fences``: those
+    of their evenly spread sample) is all True, found from the range alone."""
+    return count < 8 or bool(lo >= fences[0] and hi <= fences[1])
+
+
+def _terrain_sample(normals: np.ndarray, mask: np.ndarray, count: int) -> np.ndarray:
+    """``_spread_sample(_masked(normals, mask), count)`` without gathering every terrain
+    normal first."""
+    flat = normals.reshape(-1, normals.shape[-1])
+    m = np.asarray(mask, dtype=bool).reshape(-1)
+    if m.all():
+        return _spread_sample(flat, count)
+    out: np.ndarray = flat[_spread_sample(np.flatnonzero(m), count)]
+    return out
+
+
+Parts = Callable[[np.ndarray], Sequence[np.ndarray]]
+
+
+def _block_ranges(
+    normals: np.ndarray, mask: np.ndarray, make_parts: Callable[[], Parts]
+) -> tuple[list[tuple[float, float]], int]:
+    """The (min, max) over the terrain pixels of each array ``parts`` makes of a block of
+    normals (B, 3), found block by block (``make_parts()``: a ``parts`` with its own
+    scratch, one per thread), and the number of terrain pixels; the ranges are
+    (inf, -inf) when there are none. Min and max are exact, so the threads' share does
+    not change them."""
+    flat = normals.reshape(-1, normals.shape[-1])
+    m = np.asarray(mask, dtype=bool).reshape(-1)
+    every = bool(m.all())
+    found: list[list[list[float]]] = []
+
+    def blocks(span: tuple[int, int]) -> None:
+        parts = make_parts()
+        ranges: list[list[float]] = []
+        for b in range(*span):
+            start = b * BLOCK_NORMALS
+            sel = None if every else m[start : start + BLOCK_NORMALS]
+            if sel is not None and not sel.any():
+                continue
+            values = parts(flat[start : start + BLOCK_NORMALS])
+            if not ranges:
+                ranges = [[math.inf, -math.inf] for _ in values]
+            for r, v in zip(ranges, values, strict=True):
+                if sel is None:
+                    r[0] = min(r[0], float(v.min()))
+                    r[1] = max(r[1], float(v.max()))
+                else:
+                    r[0] = min(r[0], float(v.min(initial=math.inf, where=sel)))
+                    r[1] = max(r[1], float(v.max(initial=-math.inf, where=sel)))
+        if ranges:
+            found.append(ranges)  # list.append is atomic
+
+    in_threads(blocks, -(-len(flat) // BLOCK_NORMALS), flat.size)
+    count = len(flat) if every else int(np.count_nonzero(m))
+    if not found:
+        return [], count
+    merged = [
+        (min(f[k][0] for f in found), max(f[k][1] for f in found)) for k in range(len(found[0]))
+    ]
+    return merged, count
+
+
+def _split(
+    normals: np.ndarray,
+    mask: np.ndarray,
+    parts: Callable[[np.ndarray], Sequence[np.ndarray]],
+    fences: Sequence[tuple[np.floating[Any], np.floating[Any]]],
+) -> tuple[list[tuple[float, float]], int, np.ndarray]:
+    """The terrain normals split, block by block, into the bulk (every array ``parts``
+    makes of a block inside its ``fences``) and the outliers: the (min, max) of each part
+    over the bulk, the bulk's size and the outlier normals (M, 3), in pixel order."""
+    flat = normals.reshape(-1, normals.shape[-1])
+    m = np.asarray(mask, dtype=bool).reshape(-1)
+    every = bool(m.all())
+    ranges = [[math.inf, -math.inf] for _ in fences]
+    bulk_count = 0
+    odd: list[np.ndarray] = []
+    for start in range(0, len(flat), BLOCK_NORMALS):
+        block = flat[start : start + BLOCK_NORMALS]
+        values = parts(block)
+        if not every:
+            sel = m[start : start + BLOCK_NORMALS]
+            block = block[sel]
+            values = [v[sel] for v in values]
+        inside = np.ones(len(block), dtype=bool)
+        for v, (lo, hi) in zip(values, fences, strict=True):
+            inside &= (v >= lo) & (v <= hi)
+        n_inside = int(np.count_nonzero(inside))
+        bulk_count += n_inside
+        if n_inside < len(block):
+            odd.append(block[~inside])
+        if n_inside:
+            for r, v in zip(ranges, values, strict=True):
+                r[0] = min(r[0], float(v.min(initial=math.inf, where=inside)))
+                r[1] = max(r[1], float(v.max(initial=-math.inf, where=inside)))
+    outliers = np.concatenate(odd) if odd else np.zeros((0, flat.shape[1]))
+    return [(r[0], r[1]) for r in ranges], bulk_count, outliers
+
+
+def _padded(lo: float, hi: float, count: int) -> tuple[float, float]:
+    """``padded_range`` of ``count`` values ranging ``lo .. hi``."""
+    return padded_bounds(lo, hi) if count else (-1.0, 1.0)
+
+
+Fill = Callable[[np.ndarray, list[np.ndarray]], None]
+
+
+def _encode_blocks(
+    normals: np.ndarray, banks: int, make_fill: Callable[[], Fill]
+) -> list[np.ndarray]:
+    """``banks`` uint8 arrays (the normals' shape but the last axis), which
+    ``fill(block, outs)`` writes a block of normals (B, 3) at a time (``outs``: the
+    block's slice of each; ``make_fill()``: a ``fill`` with its own scratch, one per
+    thread)."""
+    flat = normals.reshape(-1, normals.shape[-1])
+    outs = [np.empty(len(flat), dtype=np.uint8) for _ in range(banks)]
+
+    def blocks(span: tuple[int, int]) -> None:
+        fill = make_fill()
+        for b in range(*span):
+            block = flat[b * BLOCK_NORMALS : (b + 1) * BLOCK_NORMALS]
+            start = b * BLOCK_NORMALS
+            fill(block, [o[start : start + len(block)] for o in outs])
+
+    in_threads(blocks, -(-len(flat) // BLOCK_NORMALS), flat.size)
+    return [o.reshape(normals.shape[:-1]) for o in outs]
 
 
 def _spread_sample(values: np.ndarray, count: int = _FIT_SAMPLES) -> np.ndarray:
@@ -140,12 +299,64 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return out
 
 
-def _slopes(normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(p, q) = (nx/nz, ny/nz) = (-dz/dx, -dz/dy): the paper's N1, N2."""
-    nz = np.maximum(normals[..., 2], 1e-12)
-    p: np.ndarray = normals[..., 0] / nz
-    q: np.ndarray = normals[..., 1] / nz
+def _slopes(
+    normals: np.ndarray, p: np.ndarray | None = None, q: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """(p, q) = (nx/nz, ny/nz) = (-dz/dx, -dz/dy): the paper's N1, N2 (into ``p`` and
+    ``q``, float64 of the normals' shape but the last axis, when given)."""
+    shape = normals.shape[:-1]
+    p = np.empty(shape) if p is None else p
+    q = np.empty(shape) if q is None else q
+    np.maximum(normals[..., 2], 1e-12, out=q)  # nz, kept off zero
+    np.divide(normals[..., 0], q, out=p)
+    np.divide(normals[..., 1], q, out=q)
     return p, q
+
+
+# The block passes reuse scratch buffers of BLOCK_NORMALS values: a fresh 512 KiB array
+# per block costs more in page faults than the arithmetic on it.
+
+
+def _slope_parts() -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
+    """``_slopes`` of a block of normals (B, 3), into scratch reused for the next block."""
+    p, q = np.empty(BLOCK_NORMALS), np.empty(BLOCK_NORMALS)
+    return lambda block: _slopes(block, p[: len(block)], q[: len(block)])
+
+
+def _component_parts() -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """The x, y and z components (3, B) of a block of normals (B, 3), each contiguous (a
+    reduction over a strided component runs several times slower), into scratch."""
+    buf = np.empty((3, BLOCK_NORMALS))
+
+    def parts(block: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        out = buf[:, : len(block)]
+        np.copyto(out, block.T)
+        return out[0], out[1], out[2]
+
+    return parts
+
+
+def _component_part(i: int) -> Callable[[np.ndarray], tuple[np.ndarray]]:
+    """Component ``i`` of a block of normals (B, 3), contiguous, into scratch."""
+    buf = np.empty(BLOCK_NORMALS)
+
+    def part(block: np.ndarray) -> tuple[np.ndarray]:
+        out = buf[: len(block)]
+        np.copyto(out, block[:, i])
+        return (out,)
+
+    return part
+
+
+def _slope_ranges(
+    normals: np.ndarray, mask: np.ndarray
+) -> tuple[tuple[tuple[float, float], tuple[float, float]], int]:
+    """((min, max) of p, (min, max) of q) over the terrain normals, block by block, and
+    their number."""
+    ranges, count = _block_ranges(normals, mask, _slope_parts)
+    if not ranges:
+        return ((math.inf, -math.inf), (math.inf, -math.inf)), count
+    return (ranges[0], ranges[1]), count
 
 
 def _pair(value: Any) -> tuple[float, float]:
@@ -275,16 +486,24 @@ class SlopeGridCoding(OrientationCoding):
 
     @classmethod
     def fit(cls, normals: np.ndarray, mask: np.ndarray) -> SlopeGridCoding:
-        p, q = _slopes(_masked(normals, mask))
-        plain = cls(padded_range(p), padded_range(q))
-        bulk = _bulk(p) & _bulk(q)
-        if bulk.all() or not bulk.any():
+        ((p_lo, p_hi), (q_lo, q_hi)), count = _slope_ranges(normals, mask)
+        plain = cls(_padded(p_lo, p_hi, count), _padded(q_lo, q_hi, count))
+        if count < 8:
             return plain
-        odd = _spread_sample(_masked(normals, mask)[~bulk], _OUTLIER_SAMPLES)
-        centres = _unit(_kmeans(odd, cls.levels))
+        fences = [_fences(v) for v in _slopes(_terrain_sample(normals, mask, _QUARTILE_SAMPLES))]
+        if _no_outliers(count, fences[0], p_lo, p_hi) and _no_outliers(
+            count, fences[1], q_lo, q_hi
+        ):
+            return plain  # found from the ranges: no second pass over the scene
+        ((bp_lo, bp_hi), (bq_lo, bq_hi)), inside, odd = _split(
+            normals, mask, _slope_parts(), fences
+        )
+        if inside in (0, count):
+            return plain
+        centres = _unit(_kmeans(_spread_sample(odd, _OUTLIER_SAMPLES), cls.levels))
         robust = cls(
-            padded_range(p[bulk]),
-            padded_range(q[bulk]),
+            padded_bounds(bp_lo, bp_hi),
+            padded_bounds(bq_lo, bq_hi),
             tuple((float(x), float(y), float(z)) for x, y, z in centres),
         )
         out = _better(normals, mask, plain, robust)
@@ -296,10 +515,33 @@ class SlopeGridCoding(OrientationCoding):
         return self.levels - 1 if self.outliers else self.levels
 
     def _codes(self, normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        p, q = _slopes(normals)
-        ip = uniform_codes(p, *self.p_range, self._p_levels)
-        iq = uniform_codes(q, *self.q_range, self.levels)
+        """(i(p), i(q)) uint8 of normals (..., 3), block by block."""
+
+        def make_fill() -> Fill:
+            slopes = _slope_parts()
+
+            def fill(block: np.ndarray, outs: list[np.ndarray]) -> None:
+                self._block_codes(block, outs[0], outs[1], slopes)
+
+            return fill
+
+        ip, iq = _encode_blocks(normals, 2, make_fill)
+        return ip, iq
+
+    def _block_codes(
+        self,
+        normals: np.ndarray,
+        ip: np.ndarray,
+        iq: np.ndarray,
+        slopes: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
+    ) -> None:
+        """(i(p), i(q)) of a block of normals (B, 3) into ``ip``, ``iq`` (uint8, (B,));
+        ``slopes``: :func:`_slope_parts` (its scratch)."""
+        p, q = slopes(normals)
+        uniform_codes_into(p, *self.p_range, self._p_levels, ip, p)
+        uniform_codes_into(q, *self.q_range, self.levels, iq, q)
         if self.outliers:
+            p, q = slopes(normals)
             (pl, ph), (ql, qh) = self.p_range, self.q_range
             odd = (p < pl) | (p > ph) | (q < ql) | (q > qh)
             if odd.any():
@@ -310,9 +552,8 @@ class SlopeGridCoding(OrientationCoding):
                 j = np.argmax(own, axis=-1)
                 take = own[np.arange(len(j)), j] > grid
                 sel = np.flatnonzero(odd.ravel())[take]
-                ip.reshape(-1)[sel] = self.levels - 1
-                iq.reshape(-1)[sel] = j[take]
-        return ip, iq
+                ip[sel] = self.levels - 1
+                iq[sel] = j[take]
 
     def normals(self) -> np.ndarray:
         """(levels**2, 3) unit normal of each grid address ``levels * i(p) + i(q)``."""
@@ -361,8 +602,19 @@ class Paper44Coding(SlopeGridCoding):
     levels: ClassVar[int] = 16
 
     def encode(self, normals: np.ndarray) -> dict[str, np.ndarray]:
-        i1, i2 = self._codes(normals)
-        return {"orient": (i1 * 16 + i2).astype(np.uint8)}
+        def make_fill() -> Fill:
+            slopes = _slope_parts()
+            low = np.empty(BLOCK_NORMALS, dtype=np.uint8)
+
+            def orient(block: np.ndarray, outs: list[np.ndarray]) -> None:
+                i1, i2 = outs[0], low[: len(block)]
+                self._block_codes(block, i1, i2, slopes)
+                i1 *= 16
+                i1 += i2
+
+            return orient
+
+        return {"orient": _encode_blocks(normals, 1, make_fill)[0]}
 
     def decode(self, banks: dict[str, np.ndarray]) -> np.ndarray:
         out: np.ndarray = self.normals()[banks["orient"]]
@@ -439,15 +691,14 @@ class PaletteCoding(OrientationCoding):
         coding's maximum on the same scene's normal bins, so the palette is no worse than
         the paper's coding at its worst; the 10% margin covers the bins' own spread).
         """
-        n = _masked(normals, mask)
+        # A regular subsample holds the same distribution.
+        n = np.ascontiguousarray(_terrain_sample(normals, mask, _FIT_SAMPLES))
         if len(n) == 0:
             return cls(np.tile([0.0, 0.0, 1.0], (256, 1)))
-        if len(n) > _FIT_SAMPLES:  # a regular subsample holds the same distribution
-            n = n[:: -(-len(n) // _FIT_SAMPLES)]
         reps, weights, _ = normal_histogram(n, bins)
         if max_angle_deg is None:  # the paper's own coding over the whole slope range
-            p, q = _slopes(_masked(normals, mask))
-            p44 = Paper44Coding(padded_range(p), padded_range(q))
+            ((p_lo, p_hi), (q_lo, q_hi)), count = _slope_ranges(normals, mask)
+            p44 = Paper44Coding(_padded(p_lo, p_hi, count), _padded(q_lo, q_hi, count))
             dec = p44.normals()[p44.encode(reps)["orient"]]
             cos = np.clip(np.sum(dec * reps, axis=1), -1.0, 1.0)
             limit = 0.9 * float(np.arccos(cos).max())
@@ -458,7 +709,7 @@ class PaletteCoding(OrientationCoding):
 
     def encode(self, normals: np.ndarray) -> dict[str, np.ndarray]:
         flat = normals.reshape(-1, 3)
-        codes = assign(flat, self.codebook).astype(np.uint8)
+        codes = assign(flat, self.codebook, dtype=np.uint8)
         return {"orient": codes.reshape(normals.shape[:-1])}
 
     def normals(self) -> np.ndarray:
@@ -516,8 +767,14 @@ class ComponentCoding(BankCoding):
     def _uniform(self) -> int:
         return 256 - len(self.outliers)
 
-    def encode(self, v: np.ndarray) -> np.ndarray:
-        codes = uniform_codes(v, self.lo, self.hi, self._uniform)
+    def encode(self, v: np.ndarray, scratch: np.ndarray | None = None) -> np.ndarray:
+        """The codes (uint8) of values ``v``; ``scratch``: float64 of at least ``v.size``
+        for a 1-D ``v`` (a block)."""
+        if scratch is not None and v.ndim == 1 and scratch.size >= v.size:
+            codes = np.empty(v.shape, dtype=np.uint8)
+            uniform_codes_into(v, self.lo, self.hi, self._uniform, codes, scratch[: v.size])
+        else:
+            codes = uniform_codes(v, self.lo, self.hi, self._uniform)
         if self.outliers:
             odd = (v < self.lo) | (v > self.hi)
             if odd.any():
@@ -574,8 +831,26 @@ class Linear3Coding(OrientationCoding):
 
     @classmethod
     def fit(cls, normals: np.ndarray, mask: np.ndarray) -> Linear3Coding:
-        n = _masked(normals, mask)
-        fits = [ComponentCoding.fit(c, n[:, i]) for i, c in enumerate("xyz")]
+        ranges, count = _block_ranges(normals, mask, _component_parts)
+        sample = np.ascontiguousarray(_terrain_sample(normals, mask, _QUARTILE_SAMPLES).T)
+        fits: list[tuple[ComponentCoding, ComponentCoding]] = []
+        for i, c in enumerate("xyz"):
+            lo, hi = ranges[i] if ranges else (math.inf, -math.inf)
+            whole = ComponentCoding(c, *_padded(lo, hi, count))
+            fence = _fences(sample[i]) if count >= 8 else (np.float64(lo), np.float64(hi))
+            if _no_outliers(count, fence, lo, hi):  # found from the range alone
+                fits.append((whole, whole))
+                continue
+            ((b_lo, b_hi),), inside, odd = _split(normals, mask, _component_part(i), (fence,))
+            if inside in (0, count):
+                fits.append((whole, whole))
+                continue
+            v = _spread_sample(np.ascontiguousarray(odd[:, i]), _OUTLIER_SAMPLES)[:, None]
+            centres = _kmeans(v, OUTLIER_CODES)[:, 0]
+            robust = ComponentCoding(
+                c, *padded_bounds(b_lo, b_hi), tuple(float(x) for x in centres)
+            )
+            fits.append((whole, robust))
         plain = cls(*(f[0] for f in fits))
         if all(f[0] is f[1] for f in fits):
             return plain
@@ -584,10 +859,20 @@ class Linear3Coding(OrientationCoding):
         return out
 
     def encode(self, normals: np.ndarray) -> dict[str, np.ndarray]:
-        return {
-            f"n{c.component}": c.encode(normals[..., i])
-            for i, c in enumerate((self.x, self.y, self.z))
-        }
+        parts = (self.x, self.y, self.z)
+
+        def make_fill() -> Fill:
+            components = _component_parts()  # contiguous: strided arithmetic is slower
+            scratch = np.empty(BLOCK_NORMALS)
+
+            def fill(block: np.ndarray, outs: list[np.ndarray]) -> None:
+                for out, c, v in zip(outs, parts, components(block), strict=True):
+                    out[...] = c.encode(v, scratch)
+
+            return fill
+
+        banks = _encode_blocks(normals, 3, make_fill)
+        return {f"n{c.component}": bank for c, bank in zip(parts, banks, strict=True)}
 
     def decode(self, banks: dict[str, np.ndarray]) -> np.ndarray:
         return np.stack(
@@ -642,6 +927,19 @@ def fit_orientation(name: str, normals: np.ndarray, mask: np.ndarray) -> Orienta
 # ------------------------------------------------------------------ albedo and depth
 
 
+def _log_depth_parts() -> Parts:
+    """:func:`_log_depth` of a block of depths (B, 1), into scratch."""
+    buf = np.empty(BLOCK_NORMALS)
+    return lambda block: (_log_depth(block[:, 0], buf[: len(block)]),)
+
+
+def _log_depth(depth: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """log(max(depth, 1 mm)) into ``out``: what the depth coding is uniform in."""
+    np.maximum(depth, 1e-3, out=out)
+    np.log(out, out=out)
+    return out
+
+
 @dataclass(frozen=True)
 class AlbedoCoding(BankCoding):
     """One albedo channel on 8 bits: code ``k`` is albedo ``k / 255`` (as photographs are)."""
@@ -689,8 +987,10 @@ class DepthCoding(BankCoding):
 
     @classmethod
     def fit(cls, depth: np.ndarray, mask: np.ndarray) -> DepthCoding:
-        d = _masked(depth, mask)
-        lo, hi = padded_range(np.log(np.maximum(d, 1e-3))) if d.size else (0.0, 1.0)
+        """Fitted to the depths (H, W) of the terrain pixels (``mask``), block by block."""
+        flat = np.asarray(depth).reshape(-1, 1)
+        ranges, count = _block_ranges(flat, mask, _log_depth_parts)
+        lo, hi = padded_bounds(*ranges[0]) if count else (0.0, 1.0)
         return cls(math.exp(lo), math.exp(hi), sky_code=None if mask.all() else 255)
 
     @property
@@ -698,10 +998,25 @@ class DepthCoding(BankCoding):
         return 256 if self.sky_code is None else 255
 
     def encode(self, depth: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
-        logd = np.log(np.maximum(depth, 1e-3))
-        codes = uniform_codes(logd, math.log(self.lo), math.log(self.hi), self.levels)
-        if self.sky_code is not None and mask is not None:
-            codes[~mask] = self.sky_code
+        """The codes (uint8, ``depth``'s shape); with ``mask``, sky pixels get the sky code."""
+        lo, hi = math.log(self.lo), math.log(self.hi)
+        d = np.asarray(depth)
+        codes = np.empty(d.shape, dtype=np.uint8)
+        flat, out = d.reshape(-1), codes.reshape(-1)
+        sky, sky_code = None, self.sky_code
+        if sky_code is not None and mask is not None:
+            sky = np.asarray(mask, dtype=bool).reshape(-1)
+
+        def blocks(span: tuple[int, int]) -> None:
+            buf = np.empty(BLOCK_NORMALS)
+            for b in range(*span):
+                start, end = b * BLOCK_NORMALS, (b + 1) * BLOCK_NORMALS
+                logd = _log_depth(flat[start:end], buf[: len(flat[start:end])])
+                uniform_codes_into(logd, lo, hi, self.levels, out[start:end], logd)
+                if sky is not None and sky_code is not None:
+                    np.putmask(out[start:end], ~sky[start:end], sky_code)
+
+        in_threads(blocks, -(-flat.size // BLOCK_NORMALS), flat.size)
         return codes
 
     def values(self) -> np.ndarray:

@@ -11,6 +11,7 @@ fails fast instead of exhausting memory.
 
 from __future__ import annotations
 
+import io
 import math
 import os
 import zipfile
@@ -25,6 +26,7 @@ from station.errors import SceneError
 from station.files.arrays import ArrayFileError, ArrayHeader, NpzArchive, read_npy, read_npy_header
 from station.files.geotiff import read_geotiff
 from station.scene.grid import MAX_CELLS, MIN_SIDE, Dem, check_shape
+from station.scene.parallel import in_threads
 from station.scene.synthetic import synthetic_dem
 
 __all__ = [
@@ -72,6 +74,8 @@ _WGS84_A = 6378137.0
 _WGS84_E2 = 6.69437999014e-3
 _ASC_BLOCK = 1 << 20  # bytes of an ASCII grid parsed at a time
 _ASC_LINE = 1024  # longest header line or number token accepted, bytes
+_READ_VALUES = 1 << 18  # values per block of a .npy grid read into float64
+_SCAN_CELLS = 1 << 16  # cells per row block of the checks (their scratch stays in the cache)
 
 
 def geographic_cell_size(dlon_deg: float, dlat_deg: float, lat_deg: float) -> tuple[float, float]:
@@ -438,10 +442,37 @@ def _read_npy(path: Path, max_cells: int) -> _Raw:
     where = repr(str(path))
     with path.open("rb") as f:
         header = read_npy_header(f, str(path))  # header only: the size is checked first
-    check_shape(header.shape, max_cells, where)
-    _numeric(header, where)
+        check_shape(header.shape, max_cells, where)
+        _numeric(header, where)
+        if header.dtype.kind == "f" and not header.fortran_order:
+            z64 = _read_npy_as_float64(f, header, str(path))
+            return _Raw(z64, None, None, {"format": "npy"})
     z = read_npy(path, max_bytes=8 * max_cells, header=header)
     return _Raw(np.asarray(z, dtype=np.float64), None, None, {"format": "npy"})
+
+
+def _read_npy_as_float64(f: io.BufferedReader, header: ArrayHeader, where: str) -> np.ndarray:
+    """A real ``.npy`` grid (``f`` just past its header) read straight into float64, a
+    block of values at a time: no copy of the file's own dtype the size of the grid."""
+    available = os.fstat(f.fileno()).st_size - header.offset
+    if available < header.nbytes:
+        raise ArrayFileError(
+            f"{where}: truncated: declares {header.nbytes} data bytes, holds {available}"
+        )
+    z = np.empty(header.shape, dtype=np.float64)
+    flat = z.reshape(-1)
+    buf = np.empty(min(flat.size, _READ_VALUES), dtype=header.dtype)
+    for start in range(0, flat.size, _READ_VALUES):
+        block = buf[: min(_READ_VALUES, flat.size - start)]
+        view = block.data.cast("B")
+        done = 0
+        while done < len(view):
+            got = f.readinto(view[done:])
+            if not got:
+                raise ArrayFileError(f"{where}: truncated while being read")
+            done += got
+        flat[start : start + len(block)] = block
+    return z
 
 
 _NPZ_ELEVATION_KEYS = ("elevation", "dem", "z", "topo", "height")
@@ -669,7 +700,11 @@ def _check_values(source: str, z: np.ndarray, valid: np.ndarray) -> None:
     if not valid.any():
         return
     zv = z if valid.all() else z[valid]  # no copy of a grid without holes
-    peak = max(abs(float(zv.min())), abs(float(zv.max())))
+    _check_peak(source, max(abs(float(zv.min())), abs(float(zv.max()))))
+
+
+def _check_peak(source: str, peak: float) -> None:
+    """Refuse a largest elevation magnitude beyond :data:`MAX_ELEVATION`."""
     if peak > MAX_ELEVATION:
         raise SceneError(
             f"DEM {source!r}: elevation {peak:.3g} is beyond +-{MAX_ELEVATION:g}; its slopes "
@@ -678,21 +713,40 @@ def _check_values(source: str, z: np.ndarray, valid: np.ndarray) -> None:
 
 
 def _check_slopes(source: str, z: np.ndarray, cell_x: float, cell_y: float) -> None:
-    """Refuse a grid whose neighbour-to-neighbour slope exceeds :data:`MAX_SLOPE`."""
-    steepest = 0.0
-    step = max(1, (1 << 16) // z.shape[1])  # row blocks: no DEM-sized temporaries
-    with np.errstate(over="ignore", invalid="ignore"):
-        for r0 in range(0, z.shape[0], step):
-            across = np.diff(z[r0 : r0 + step], axis=1)
-            down = np.diff(z[r0 : r0 + step + 1], axis=0)
-            here = max(
-                max(float(across.max()), -float(across.min())) / cell_x,
-                max(float(down.max()), -float(down.min())) / cell_y if down.size else 0.0,
-            )
-            if not here <= MAX_SLOPE:  # too steep, or NaN (max() would drop a NaN)
-                steepest = here
-                break
-            steepest = max(steepest, here)
+    """Refuse a grid whose neighbour-to-neighbour slope exceeds :data:`MAX_SLOPE`.
+
+    Row blocks, split between threads; the slope reported is the first too steep block's
+    in row order (as one thread would find it), else the steepest."""
+    h, w = z.shape
+    step = max(1, _SCAN_CELLS // w)  # row blocks: no DEM-sized temporaries
+    found: list[tuple[int, float]] = []  # (first block index, slope) per thread
+
+    def blocks(span: tuple[int, int]) -> None:
+        across_buf = np.empty((min(step, h), w - 1))  # reused: no page faults per block
+        down_buf = np.empty((min(step, h), w))
+        steepest = 0.0
+        with np.errstate(over="ignore", invalid="ignore"):
+            for b in range(*span):
+                r0 = b * step
+                rows = z[r0 : r0 + step]
+                across = across_buf[: len(rows)]
+                np.subtract(rows[:, 1:], rows[:, :-1], out=across)
+                below = z[r0 + 1 : r0 + step + 1]
+                down = down_buf[: len(below)]
+                np.subtract(below, z[r0 : r0 + len(below)], out=down)
+                here = max(
+                    max(float(across.max()), -float(across.min())) / cell_x,
+                    max(float(down.max()), -float(down.min())) / cell_y if down.size else 0.0,
+                )
+                if not here <= MAX_SLOPE:  # too steep, or NaN (max() would drop a NaN)
+                    found.append((b, here))
+                    return
+                steepest = max(steepest, here)
+        found.append((h, steepest))  # h: after every block
+
+    in_threads(blocks, -(-h // step), z.size)
+    bad = [f for f in found if f[0] < h]
+    steepest = min(bad)[1] if bad else max(f[1] for f in found)
     if not steepest <= MAX_SLOPE:
         raise SceneError(
             f"DEM {source!r}: a slope of {steepest:.3g} (rise per run; cells "
@@ -701,32 +755,62 @@ def _check_slopes(source: str, z: np.ndarray, cell_x: float, cell_y: float) -> N
         )
 
 
+def _scan(z: np.ndarray) -> tuple[bool, float, float]:
+    """Whether every cell is finite, and the least and greatest cell, in one pass of row
+    blocks (a NaN or infinity shows in the block's min or max)."""
+    step = max(1, _SCAN_CELLS // max(1, z.shape[1]))
+    lo, hi = math.inf, -math.inf
+    for r0 in range(0, z.shape[0], step):
+        block = z[r0 : r0 + step]
+        b_lo, b_hi = float(block.min()), float(block.max())
+        if not (math.isfinite(b_lo) and math.isfinite(b_hi)):
+            return False, math.nan, math.nan
+        lo, hi = min(lo, b_lo), max(hi, b_hi)
+    return True, lo, hi
+
+
+def _near_sentinel(lo: float, hi: float) -> bool:
+    """Whether the least or greatest cell is one of :data:`SENTINELS` (as
+    :func:`_detect_sentinels` tests them)."""
+    return any(math.isclose(lo if v < 0 else hi, v, rel_tol=1e-6) for v in SENTINELS)
+
+
 def _finish(source: str, raw: _Raw, nodata: float | None = None) -> Dem:
     z = np.asarray(raw.z, dtype=np.float64)
     meta = dict(raw.meta)
     warnings: list[str] = list(raw.warnings)
-    holes = ~np.isfinite(z)
-    if nodata is not None:
-        value = float(nodata)
-        holes |= _nodata_cells(z, value)
-        meta.update(nodata_value=None if math.isnan(value) else value, nodata_source="argument")
-    elif raw.invalid is not None:
-        holes |= np.asarray(raw.invalid, dtype=bool)
-        meta["nodata_source"] = "file"
+    finite, lo, hi = _scan(z)
+    # The common case, every cell finite and none declared or found nodata, is told from
+    # the scan alone: no grid-sized masks are built or searched.
+    whole = finite and nodata is None and raw.invalid is None and not _near_sentinel(lo, hi)
+    if whole:
+        holes = np.zeros(z.shape, dtype=bool)
     else:
-        values, cells, line = _detect_sentinels(source, z)
-        if line is not None:
-            holes |= cells
-            warnings.append(line)
-            meta.update(nodata_value=values[0], nodata_source="detected")
-            if len(values) > 1:
-                meta["nodata_values"] = values
+        holes = ~np.isfinite(z)
+        if nodata is not None:
+            value = float(nodata)
+            holes |= _nodata_cells(z, value)
+            meta.update(nodata_value=None if math.isnan(value) else value, nodata_source="argument")
+        elif raw.invalid is not None:
+            holes |= np.asarray(raw.invalid, dtype=bool)
+            meta["nodata_source"] = "file"
+        else:
+            values, cells, line = _detect_sentinels(source, z)
+            if line is not None:
+                holes |= cells
+                warnings.append(line)
+                meta.update(nodata_value=values[0], nodata_source="detected")
+                if len(values) > 1:
+                    meta["nodata_values"] = values
     declared = meta.get("nodata_value")
     if isinstance(declared, float) and math.isnan(declared):
         meta["nodata_value"] = None  # NaN is no JSON number: the holes are the NaN cells
-    if holes.all():
+    if not whole and holes.all():
         raise SceneError(f"DEM {source!r}: every cell is nodata")
-    _check_values(source, z, ~holes)
+    if whole:
+        _check_peak(source, max(abs(lo), abs(hi)))
+    else:
+        _check_values(source, z, ~holes)
     cell = raw.cell
     if cell is None:
         cell = (1.0, 1.0)
@@ -738,12 +822,12 @@ def _finish(source: str, raw: _Raw, nodata: float | None = None) -> Dem:
     cell_x, cell_y = float(cell[0]), float(cell[1])
     if not (cell_x > 0 and cell_y > 0 and math.isfinite(cell_x) and math.isfinite(cell_y)):
         raise SceneError(f"DEM {source!r}: invalid cell size {cell_x} x {cell_y}")
-    filled = fill_holes(z, holes) if holes.any() else z
+    filled = fill_holes(z, holes) if not whole and holes.any() else z
     _check_slopes(source, filled, cell_x, cell_y)
     meta.update(
         source=source,
         shape=[int(z.shape[0]), int(z.shape[1])],
-        nodata_cells=int(holes.sum()),
+        nodata_cells=0 if whole else int(holes.sum()),
         cell_m=[cell_x, cell_y],
     )
     return Dem(

@@ -13,28 +13,38 @@ a plane exact up to the border; ``edges="replicate"`` repeats the border instead
 Speed and memory: the grid is processed in blocks of rows small enough for the processor's
 cache (:data:`BLOCK_CELLS` cells), each padded into a scratch buffer with its two halo rows,
 so every NumPy pass runs at cache speed and the only arrays the size of the DEM are the
-results. Precision: the normals (stored float64 attributes, the renderer's reference) and
-:func:`hillshade`'s default are float64; ``hillshade(..., dtype=np.float32)`` is for an
-8-bit result, where float32's 1e-7 relative error (about 3e-5 DN) only matters for a value
-within that of a rounding boundary (x.5 DN).
+results. Large grids are split between two threads (``station.scene.parallel``):
+:func:`horn_normals` by halves, :func:`hillshade_rows` by alternate strips, the results
+bit for bit those of one thread. Precision: the normals (stored float64 attributes, the
+renderer's reference) and :func:`hillshade`'s default are float64;
+``hillshade(..., dtype=np.float32)`` is for an 8-bit result, where float32's 1e-7 relative
+error (about 3e-5 DN) only matters for a value within that of a rounding boundary (x.5 DN).
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Generator, Iterator, Sequence
 from typing import Literal
 
 import numpy as np
 
 from station.physics.sun import sun_vector
+from station.scene.parallel import in_threads, ordered_strips
 
-__all__ = ["BLOCK_CELLS", "horn_gradients", "horn_normals", "hillshade", "hillshade_rows"]
+__all__ = [
+    "BLOCK_CELLS",
+    "horn_gradients",
+    "horn_normals",
+    "hillshade",
+    "hillshade_rows",
+]
 
 Edges = Literal["extrapolate", "replicate"]
 
 #: Cells per row block: 64 Ki cells of scratch per buffer (256 KiB in float32, 512 KiB in
 #: float64) stays in the L2 cache with the few buffers a block needs.
 BLOCK_CELLS = 1 << 16
+_STRIP_CELLS = 1 << 20  # cells per strip :func:`hillshade_rows` yields (shaded by a thread)
 
 
 def _check(elevation: np.ndarray, edges: Edges) -> np.ndarray:
@@ -54,8 +64,10 @@ def _horn_blocks(
     edges: Edges,
     dtype: type[np.floating],
     rows: int | None = None,
+    spans: Sequence[tuple[int, int]] | None = None,
 ) -> Iterator[tuple[int, int, np.ndarray, np.ndarray]]:
-    """Horn's (dz/dx, dz/dy) of the row blocks ``[r0, r1)`` of ``z``, in ``dtype``.
+    """Horn's (dz/dx, dz/dy) of the row blocks ``[r0, r1)`` of ``z`` (of its row ranges
+    ``spans`` in turn, default all its rows), in ``dtype``.
 
     Yields ``(r0, r1, dzdx, dzdy)``; the two arrays are scratch buffers reused for the
     next block, so the caller uses them (in place if it likes) before asking for it.
@@ -69,8 +81,9 @@ def _horn_blocks(
     gy_buf = np.empty((step, w), dtype=dtype)
     kx, ky = 1.0 / (8.0 * cell_x), 1.0 / (8.0 * cell_y)
     extrapolate = edges == "extrapolate"
-    for r0 in range(0, h, step):
-        r1 = min(r0 + step, h)
+    starts = [(r0, last) for first, last in (spans or [(0, h)]) for r0 in range(first, last, step)]
+    for r0, last in starts:
+        r1 = min(r0 + step, last)
         n = r1 - r0
         s = s_buf[: n + 2]
         # Padded row a holds grid row a - 1 of the block's rows r0 - 1 .. r1 (the halo).
@@ -170,20 +183,25 @@ def horn_normals(
     """
     z = _check(elevation, edges)
     n = np.empty(z.shape + (3,), dtype=np.float64)
-    inv: np.ndarray | None = None
-    for r0, r1, gx, gy in _horn_blocks(z, cell_x, cell_y, z_factor, edges, np.float64):
-        if inv is None or inv.shape != gx.shape:
-            inv, tmp = np.empty_like(gx), np.empty_like(gx)
-        np.multiply(gx, gx, out=inv)
-        np.multiply(gy, gy, out=tmp)
-        inv += tmp
-        inv += 1.0
-        np.sqrt(inv, out=inv)
-        np.divide(-1.0, inv, out=inv)  # -1 / |(-p, -q, 1)|
-        block = n[r0:r1]
-        np.multiply(gx, inv, out=block[..., 0])
-        np.multiply(gy, inv, out=block[..., 1])
-        np.negative(inv, out=block[..., 2])
+
+    def rows(span: tuple[int, int]) -> None:
+        inv: np.ndarray | None = None
+        blocks = _horn_blocks(z, cell_x, cell_y, z_factor, edges, np.float64, spans=[span])
+        for r0, r1, gx, gy in blocks:
+            if inv is None or inv.shape != gx.shape:
+                inv, tmp = np.empty_like(gx), np.empty_like(gx)
+            np.multiply(gx, gx, out=inv)
+            np.multiply(gy, gy, out=tmp)
+            inv += tmp
+            inv += 1.0
+            np.sqrt(inv, out=inv)
+            np.divide(-1.0, inv, out=inv)  # -1 / |(-p, -q, 1)|
+            block = n[r0:r1]
+            np.multiply(gx, inv, out=block[..., 0])
+            np.multiply(gy, inv, out=block[..., 1])
+            np.negative(inv, out=block[..., 2])
+
+    in_threads(rows, z.shape[0], z.size)
     return n
 
 
@@ -197,7 +215,7 @@ def hillshade_rows(
     *,
     compute_edges: bool = False,
     dtype: type[np.floating] = np.float64,
-) -> Iterator[tuple[int, int, np.ndarray]]:
+) -> Generator[tuple[int, int, np.ndarray], None, None]:
     """:func:`hillshade` a block of rows at a time: yields ``(r0, r1, rows)``.
 
     ``rows`` is ``hillshade(...)[r0:r1]`` in a buffer reused for the next block (copy or
@@ -207,26 +225,27 @@ def hillshade_rows(
     if dtype not in (np.float32, np.float64):
         raise ValueError(f"dtype must be float32 or float64, not {dtype!r}")
     z = _check(elevation, "extrapolate")
-    h = z.shape[0]
-    sx, sy, sz = (float(v) for v in sun_vector(azimuth_deg, altitude_deg))
-    den: np.ndarray | None = None
-    out: np.ndarray | None = None
-    for r0, r1, gx, gy in _horn_blocks(z, cell_x, cell_y, z_factor, "extrapolate", dtype):
-        if den is None or out is None or den.shape != gx.shape:
-            den, tmp, out = np.empty_like(gx), np.empty_like(gx), np.empty_like(gx)
-        np.multiply(gx, gx, out=den)
-        np.multiply(gy, gy, out=tmp)
-        den += tmp
-        den += 1.0
-        np.sqrt(den, out=den)
-        gx *= sx
-        gy *= sy
-        gx += gy
-        np.subtract(sz, gx, out=gx)  # Sz - Sx dz/dx - Sy dz/dy
-        gx /= den
-        np.maximum(gx, 0.0, out=gx)
-        np.multiply(gx, 254.0, out=out)
-        out += 1.0
+    h, w = z.shape
+    sun = tuple(float(v) for v in sun_vector(azimuth_deg, altitude_deg))
+
+    def shader(spans: Sequence[tuple[int, int]]) -> Callable[[int, int, np.ndarray], None]:
+        """Shades ``[r0, r1)`` (the next of ``spans``) into ``out``; its own scratch."""
+        blocks = _horn_blocks(z, cell_x, cell_y, z_factor, "extrapolate", dtype, spans=spans)
+        den = np.empty((max(1, BLOCK_CELLS // (w + 2)), w), dtype=dtype)
+        tmp = np.empty_like(den)
+
+        def shade(r0: int, r1: int, out: np.ndarray) -> None:
+            done = r0
+            while done < r1:
+                b0, b1, gx, gy = next(blocks)
+                _shade(gx, gy, den[: b1 - b0], tmp[: b1 - b0], sun, out[b0 - r0 : b1 - r0])
+                done = b1
+
+        return shade
+
+    step = max(1, min(h, _STRIP_CELLS // w))
+    strips = [(r0, min(r0 + step, h)) for r0 in range(0, h, step)]
+    for r0, r1, out in ordered_strips(strips, (step, w), dtype, shader, z.size):
         if not compute_edges:  # the outer ring is nodata, as gdaldem leaves it
             out[:, 0] = out[:, -1] = 0.0
             if r0 == 0:
@@ -234,6 +253,31 @@ def hillshade_rows(
             if r1 == h:
                 out[r1 - r0 - 1] = 0.0
         yield r0, r1, out
+
+
+def _shade(
+    gx: np.ndarray,
+    gy: np.ndarray,
+    den: np.ndarray,
+    tmp: np.ndarray,
+    sun: tuple[float, ...],
+    out: np.ndarray,
+) -> None:
+    """``1 + 254 max(0, S.N)`` of Horn's gradients (consumed) into ``out``."""
+    sx, sy, sz = sun
+    np.multiply(gx, gx, out=den)
+    np.multiply(gy, gy, out=tmp)
+    den += tmp
+    den += 1.0
+    np.sqrt(den, out=den)
+    gx *= sx
+    gy *= sy
+    gx += gy
+    np.subtract(sz, gx, out=gx)  # Sz - Sx dz/dx - Sy dz/dy
+    gx /= den
+    np.maximum(gx, 0.0, out=gx)
+    np.multiply(gx, 254.0, out=out)
+    out += 1.0
 
 
 def hillshade(

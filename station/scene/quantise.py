@@ -9,7 +9,14 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["BLOCK_VALUES", "padded_range", "uniform_centres", "uniform_codes"]
+__all__ = [
+    "BLOCK_VALUES",
+    "padded_bounds",
+    "padded_range",
+    "uniform_centres",
+    "uniform_codes",
+    "uniform_codes_into",
+]
 
 #: Values quantised per block by :func:`uniform_codes` (a float64 scratch of 512 KiB).
 BLOCK_VALUES = 1 << 16
@@ -27,7 +34,12 @@ def padded_range(values: np.ndarray) -> tuple[float, float]:
     """
     if values.size == 0:
         return (-1.0, 1.0)
-    lo, hi = float(values.min()), float(values.max())
+    return padded_bounds(float(values.min()), float(values.max()))
+
+
+def padded_bounds(lo: float, hi: float) -> tuple[float, float]:
+    """:func:`padded_range` of values whose min and max are ``lo`` and ``hi`` (found by a
+    pass of the caller's, e.g. block by block)."""
     pad = 1e-9 * max(1.0, abs(lo), abs(hi))
     if hi - lo < pad:
         lo, hi = lo - pad, hi + pad
@@ -46,18 +58,24 @@ def uniform_codes(values: np.ndarray, lo: float, hi: float, levels: int) -> np.n
         return codes
     if v.ndim == 0:
         return uniform_codes(v.reshape(1), lo, hi, levels).reshape(())
-    scale = levels / (hi - lo)
     per_row = max(1, v.size // v.shape[0])
     step = max(1, BLOCK_VALUES // per_row)
     buf = np.empty((min(step, v.shape[0]),) + v.shape[1:], dtype=np.float64)
     for r0 in range(0, v.shape[0], step):
         r1 = min(r0 + step, v.shape[0])
-        k = buf[: r1 - r0]
-        np.subtract(v[r0:r1], lo, out=k)
-        k *= scale
-        np.clip(k, 0, levels - 1, out=k)  # before the cast: truncation = floor for k >= 0
-        codes[r0:r1] = k
+        uniform_codes_into(v[r0:r1], lo, hi, levels, codes[r0:r1], buf[: r1 - r0])
     return codes
+
+
+def uniform_codes_into(
+    values: np.ndarray, lo: float, hi: float, levels: int, out: np.ndarray, scratch: np.ndarray
+) -> None:
+    """:func:`uniform_codes` of one block into ``out`` (integer, the block's shape), with
+    ``scratch`` (float64, the same shape; may be ``values`` itself, which is then lost)."""
+    np.subtract(values, lo, out=scratch)
+    scratch *= levels / (hi - lo)
+    np.clip(scratch, 0, levels - 1, out=scratch)  # before the cast: truncation = floor
+    out[...] = scratch
 
 
 def uniform_centres(lo: float, hi: float, levels: int) -> np.ndarray:

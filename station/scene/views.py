@@ -80,11 +80,15 @@ def plan_view(
     h, w = elevation.shape
     dx2 = (np.arange(w) * cell_x - obs[0]) ** 2
     dy2 = ((h - 1 - np.arange(h)) * cell_y - obs[1]) ** 2
-    depth = elevation - obs[2]
-    depth *= depth
-    depth += dx2[None, :]
-    depth += dy2[:, None]
-    np.sqrt(depth, out=depth)
+    depth = np.empty((h, w))
+    step = max(1, (1 << 16) // w)  # row blocks: each stays in the cache for its five passes
+    for r0 in range(0, h, step):
+        d = depth[r0 : r0 + step]
+        np.subtract(elevation[r0 : r0 + step], obs[2], out=d)
+        d *= d
+        d += dx2[None, :]
+        d += dy2[r0 : r0 + step, None]
+        np.sqrt(d, out=d)
     attrs = SceneAttributes(normals=normals, albedo=albedo, depth=depth, mask=~nodata)
     geometry = {
         "view": "plan",
