@@ -27,6 +27,12 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from station.apps import arguments as a
+from station.apps.build_options import (
+    add_build_options,
+    build_from_args,
+    given_build_options,
+    read_dem,
+)
 from station.apps.jsonout import write_json
 from station.apps.sun import parse_time
 from station.aspect import Aspect
@@ -102,21 +108,6 @@ VIEWS = ("plan", "perspective")
 DEFAULT_CODING, DEFAULT_VIEW = "paper44", "plan"
 #: The scene shown when neither ``--scene`` nor ``--dem`` is given.
 DEFAULT_SCENE = "sample:jacksboro"
-#: ``--dem``'s build options (attribute names): each means nothing without ``--dem``.
-DEM_BUILD_OPTIONS = (
-    "photo",
-    "photo_sun",
-    "eye",
-    "look",
-    "fov",
-    "size",
-    "observer",
-    "z",
-    "cell_size",
-    "nodata",
-)
-#: What a DEM's scene is built with when the option is not given (as station scene build).
-DEFAULT_FOV, DEFAULT_SIZE = 60.0, (512, 384)
 
 
 def add_scene_options(p: argparse.ArgumentParser) -> None:
@@ -188,60 +179,7 @@ def add_dem_options(p: argparse.ArgumentParser, *, size: bool = True) -> None:
         help="DEM to build the scene from: GeoTIFF (.tif), ESRI grid (.asc), .npy/.npz, "
         "sample:NAME or synthetic:WxH; --coding and --view say how; not with --scene",
     )
-    g.add_argument(
-        "--photo",
-        default=None,
-        help="aerial photo deshaded into the albedo (show it with --albedo photo); "
-        "'sample' for a sample DEM's own",
-    )
-    g.add_argument(
-        "--photo-sun", type=a.PHOTO_SUN, default=None, metavar="AZ,EL", help="sun of the photo"
-    )
-    g.add_argument(
-        "--eye", type=a.EYE, default=None, metavar="X,Y,Z", help="perspective eye, world metres"
-    )
-    g.add_argument(
-        "--look", type=a.LOOK, default=None, metavar="AZ,PITCH", help="look azimuth, pitch"
-    )
-    g.add_argument(
-        "--fov",
-        type=a.FIELD_OF_VIEW,
-        default=None,
-        help=f"horizontal field of view, (0, 179) degrees (default {DEFAULT_FOV:g})",
-    )
-    # which build options this parser has (check_dem_options refuses them without --dem)
-    p.set_defaults(dem_options=tuple(o for o in DEM_BUILD_OPTIONS if size or o != "size"))
-    if size:
-        g.add_argument(
-            "--size",
-            type=a.SCENE_SIZE,
-            default=None,
-            metavar="WxH",
-            help="perspective picture size (default {}x{})".format(*DEFAULT_SIZE),
-        )
-    g.add_argument(
-        "--observer", type=a.OBSERVER, default=None, metavar="X,Y,Z", help="plan view observer"
-    )
-    g.add_argument(
-        "--z",
-        type=a.Z_FACTOR,
-        default=None,
-        help=f"vertical exaggeration, > 0 and at most {a.MAX_Z_FACTOR:g} (default 1)",
-    )
-    g.add_argument(
-        "--cell-size",
-        type=a.CELL_SIZE,
-        default=None,
-        metavar="M",
-        help="cell size in metres of a DEM without georeferencing",
-    )
-    g.add_argument(
-        "--nodata",
-        type=float,
-        default=None,
-        metavar="V",
-        help="the DEM's nodata value, overriding the file's; nan: only NaN cells",
-    )
+    add_build_options(g, given=True, size=size)
 
 
 class _Given(argparse.Action):
@@ -277,49 +215,28 @@ def check_dem_options(args: argparse.Namespace) -> None:
             "give --scene or --dem, not both: --scene shows a built scene, --dem builds one "
             "from a DEM now"
         )
-    if args.dem is None:
-        for name in getattr(args, "dem_options", DEM_BUILD_OPTIONS):
-            if getattr(args, name, None) is not None:
-                flag = "--" + name.replace("_", "-")
-                raise ValueError(
-                    f"{flag} applies to a scene built from --dem; a scene bundle keeps what "
-                    f"it was built with (rebuild it: station scene build {flag} ...)"
-                )
+    given = given_build_options(args) if args.dem is None else []
+    if given:
+        flag = given[0]
+        raise ValueError(
+            f"{flag} applies to a scene built from --dem; a scene bundle keeps what "
+            f"it was built with (rebuild it: station scene build {flag} ...)"
+        )
 
 
 def read_dem_arg(args: argparse.Namespace) -> Dem:
     """The DEM of ``--dem`` (with ``--cell-size`` and ``--nodata``): a SceneError if unusable."""
-    from station.scene.dem import load_dem
-
-    return load_dem(args.dem, cell_size=args.cell_size, nodata=args.nodata)
+    return read_dem(args)
 
 
 def scene_from_dem(args: argparse.Namespace, dem: Dem | None = None) -> SceneBundle:
     """The scene of ``--dem`` (``dem`` if read already), built in memory with ``--coding``,
     ``--view`` and the build options, as ``station scene build`` builds it; the DEM's
     warnings and the build's are in ``SceneBundle.warnings``."""
-    from station.scene.bundle import build_scene
-
-    dem = read_dem_arg(args) if dem is None else dem
     coding, view = scene_spec(args)
-    photo = args.photo
-    if args.albedo == "photo" and photo is None:
-        photo = "sample"  # a sample DEM's own photo, as station scene build --albedo photo
-    return build_scene(
-        dem,
-        coding=coding,
-        view=view,
-        photo=photo,
-        photo_sun=args.photo_sun,
-        albedo="photo" if photo is not None else "constant",
-        eye=args.eye,
-        look=args.look,
-        fov=DEFAULT_FOV if args.fov is None else args.fov,
-        size=getattr(args, "size", None) or DEFAULT_SIZE,
-        observer=args.observer,
-        z_factor=1.0 if args.z is None else args.z,
-        nodata=args.nodata,
-    )
+    albedo = "photo" if args.albedo == "photo" or args.photo is not None else "constant"
+    dem = read_dem_arg(args) if dem is None else dem
+    return build_from_args(dem, args, coding=coding, view=view, albedo=albedo)
 
 
 def scene_spec(args: argparse.Namespace) -> tuple[str, str]:

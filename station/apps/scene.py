@@ -4,13 +4,19 @@ from __future__ import annotations
 
 import argparse
 import sys
-from datetime import datetime
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from station.apps import arguments as a
+from station.apps.build_options import (
+    add_build_options,
+    add_cell_size,
+    add_nodata,
+    build_from_args,
+    read_dem,
+)
 from station.apps.jsonout import dumps
 from station.files.atomic import atomic_write
 from station.files.images import save_image
@@ -18,12 +24,7 @@ from station.files.images import save_image
 if TYPE_CHECKING:  # the scene package (SciPy, scikit-image) is imported when a command runs
     from station.scene.dem import Dem
 
-__all__ = ["register", "add_cell_size"]
-
-_NODATA_HELP = (
-    "the DEM's nodata value, overriding the file's (as gdaldem -srcnodata); "
-    "nan: only NaN cells (turns off the detection of -32768, -9999, 3.4e38...)"
-)
+__all__ = ["register"]
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -62,7 +63,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         help="shade the border cells too (extrapolated neighbours)",
     )
     add_cell_size(shade)
-    shade.add_argument("--nodata", type=float, default=None, metavar="V", help=_NODATA_HELP)
+    add_nodata(shade)
     shade.add_argument(
         "--out", type=a.SHADE_FILE, required=True, help="FILE.npy (float64 0..255) or FILE.png"
     )
@@ -72,44 +73,6 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     sub = scene.add_subparsers(dest="scene_command", required=True, metavar="ACTION")
     build = sub.add_parser("build", help="build a scene bundle from a DEM (and a photo)")
     build.add_argument("--dem", required=True, help="DEM file, sample:NAME or synthetic:WxH")
-    build.add_argument(
-        "--photo", default=None, help="aerial photo file, or 'sample' for the sample DEM's own"
-    )
-    photo_sun = build.add_mutually_exclusive_group()
-    photo_sun.add_argument(
-        "--photo-sun",
-        type=a.PHOTO_SUN,
-        default=None,
-        metavar="AZ,EL",
-        help="sun of the photo (else --photo-time, else estimated from the photo)",
-    )
-    photo_sun.add_argument(
-        "--photo-time",
-        type=_photo_time,
-        default=None,
-        metavar="ISO8601",
-        help="when the photo was taken, e.g. 2024-06-21T10:30+02:00 (no zone: UTC); its "
-        "sun comes from the sun model at the DEM's place or --photo-lat/--photo-lon",
-    )
-    build.add_argument(
-        "--photo-lat",
-        type=a.LATITUDE,
-        default=None,
-        metavar="DEG",
-        help="latitude of the photo for --photo-time (default: the DEM's)",
-    )
-    build.add_argument(
-        "--photo-lon",
-        type=a.LONGITUDE,
-        default=None,
-        metavar="DEG",
-        help="longitude (east) of the photo for --photo-time (default: the DEM's)",
-    )
-    build.add_argument(
-        "--force",
-        action="store_true",
-        help="build even when the photo registers poorly to the DEM (warned)",
-    )
     build.add_argument(
         "--coding",
         default="paper44",
@@ -123,57 +86,13 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         help="plan: the DEM raster itself; perspective: seen from --eye",
     )
     build.add_argument(
-        "--eye",
-        type=a.EYE,
-        default=None,
-        metavar="X,Y,Z",
-        help="perspective eye, world metres (x east from the "
-        "west column, y north from the south row, z elevation)",
-    )
-    build.add_argument(
-        "--look",
-        type=a.LOOK,
-        default=None,
-        metavar="AZ,PITCH",
-        help="look azimuth and pitch (negative down), degrees",
-    )
-    build.add_argument(
-        "--fov",
-        type=a.FIELD_OF_VIEW,
-        default=60.0,
-        help="horizontal field of view, (0, 179) degrees",
-    )
-    build.add_argument(
-        "--size",
-        type=a.SCENE_SIZE,
-        default=(512, 384),
-        metavar="WxH",
-        help="perspective picture size (at most {}x{}, the largest device frame)".format(
-            *a.MAX_PICTURE
-        ),
-    )
-    build.add_argument(
-        "--observer",
-        type=a.OBSERVER,
-        default=None,
-        metavar="X,Y,Z",
-        help="plan view observer for depth (world metres)",
-    )
-    build.add_argument(
         "--albedo",
         default=None,
         choices=("constant", "photo"),
         help="albedo banks from the deshaded --photo, or none (constant); default photo "
         "when --photo is given, else constant",
     )
-    build.add_argument(
-        "--z",
-        type=a.Z_FACTOR,
-        default=1.0,
-        help=f"vertical exaggeration, > 0 and at most {a.MAX_Z_FACTOR:g}",
-    )
-    add_cell_size(build)
-    build.add_argument("--nodata", type=float, default=None, metavar="V", help=_NODATA_HELP)
+    add_build_options(build, given=False)
     build.add_argument(
         "--horizon",
         action="store_true",
@@ -197,28 +116,14 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     quality = sub.add_parser("quality", help="measured error of every orientation coding")
     quality.add_argument("--dem", default="sample:jacksboro", help="DEM (plan view)")
     add_cell_size(quality)
-    quality.add_argument("--nodata", type=float, default=None, metavar="V", help=_NODATA_HELP)
+    add_nodata(quality)
     quality.add_argument("--json", action="store_true", help="machine-readable output")
     quality.set_defaults(func=_cmd_quality)
 
 
-def add_cell_size(p: argparse.ArgumentParser) -> None:
-    """``--cell-size``: the cells of a DEM that carries no georeferencing."""
-    p.add_argument(
-        "--cell-size",
-        type=a.CELL_SIZE,
-        default=None,
-        metavar="M",
-        help="cell size in metres (1e-6..1e7) of a DEM without georeferencing (.npy, a "
-        "bare TIFF); default: the file's own, else 1 m with a warning",
-    )
-
-
 def _read_dem(args: argparse.Namespace, command: str) -> Dem:
     """The ``--dem`` of a command, its warnings (e.g. no georeferencing) printed."""
-    from station.scene.dem import load_dem
-
-    dem = load_dem(args.dem, cell_size=args.cell_size, nodata=args.nodata)
+    dem = read_dem(args)
     for line in dem.warnings:
         print(f"station {command}: warning: {line}", file=sys.stderr)
     return dem
@@ -263,31 +168,9 @@ def _cmd_shade(args: argparse.Namespace) -> int:
 
 
 def _cmd_build(args: argparse.Namespace) -> int:
-    from station.scene.bundle import build_scene
-
-    albedo = args.albedo or ("photo" if args.photo else "constant")
-    photo = args.photo
-    if albedo == "photo" and photo is None:
-        photo = "sample"
     dem = _read_dem(args, "scene build")
-    bundle = build_scene(
-        dem,
-        coding=args.coding,
-        view=args.view,
-        photo=photo,
-        photo_sun=args.photo_sun,
-        photo_time=args.photo_time,
-        photo_place=(args.photo_lat, args.photo_lon),
-        force_photo=args.force,
-        albedo=albedo,
-        eye=args.eye,
-        look=args.look,
-        fov=args.fov,
-        size=args.size,
-        observer=args.observer,
-        z_factor=args.z,
-        nodata=args.nodata,
-        horizon=args.horizon,
+    bundle = build_from_args(
+        dem, args, coding=args.coding, view=args.view, albedo=args.albedo, horizon=args.horizon
     )
     for line in bundle.warnings[len(dem.warnings) :]:  # the DEM's were printed already
         print(f"station scene build: warning: {line}", file=sys.stderr)
@@ -297,16 +180,6 @@ def _cmd_build(args: argparse.Namespace) -> int:
     if m["albedo"].get("correlation") is not None:
         print(f"  {_photo_line(m['albedo'])}")
     return 0
-
-
-def _photo_time(text: str) -> datetime:
-    """An argparse type: an ISO 8601 instant (a time without a zone is UTC)."""
-    try:
-        return datetime.fromisoformat(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"{text!r}: expected an ISO 8601 time such as 2024-06-21T10:30:00+02:00"
-        ) from None
 
 
 def _photo_line(albedo: dict[str, Any]) -> str:
