@@ -11,7 +11,8 @@ schedule:
 - fast timing: the endpoint makes its own blanks when a command needs one, and the frame is
   published at once after such a blank, before the reply leaves, so a host that got the
   COMMIT reply finds the new picture in the video output; a tick makes a blank only when
-  bank loads or passes wait to be shown, and publishes them.
+  bank loads or passes wait to be shown, and publishes them (on a large frame, not at every
+  tick of a long load: ``SHOW_SPACING``).
 
 The device reads no more than it can answer (SPEC.md section 2.7).  Replies wait in an
 output buffer of ``output_limit`` bytes (two of the largest frames) and leave with

@@ -44,17 +44,22 @@ def error_stats(
     >>> error_stats(np.full((1, 1, 3), 10, np.uint8), np.full((1, 1, 3), 10.5)).max
     0.5
     """
-    f = np.asarray(frame, dtype=np.float64)
-    r = np.asarray(reference, dtype=np.float64)
+    f = np.asarray(frame)
+    r = np.asarray(reference)
     if f.shape != r.shape:
         raise ValueError(f"frame {f.shape} and reference {r.shape} differ in shape")
-    d = np.abs(f - r)
+    # One float64 array of the differences, made in place (no float64 copy of the frame,
+    # no second one for the absolute value, none for the percentile, which may reorder it
+    # once the mean is taken): about a third of the memory on a 4096^2 frame.
+    d = np.subtract(f, r, dtype=np.float64)
+    np.abs(d, out=d)
     if mask is not None:
         d = d[np.asarray(mask, dtype=bool)]
     d = d.reshape(-1)
     if d.size == 0:
         return ErrorStats(0.0, 0.0, 0.0)
-    return ErrorStats(float(np.sqrt(np.mean(d * d))), float(np.percentile(d, 99)), float(d.max()))
+    rmse = float(np.sqrt(np.mean(d * d)))
+    return ErrorStats(rmse, float(np.percentile(d, 99, overwrite_input=True)), float(d.max()))
 
 
 def wrong_side_share(device: np.ndarray, reference: np.ndarray, mask: np.ndarray) -> float:
