@@ -28,7 +28,7 @@ from station.errors import PlanError, SceneError
 from station.scene.bundle import SceneBundle
 from station.scene.codings import OrientationKind, Paper44Coding
 
-__all__ = ["PreparedScene", "prepare_scene", "Tuples"]
+__all__ = ["PreparedScene", "forget_prepared", "prepare_scene", "Tuples"]
 
 
 @runtime_checkable
@@ -445,6 +445,13 @@ def _prepare(scene: SceneBundle, frame: tuple[int, int]) -> PreparedScene:
 _CACHE: dict[int, tuple[Any, dict[tuple[int, int], PreparedScene]]] = {}
 _LOCK = threading.Lock()
 _CACHE_SIZE = 8
+
+
+def forget_prepared() -> None:
+    """Forget every prepared scene, so that the next compile of a scene prepares it again
+    (a benchmark's first load is then a first load)."""
+    with _LOCK:
+        _CACHE.clear()
 
 
 def prepare_scene(scene: SceneBundle, frame: tuple[int, int]) -> PreparedScene:

@@ -160,9 +160,11 @@ def _full_load(bundle: SceneBundle) -> dict[str, float]:
     Its time (ms, until the picture is in the video output), the part of it spent
     compiling the aspect, and the bytes it sent."""
     from station.aspect import Aspect
+    from station.compiler.prepare import forget_prepared
     from station.controller import Station
     from station.transport.connect import connect
 
+    forget_prepared()  # a repeat must prepare the scene again, as a first load does
     with connect(None, profile=PROFILE, timing="fast") as device:
         station = Station(device.link, bundle, video=device.video)
         report = station.apply(Aspect(sun_azimuth=135.0, sun_elevation=30.0))
