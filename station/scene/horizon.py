@@ -7,18 +7,24 @@ centred on azimuth ``k * 360 / N``) and one ``skyview`` bank; only the bank of t
 sector is ever on the device.
 
 **The sweep.** The horizon of a cell in one direction is the steepest line from it to any
-terrain point behind it along that direction. Along one line of cells, the candidates form
-the upper convex hull of the profile behind the cell, and the hull of the next cell is this
-one's from the tangent point on: so each cell keeps a pointer to its own horizon point, and
-the next cell walks that chain while the slope still rises (exact, amortised a few steps a
-cell).  Every line of a direction is swept at once, one row (or column) of the grid per step:
-the grid is sheared so that the digital lines of the direction become columns (their cells
-deviate at most half a cell sideways from the ideal line); for an oblique direction the lines
-are ``LINE_DENSITY`` times as dense as the columns, which halves the sideways error (the
-share of wrong-side shadow pixels against the marched reference halves with it, see
-``bench shadows``) for twice the work.  Earth curvature (with standard
-refraction, ``R_EFF``) enters as ``z - u^2 / (2 R)`` on the distance ``u`` along the line,
-which keeps the hull exact, and a ``-u / R`` correction of each cell's slope.
+terrain point behind it along that direction; every cell of a direction is done at once, in
+whole-array steps (no loop over lines or cells). The grid is turned so that the direction
+points up the rows, ``s`` columns sideways per row (``0 <= s <= 1``). The near field,
+``NEAR_ROWS`` rows, is marched exactly on each cell's own line: its crossings of the rows
+and columns are shifted copies of the grid (bilinear, one array operation per crossing).
+The far field comes from the digital lines one column apart (heights linear along each
+row), pooled along each line into a pyramid of blocks of ``2^L`` rows that keeps each
+block's highest point (a real terrain point: the pooling never raises a horizon, and a
+block is at most a seventh of its distance); from the top level down, each block keeps the
+steepest of its parent's point and the ``FAR_OFFSETS + 1`` blocks an octave of distance up
+the line, seen from the block's middle height. A cell takes the far horizon of the two
+lines beside it, weighted by its distance to them, corrected for its own height against
+theirs (exact on a plane). Against the marched reference the angles are closer than the
+exact hull walk along the lines that this replaced (RMS 0.05-0.09 deg against 0.08-0.13
+deg on Jacksboro), and 9-12 times faster (``bench shadows``). Earth curvature (with
+standard refraction, ``R_EFF``) enters the far field as ``z - u^2 / (2 R)`` on the distance
+``u`` along the line, and a ``-u / R`` correction of each cell's slope; the near field
+takes ``-d / (2 R)`` on its own distance ``d``. The sectors run two at a time in threads.
 
 The sky-view factor integrates the sectors' horizons over the circle
 (:func:`station.physics.shadows.sky_view_from_horizons`).
@@ -32,10 +38,13 @@ sky-view factor uniform over its range.
 from __future__ import annotations
 
 import math
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
 from numpy.typing import NDArray
 
 from station.errors import SceneError
@@ -60,9 +69,10 @@ __all__ = [
 ]
 
 Floats = NDArray[np.float64]
+F32 = NDArray[np.float32]
 
 #: Sectors of the horizon banks: 32 sectors of 11.25 degrees. ``bench shadows`` measures
-#: the wrong-side pixels at 10 degrees of sun on Jacksboro: about 0.3-0.5 % at a sector's
+#: the wrong-side pixels at 10 degrees of sun on Jacksboro: about 0.1-0.4 % at a sector's
 #: centre (the sweep and the 8-bit code) and about 3 % at its edge (the sun 5.6 degrees off
 #: the bank's azimuth). Interpolating the two neighbouring banks would bring the edge to
 #: about 0.7-0.9 % with 32 sectors and 0.4-0.5 % with 64 (measured offline on the banks).
@@ -71,11 +81,17 @@ SECTORS = 32
 #: before the sun sinks that low (``station.physics.lighting.DIRECT_FADE``).
 FLOOR_DEG = DIRECT_FLOOR_DEG
 SKYVIEW_BANK = "skyview"
-#: Rows next to a cell whose terrain is marched on the cell's own line (the sweep's lines
-#: pass up to a column beside a cell, which matters most close by).
-NEAR_ROWS = 2
-#: Lines per column of an oblique sweep (an axis direction's lines are its columns).
-LINE_DENSITY = 2
+#: Rows next to a cell whose terrain is marched exactly on the cell's own line.
+NEAR_ROWS = 14
+#: Blocks per octave of distance in the far field's pyramid (see ``_far_chunk``): the
+#: highest point of a block at most a seventh of its distance stands for the whole block.
+FAR_OFFSETS = 8
+#: Sectors swept at once (threads; at most the CPUs).
+THREADS = 2
+#: Cells per block of the sky-view integral.
+SKY_BLOCK = 32768
+#: Lines per chunk of the far field (the pyramid of a chunk stays in the cache).
+FAR_CHUNK = 128
 
 
 def sector_bank(k: int) -> str:
@@ -202,144 +218,190 @@ def _orient(azimuth: float, cell_x: float, cell_y: float) -> tuple[bool, bool, b
     return transpose, flip_r, flip_c, min(s, 1.0)
 
 
-def _walk(
-    flat: Floats,
-    us: Floats,
-    hull: NDArray[np.int32],
-    wc: int,
-    k: int,
-    c: NDArray[np.intp],
-    prev: NDArray[np.intp],
-) -> NDArray[np.int32]:
-    """Sample ``k`` of lines ``c`` (predecessor samples ``prev``): walk the hull chain from the
-    predecessor while the slope rises; returns the tangent point (sample id) of each."""
-    here = k * wc + c
-    zp, up = flat[here], us[here]
-    cand = prev.astype(np.int32)
-    slope = (flat[prev * wc + c] - zp) / (up - us[prev * wc + c])
-    act = np.arange(c.size)
-    while act.size:
-        nxt = hull[cand[act] * wc + c[act]]
-        has = nxt >= 0
-        act, nxt = act[has], nxt[has]
-        at = nxt * wc + c[act]
-        sn = (flat[at] - zp[act]) / (up[act] - us[at])
-        rise = sn >= slope[act]
-        act, nxt, sn = act[rise], nxt[rise], sn[rise]
-        cand[act] = nxt
-        slope[act] = sn
-    return cand
+def _shifted(g: F32, a: int, fr: float, b: int, fc: float) -> F32:
+    """Heights (bilinear) at row ``i - a + fr`` and column ``j + b + fc`` for the cells
+    ``i >= a``, ``j < w - b - (fc > 0)`` that have them (``0 <= fr, fc < 1``)."""
+    n, w = g.shape
+    rows, cols = n - a, w - b - (1 if fc > 0 else 0)
+    zz: F32 = g[:rows, b : b + cols]
+    if fc > 0:
+        zz = zz + (g[:rows, b + 1 : b + 1 + cols] - zz) * np.float32(fc)
+    if fr > 0:
+        low: F32 = g[1 : rows + 1, b : b + cols]
+        if fc > 0:
+            low = low + (g[1 : rows + 1, b + 1 : b + 1 + cols] - low) * np.float32(fc)
+        zz = zz + (low - zz) * np.float32(fr)
+    return zz
+
+
+def _near(g: F32, s: float, step: float) -> F32:
+    """The steepest slope (curvature included) from each cell to its own line's crossings of
+    the rows and the columns within ``NEAR_ROWS`` rows (-inf where the line leaves the grid)."""
+    n, w = g.shape
+    ts = [float(k) for k in range(1, NEAR_ROWS + 1)]  # row crossings, in rows
+    if s > 0:  # column crossings
+        ts += [m / s for m in range(1, int(NEAR_ROWS * s) + 1) if m / s < NEAR_ROWS - 1e-9]
+    best = np.full((n, w), -np.inf, dtype=np.float32)
+    for t in ts:
+        a = int(math.ceil(t - 1e-9))
+        b = int(math.floor(s * t + 1e-9))
+        fr, fc = max(a - t, 0.0), max(s * t - b, 0.0)
+        fr, fc = (fr if fr > 1e-9 else 0.0), (fc if fc > 1e-9 else 0.0)
+        cols = w - b - (1 if fc > 0 else 0)
+        if a >= n or cols <= 0:
+            continue
+        d = t * step
+        sl = _shifted(g, a, fr, b, fc) - g[a:, :cols]
+        sl *= np.float32(1.0 / d)
+        sl -= np.float32(d / (2.0 * R_EFF))
+        np.maximum(best[a:, :cols], sl, out=best[a:, :cols])
+    return best
+
+
+def _lines(g: F32, s: float, step: float) -> F32:
+    """(n, W) the heights of the lines at each row less the curvature drop from row 0, -inf
+    off the grid: line ``l`` passes row ``i`` at column ``l - i s`` (linear along the row)."""
+    n, w = g.shape
+    wc = w + int(math.ceil((n - 1) * s)) + 1
+    lam = np.arange(wc, dtype=np.float64)
+    xs = np.arange(w, dtype=np.float64)
+    zs = np.empty((n, wc), dtype=np.float32)
+    curv = 1.0 / (2.0 * R_EFF)
+    for i in range(n):
+        u = i * step
+        zs[i] = np.interp(lam - i * s, xs, g[i], left=-np.inf, right=-np.inf) - curv * u * u
+    return zs
+
+
+def _far(zs: F32) -> tuple[F32, F32]:
+    """The far horizon point (height, row) of every pair of rows of each line: the terrain
+    ``2 FAR_OFFSETS - 3`` rows or more up the line (height -inf: none); line by line in
+    chunks, so that the pyramid of a chunk stays in the cache."""
+    n, wc = zs.shape
+    nb = (n + 1) // 2
+    hz = np.empty((nb, wc), np.float32)
+    hr = np.empty((nb, wc), np.float32)
+    for a in range(0, wc, FAR_CHUNK):
+        hz[:, a : a + FAR_CHUNK], hr[:, a : a + FAR_CHUNK] = _far_chunk(
+            np.ascontiguousarray(zs[:, a : a + FAR_CHUNK])
+        )
+    return hz, hr
+
+
+def _far_chunk(zs: F32) -> tuple[F32, F32]:
+    """:func:`_far` of a few lines.
+
+    Level ``L`` of the pyramid pools blocks of ``2^L`` rows: the highest point of each
+    block (its height and row: a real terrain point, so the horizon is never raised by the
+    pooling) and the middle height of the block's cells as its viewer. From the top level
+    down, each block takes its parent's far point and keeps the steepest, seen from its
+    viewer, of that and of the blocks ``FAR_OFFSETS - 1 .. 2 FAR_OFFSETS - 1`` up the line
+    (an octave of distance per level, the block at most a seventh of its distance).
+    """
+    n, wc = zs.shape
+    levels: list[tuple[F32, F32, F32]] = []  # per level: highest point, its row, viewer
+    pz: F32 = zs
+    pr: F32 = np.broadcast_to(np.arange(n, dtype=np.float32)[:, None], zs.shape)
+    lo: F32 = np.where(np.isfinite(zs), zs, np.float32(np.nan))  # the viewers' heights
+    hi: F32 = lo
+    size = 1
+    while True:
+        if pz.shape[0] % 2:
+            pz = np.concatenate([pz, np.full((1, wc), -np.inf, np.float32)])
+            pr = np.concatenate([pr, np.zeros((1, wc), np.float32)])
+            lo, hi = np.concatenate([lo, lo[-1:]]), np.concatenate([hi, hi[-1:]])
+        take = pz[1::2] > pz[0::2]
+        pz = np.where(take, pz[1::2], pz[0::2])
+        pr = np.where(take, pr[1::2], pr[0::2])
+        lo, hi = np.fmin(lo[0::2], lo[1::2]), np.fmax(hi[0::2], hi[1::2])  # nan: no cell
+        size *= 2
+        levels.append((pz, pr, np.nan_to_num((lo + hi) * np.float32(0.5))))
+        if pz.shape[0] <= FAR_OFFSETS or size >= n:
+            break
+    bz: F32 | None = None
+    br: F32 = np.zeros((0, wc), np.float32)
+    for lev in range(len(levels) - 1, -1, -1):
+        pz, pr, view = levels[lev]
+        nb = pz.shape[0]
+        u = ((np.arange(nb, dtype=np.float32) + 0.5) * 2 ** (lev + 1) - 0.5)[:, None]
+        if bz is None:
+            bz = np.full((nb, wc), -np.inf, np.float32)
+            br = np.zeros((nb, wc), np.float32)
+            sl = np.full((nb, wc), -np.inf, np.float32)
+        else:
+            bz, br = np.repeat(bz, 2, axis=0)[:nb], np.repeat(br, 2, axis=0)[:nb]
+            sl = (bz - view) / (u - br)
+        cs = np.empty((nb, wc), np.float32)
+        den = np.empty((nb, wc), np.float32)
+        up = np.empty((nb, wc), bool)
+        for k in range(FAR_OFFSETS - 1, min(2 * FAR_OFFSETS, nb)):
+            m = nb - k
+            np.subtract(pz[:m], view[k:], out=cs[:m])
+            np.subtract(u[k:], pr[:m], out=den[:m])
+            np.divide(cs[:m], den[:m], out=cs[:m])
+            np.greater(cs[:m], sl[k:], out=up[:m])
+            np.copyto(sl[k:], cs[:m], where=up[:m])
+            np.copyto(bz[k:], pz[:m], where=up[:m])
+            np.copyto(br[k:], pr[:m], where=up[:m])
+    assert bz is not None
+    return bz, br
 
 
 def _sweep(z: Floats, s: float, row_m: float, col_m: float) -> NDArray[np.float32]:
     """Horizon angles (degrees) of a grid whose obstacles lie up the rows, ``s`` columns to
     the right per row (0 <= s <= 1); -90 where nothing is in the way.
 
-    Line ``l`` passes row ``i`` at column ``l - i s``, where its height is interpolated along
-    the row, and between two rows it may cross a column, where its height is interpolated
-    along the column: the profile of the bilinear surface at every grid line it crosses
-    (samples ``2 i + 1`` and ``2 i``). A cell between lines ``floor(l)`` and ``floor(l) + 1``
-    takes the slope from its own height to each line's horizon point, weighted by its
-    distance to the lines; lines are ``LINE_DENSITY`` to a column when ``s > 0``.
+    The near field (``NEAR_ROWS`` rows) is marched exactly on each cell's own line, at its
+    crossings of the rows and columns (bilinear heights). The far field comes from lines one
+    column apart (line ``l`` passes row ``i`` at column ``l - i s``, heights linear along
+    the row), whose far horizon points (:func:`_far`) each cell sees from its own height,
+    weighted between the two lines beside it by its distance to them.
     """
     n, w = z.shape
+    g = z.astype(np.float32)
     step = math.hypot(row_m, s * col_m)  # metres along the line per row
-    shift = np.arange(n) * s
-    dens = LINE_DENSITY if s > 0 else 1
-    wc = (w + int(math.ceil(shift[-1])) + 1) * dens
-    curv = 1.0 / (2.0 * R_EFF)
-    lam = np.arange(wc, dtype=np.float64) / dens  # line positions, in columns at row 0
-    zs = np.full((2 * n, wc), np.nan)
-    us = np.zeros((2 * n, wc))
-    # row crossings
-    pos = lam[None, :] - shift[:, None]
-    inside = (pos >= 0.0) & (pos <= w - 1.0)
-    p = np.clip(pos, 0.0, w - 1.0)
-    j0 = np.minimum(p.astype(np.intp), w - 2)
-    f = p - j0
-    rows = np.arange(n)[:, None]
-    u_row = np.arange(n) * step
-    zr = z[rows, j0] * (1.0 - f) + z[rows, j0 + 1] * f - (u_row * u_row * curv)[:, None]
-    zs[1::2] = np.where(inside, zr, np.nan)
-    us[1::2] = u_row[:, None]
-    # column crossings between rows i - 1 and i (none for s = 0)
-    if s > 0:
-        m = np.floor(pos[:-1] - 1e-9)  # the column crossed after leaving row i - 1
-        y = (lam[None, :] - m) / s  # the fractional row where it is crossed
-        i0 = np.arange(n - 1)[:, None]
-        frac = y - i0
-        ok = (frac > 1e-9) & (frac < 1.0 - 1e-9) & (m >= 0) & (m <= w - 1)
-        mc = np.clip(m, 0, w - 1).astype(np.intp)
-        uc = y * step
-        zc = z[i0, mc] * (1.0 - frac) + z[i0 + 1, mc] * frac - uc * uc * curv
-        zs[2:-1:2] = np.where(ok, zc, np.nan)
-        us[2:-1:2] = uc
-    flat, uf = zs.reshape(-1), us.reshape(-1)
-    valid = ~np.isnan(zs)
-    hull = np.full(2 * n * wc, -1, dtype=np.int32)  # sample id of each sample's horizon point
-    # the horizon point seen from each row sample among the samples NEAR_ROWS rows or more
-    # away: the cells nearer than that are marched exactly on the cell's own line below
-    view = np.full((n, wc), -1, dtype=np.int32)
-    back = 2 * NEAR_ROWS
-    for i in range(1, n):
-        kc, kr = 2 * i, 2 * i + 1
-        c = np.flatnonzero(valid[kc] & valid[kr - 2])
-        if c.size:
-            hull[kc * wc + c] = _walk(flat, uf, hull, wc, kc, c, np.full(c.size, kr - 2, np.intp))
-        c = np.flatnonzero(valid[kr] & (valid[kr - 2] | valid[kc]))
-        if c.size:
-            prev = np.where(valid[kc, c], kc, kr - 2).astype(np.intp)
-            hull[kr * wc + c] = _walk(flat, uf, hull, wc, kr, c, prev)
-        if kr - back >= 1:
-            c = np.flatnonzero(valid[kr] & valid[kr - back])
-            if c.size:
-                view[i, c] = _walk(flat, uf, hull, wc, kr, c, np.full(c.size, kr - back, np.intp))
-    # each cell from its own height to the horizon points of its two neighbouring lines
-    cl = (np.arange(w)[None, :] + shift[:, None]) * dens
-    l0 = np.floor(cl).astype(np.intp)
-    fl = cl - l0
-    zcell = z - (u_row * u_row * curv)[:, None]
-    acc = np.zeros((n, w))
-    wsum = np.zeros((n, w))
-    for lines, weight in ((l0, 1.0 - fl), (l0 + 1, fl)):
-        lc = np.clip(lines, 0, wc - 1)
-        hp = np.where((lines >= 0) & (lines < wc), view[np.arange(n)[:, None], lc], -1)
-        ok = hp >= 0
-        at = np.where(ok, hp, 0) * wc + lc
-        du = np.maximum(u_row[:, None] - uf[at], 1e-9)
-        sl = (flat[at] - zcell) / du
-        acc += np.where(ok, weight * sl, 0.0)
-        wsum += np.where(ok, weight, 0.0)
-    far = np.where(wsum > 0, acc / np.maximum(wsum, 1e-300), -np.inf)
-    slope = np.maximum(far, _near(z, s, row_m, col_m, step)) - u_row[:, None] / R_EFF
-    out: NDArray[np.float32] = np.degrees(np.arctan(slope)).astype(np.float32)
+    zs = _lines(g, s, step)
+    wc = zs.shape[1]
+    hz, hr = _far(zs)
+    rows = np.arange(n)
+    u_row = rows * step
+    zcell = g - (u_row * u_row / (2.0 * R_EFF)).astype(np.float32)[:, None]
+    off = np.floor(rows * s + 1e-9).astype(np.intp)  # the line at cell (i, 0) is off[i]
+    frac = (rows * s - off).astype(np.float32)[:, None]
+    ucell = u_row.astype(np.float32)[:, None]
+    acc, dsum, wsum, zsum, zw = (np.zeros((n, w), np.float32) for _ in range(5))
+    for shift, weight in ((0, 1.0 - frac), (1, frac)):
+        if not (weight > 0).any():
+            continue  # an axis direction: the cells lie on the lines
+        # row i of the cells lies on w consecutive lines; row i // 2 of their far points
+        at = (rows >> 1) * wc + off + shift
+        pz = sliding_window_view(hz.reshape(-1), w)[at]  # copies
+        du = sliding_window_view(hr.reshape(-1), w)[at]
+        zl = sliding_window_view(zs.reshape(-1), w)[rows * wc + off + shift]
+        on = np.isfinite(zl) & (weight > 0)
+        ok = on & np.isfinite(pz)
+        np.copyto(zl, np.float32(0.0), where=~on)
+        zsum += weight * zl
+        zw += weight * on
+        np.copyto(pz, zl, where=~ok)
+        du *= np.float32(-step)
+        du += ucell
+        np.maximum(du, np.float32(1e-3), out=du)
+        wk = weight * ok
+        acc += wk * ((pz - zl) / du)
+        dsum += wk * du
+        wsum += wk
+    # the mean of the lines' own horizons, and the cell's height against theirs
+    has = wsum > 0
+    np.copyto(wsum, np.float32(1.0), where=~has)
+    np.copyto(dsum, np.float32(1.0), where=~has)
+    np.copyto(zw, np.float32(1.0), where=zw <= 0)
+    far = (acc + (zsum / zw - zcell) * (wsum * wsum / dsum)) / wsum
+    far -= (u_row / R_EFF).astype(np.float32)[:, None]
+    np.copyto(far, np.float32(-np.inf), where=~has)
+    slope = np.maximum(far, _near(g, s, step))
+    out: NDArray[np.float32] = np.arctan(slope) * np.float32(180.0 / math.pi)
     return out
-
-
-def _near(z: Floats, s: float, row_m: float, col_m: float, step: float) -> Floats:
-    """The steepest slope from each cell to its own line's crossings of the grid lines
-    within ``NEAR_ROWS`` rows (bilinear heights; -inf where the line leaves the grid)."""
-    n, w = z.shape
-    ts = [float(k) for k in range(1, NEAR_ROWS + 1)]  # row crossings, in rows
-    if s > 0:
-        ts += [m / s for m in range(1, int(NEAR_ROWS * s) + 1) if m / s < NEAR_ROWS - 1e-9]
-    best = np.full((n, w), -np.inf)
-    rows = np.arange(n, dtype=np.float64)[:, None]
-    cols = np.arange(w, dtype=np.float64)[None, :]
-    for t in ts:
-        r = np.broadcast_to(rows - t, (n, w))
-        c = np.broadcast_to(cols + s * t, (n, w))
-        ok = (r >= 0) & (c <= w - 1)
-        r0 = np.clip(np.floor(r), 0, n - 2).astype(np.intp)
-        c0 = np.clip(np.floor(c), 0, w - 2).astype(np.intp)
-        fr, fc = np.clip(r - r0, 0, 1), np.clip(c - c0, 0, 1)
-        zz = (z[r0, c0] * (1 - fc) + z[r0, c0 + 1] * fc) * (1 - fr) + (
-            z[r0 + 1, c0] * (1 - fc) + z[r0 + 1, c0 + 1] * fc
-        ) * fr
-        d = t * step
-        sl = (zz - z) / d - d / (2.0 * R_EFF)
-        best = np.where(ok, np.maximum(best, sl), best)
-    return best
 
 
 def horizon_angles(
@@ -362,8 +424,9 @@ def horizon_angles(
     if z.ndim != 2 or min(z.shape) < 2 or not np.isfinite(z).all():
         raise SceneError("horizon angles need a finite 2-D elevation grid of at least 2x2")
     out = np.empty((len(azimuths), *z.shape), dtype=np.float32)
-    for k, az in enumerate(azimuths):
-        transpose, flip_r, flip_c, s = _orient(float(az), cell_x, cell_y)
+
+    def one(k: int) -> None:
+        transpose, flip_r, flip_c, s = _orient(float(azimuths[k]), cell_x, cell_y)
         g = z.T if transpose else z
         row_m, col_m = (cell_x, cell_y) if transpose else (cell_y, cell_x)
         if flip_r:
@@ -376,6 +439,15 @@ def horizon_angles(
         if flip_r:
             h = h[::-1]
         out[k] = h.T if transpose else h
+
+    # numpy lets go of the interpreter in its loops: the sectors run side by side
+    workers = max(1, min(THREADS, os.cpu_count() or 1, len(azimuths)))
+    if workers == 1:
+        for k in range(len(azimuths)):
+            one(k)
+    else:
+        with ThreadPoolExecutor(workers, thread_name_prefix="horizon") as pool:
+            list(pool.map(one, range(len(azimuths))))
     return out
 
 
@@ -390,6 +462,21 @@ class HorizonBanks:
     codings: dict[str, BankCoding]
     sky_view: Floats  #: (H, W) unquantised sky-view factor
     sectors: int
+
+
+def _sky_view(hz: NDArray[np.float32], az: Floats, normals: Floats) -> Floats:
+    """:func:`station.physics.shadows.sky_view_from_horizons` in blocks of rows (each block's
+    temporaries stay in the cache), side by side in threads: the same values."""
+    n, w = hz.shape[1:]
+    rows = max(1, SKY_BLOCK // max(w, 1))
+    out = np.empty((n, w))
+
+    def block(a: int) -> None:
+        out[a : a + rows] = sky_view_from_horizons(hz[:, a : a + rows], az, normals[a : a + rows])
+
+    with ThreadPoolExecutor(max(1, min(THREADS, os.cpu_count() or 1))) as pool:
+        list(pool.map(block, range(0, n, rows)))
+    return out
 
 
 def horizon_banks(
@@ -427,7 +514,7 @@ def horizon_banks(
         coding = HorizonCoding(k, sectors, lo, hi, top)
         banks[sector_bank(k)] = coding.encode(h)
         codings[sector_bank(k)] = coding
-    svf = sky_view_from_horizons(hz, az, normals)
+    svf = _sky_view(hz, az.astype(np.float64), np.asarray(normals, dtype=np.float64))
     lo, hi = padded_range(svf[terrain] if terrain.any() else svf.reshape(-1))
     sv = SkyViewCoding(lo, hi, sectors)
     banks[SKYVIEW_BANK] = sv.encode(svf)

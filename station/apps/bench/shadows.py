@@ -8,8 +8,8 @@
   shadows and sky light and without them, over the same suns, on a device (``connect``).
 - **Wire**: a sun move within a sector (bytes, banks) and a move into the next sector.
 - **Preprocessing**: horizon and sky-view banks of a synthetic DEM (4096^2; ``--quick``
-  1024^2), projected from one axis and one oblique sector, with Horn's normals of the same
-  grid timed in the same run as the baseline.
+  1024^2), all sectors, and one axis and one oblique sector alone, with Horn's normals of
+  the same grid timed in the same run as the baseline.
 """
 
 from __future__ import annotations
@@ -141,12 +141,10 @@ def _same_bytes(st: Any, aspect: Any) -> bool:
 def _preprocessing(quick: bool) -> dict[str, Any]:
     """Horizon and sky-view preprocessing of a synthetic DEM against Horn's normals.
 
-    The sweep's cost per sector depends only on whether the direction is an axis (one line
-    per column) or oblique (``LINE_DENSITY`` lines per column): one of each is timed and the
-    total for every sector projected from them (at 4096^2 the full run would take many
-    minutes); ``--quick`` also times the full ``horizon_banks`` of its 1024^2 grid.
+    The full ``horizon_banks`` (every sector and the sky view, the sectors two at a time in
+    threads) is timed, and one axis and one oblique sector alone (one thread) for the cost
+    per sector; Horn's normals of the same grid, timed in the same run, are the baseline.
     """
-    from station.physics.shadows import sky_view_from_horizons
     from station.scene.horizon import SECTORS, horizon_angles, horizon_banks
     from station.scene.orientation import horn_normals
     from station.scene.synthetic import synthetic_dem
@@ -159,32 +157,23 @@ def _preprocessing(quick: bool) -> dict[str, Any]:
     t_normals = time.perf_counter() - t0
     width = 360.0 / SECTORS
     timed: dict[str, float] = {}
-    hz = []
     for kind, az in (("axis", 0.0), ("oblique", 3 * width)):
         t0 = time.perf_counter()
-        hz.append(horizon_angles(z, dem.cell_x, dem.cell_y, [az])[0])
+        horizon_angles(z, dem.cell_x, dem.cell_y, [az])
         timed[kind] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    sky_view_from_horizons(np.stack(hz), [0.0, 180.0], normals)
-    t_sky = (time.perf_counter() - t0) * SECTORS / 2
-    axis = sum(1 for k in range(SECTORS) if (k * width) % 90.0 == 0.0)
-    projected = axis * timed["axis"] + (SECTORS - axis) * timed["oblique"] + t_sky
-    out: dict[str, Any] = {
+    horizon_banks(z, dem.cell_x, dem.cell_y, normals, sectors=SECTORS)
+    t_all = time.perf_counter() - t0
+    return {
         "size": side,
         "sectors": SECTORS,
         "axis_sector_s": round(timed["axis"], 3),
         "oblique_sector_s": round(timed["oblique"], 3),
-        "sky_view_s": round(t_sky, 3),
-        "horizon_s": round(projected, 3),
-        "measured": "projected from one axis and one oblique sector",
+        "horizon_s": round(t_all, 3),
+        "measured": "the full horizon_banks (every sector and the sky view)",
         "normals_s": round(t_normals, 3),
-        "ratio_to_normals": round(projected / max(t_normals, 1e-9), 1),
+        "ratio_to_normals": round(t_all / max(t_normals, 1e-9), 1),
     }
-    if quick:
-        t0 = time.perf_counter()
-        horizon_banks(z, dem.cell_x, dem.cell_y, normals, sectors=SECTORS)
-        out["full_horizon_banks_s"] = round(time.perf_counter() - t0, 3)
-    return out
 
 
 def run_shadow_bench(quick: bool = False) -> dict[str, Any]:
@@ -227,12 +216,10 @@ def _main(args: argparse.Namespace) -> int:
     print(f"multipass and cascade frames identical: {d['bytes_identical']}")
     print(
         f"horizon + sky view of {p['size']}^2 ({p['sectors']} sectors): {p['horizon_s']} s "
-        f"projected ({p['axis_sector_s']} s an axis sector, {p['oblique_sector_s']} s an "
+        f"({p['axis_sector_s']} s an axis sector alone, {p['oblique_sector_s']} s an "
         f"oblique one; {p['ratio_to_normals']}x Horn's normals of the same grid, "
         f"{p['normals_s']} s; target <= 10 s)"
     )
-    if "full_horizon_banks_s" in p:
-        print(f"  full horizon_banks of the grid: {p['full_horizon_banks_s']} s")
     if args.json:
         write_json(report, Path(args.json))
     return 0

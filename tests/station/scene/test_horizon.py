@@ -49,6 +49,23 @@ def test_the_sweep_is_the_exact_maximum_along_grid_lines():
     assert (h[0] == -90.0).all()  # nothing north of the first row
 
 
+def test_the_far_field_never_raises_the_exact_horizon_and_rarely_lowers_it():
+    # beyond the exactly marched near rows the far field's points are real terrain points
+    # (pooled maxima with their rows), so along a column the horizon is never above the
+    # exact maximum, and it misses it rarely and by little
+    rng = np.random.default_rng(7)
+    z = rng.normal(0, 25, size=(300, 12)).cumsum(axis=0)
+    h = horizon_angles(z, 30.0, 30.0, [0.0])[0].astype(np.float64)
+    exact = np.full(z.shape, -90.0)
+    for i in range(1, z.shape[0]):
+        d = (i - np.arange(i))[:, None] * 30.0
+        best = np.max((z[:i] - z[i]) / d - d / (2 * R_EFF), axis=0)
+        exact[i] = np.degrees(np.arctan(best))
+    assert (h <= exact + 1e-3).all()
+    miss = exact - h
+    assert np.median(miss) < 1e-3 and np.mean(miss > 0.5) < 0.02
+
+
 def test_a_bump_casts_the_horizon_the_reference_marches():
     r, c = np.mgrid[0:48, 0:48].astype(float)
     z = 300.0 * np.exp(-((r - 14) ** 2 + (c - 32) ** 2) / 30.0)
