@@ -106,10 +106,11 @@ def _main(args: argparse.Namespace) -> int:
         aspect = default_aspect(args)
     from station.console.app import ConsoleOptions, run_console  # Qt from here on
 
+    coding, view = scene_spec(args)
     options = ConsoleOptions(
         scene=None if args.dem is not None else args.scene,
-        coding=scene_spec(args)[0],
-        view=scene_spec(args)[1],
+        coding=coding,
+        view=view,
         albedo=args.albedo,
         profile=args.profile,
         port=args.port,

@@ -13,6 +13,8 @@ The port also decodes, on the side, every command frame written to it into ``com
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 from devicesim.core import Device
 from devicesim.endpoint import Endpoint
 from protocol import codec
@@ -119,3 +121,17 @@ class DeviceLink(Link):
     def close(self) -> None:
         super().close()
         self.device.close()
+
+
+def record_batches(link: Link) -> list[list[type]]:
+    """From now on, the command types of every batch ``link`` sends and waits for."""
+    seen: list[list[type]] = []
+    exchange = link._exchange
+    call: Callable[..., list[c.Reply]] = exchange.call
+
+    def recording(commands: list[c.Command], window: int = 1) -> list[c.Reply]:
+        seen.append([type(command) for command in commands])
+        return call(commands, window)
+
+    exchange.call = recording  # type: ignore[method-assign]
+    return seen

@@ -4,8 +4,6 @@ the picture a fresh station shows, bit for bit."""
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 from protocol import commands as c
 from protocol.connection import Connection
 from station.aspect import Aspect
@@ -13,7 +11,7 @@ from station.controller import Station
 from station.scene.bundle import SceneBundle
 
 from .compiler.scenes import make_scene
-from .device_link import DeviceLink
+from .device_link import DeviceLink, record_batches
 
 A1 = Aspect(sun_azimuth=135.0, sun_elevation=30.0)
 A2 = A1.with_(sun_azimuth=150.0)
@@ -26,26 +24,13 @@ def _fresh_frame(scene: SceneBundle, aspect: Aspect) -> bytes:
         return station.frame().tobytes()
 
 
-def _batches(link: DeviceLink) -> list[list[type]]:
-    seen: list[list[type]] = []
-    exchange = link._exchange
-    call: Callable[..., list[c.Reply]] = exchange.call
-
-    def recording(commands: list[c.Command], window: int = 1) -> list[c.Reply]:
-        seen.append([type(command) for command in commands])
-        return call(commands, window)
-
-    exchange.call = recording  # type: ignore[method-assign]
-    return seen
-
-
 def test_a_sun_move_is_one_burst_and_shows_the_right_picture() -> None:
     scene = make_scene("paper44")
     with DeviceLink("gmr270", size=(64, 64)) as link:
         station = Station(link, scene)
         station.apply(A1)
         before = len(link.commands)
-        batches = _batches(link)
+        batches = record_batches(link)
         report = station.apply(A2)
         sent = [type(command) for command in link.commands[before:]]
         luts = report.wire.luts

@@ -43,7 +43,7 @@ from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from station.apps.arguments import JSON_FILE, PNG_FILE
+from station.apps.arguments import JSON_FILE, PNG_FILE, Integer
 from station.apps.bench.harness import (
     blas_note,
     device_bench,
@@ -558,16 +558,6 @@ def _main(args: argparse.Namespace) -> int:
     return 0
 
 
-def _size(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-    if not 3 <= value <= 4096:
-        raise argparse.ArgumentTypeError(f"a size must lie in 3..4096, not {value}")
-    return value
-
-
 def add_parser(bench_subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add ``scale`` to the ``station bench`` subcommands."""
     p = bench_subparsers.add_parser(
@@ -583,7 +573,7 @@ def add_parser(bench_subparsers: argparse._SubParsersAction[argparse.ArgumentPar
     p.add_argument("--quick", action="store_true", help="sizes 256 and 512, one repeat")
     p.add_argument(
         "--sizes",
-        type=_size,
+        type=Integer("a DEM side in 3..4096", 3, 4096),
         nargs="+",
         metavar="N",
         help="DEM sides (default 512 1024 2048 4096; --quick 256 512)",

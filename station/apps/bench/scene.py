@@ -46,6 +46,7 @@ import numpy as np
 
 from station.apps import HUGEPAGE_USER as _HUGEPAGE_USER
 from station.apps import HUGEPAGE_VARIABLE
+from station.apps.arguments import Integer
 from station.apps.bench.harness import blas_note, environment, median, table, write_json
 from station.apps.progress import progress
 from station.scene.codings import ORIENTATION_CODINGS
@@ -646,19 +647,6 @@ def _main(args: argparse.Namespace) -> int:
     return 0
 
 
-def _at_least(low: int) -> Callable[[str], int]:
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-        if value < low:
-            raise argparse.ArgumentTypeError(f"must be at least {low}, not {value}")
-        return value
-
-    return parse
-
-
 def add_parser(bench_subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add ``scene`` to the ``station bench`` subcommands."""
     p = bench_subparsers.add_parser(
@@ -677,13 +665,13 @@ def add_parser(bench_subparsers: argparse._SubParsersAction[argparse.ArgumentPar
     )
     p.add_argument(
         "--size",
-        type=_at_least(3),
+        type=Integer("a DEM side in 3..8192", 3, 8192),
         metavar="N",
         help=f"side of the synthetic DEM (default {FULL_SIZE}; --quick {QUICK_SIZE})",
     )
     p.add_argument(
         "--repeats",
-        type=_at_least(1),
+        type=Integer("a number of builds in 1..1000", 1, 1000),
         metavar="K",
         help="builds per coding (median); default by size",
     )

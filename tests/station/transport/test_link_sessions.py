@@ -5,8 +5,6 @@ adapt to the line."""
 from __future__ import annotations
 
 import threading
-from collections.abc import Iterator
-from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -15,31 +13,8 @@ from protocol import commands as c
 from station.errors import DeviceGoneError, LinkError, SessionLostError
 from station.transport.link import MIN_CHUNK, Link
 
-from ..fake_device import TINY, FakeDevice, FakePort, PipePort
-
-#: A fake with room for real chunk sizes: 8 KiB banks, 4 KiB payloads.
-ROOMY = replace(TINY, width=128, height=64, max_payload=4096)
-
-
-def _link(device: FakeDevice, timeout: float = 0.5) -> Link:
-    def reopen(url: str) -> FakePort:
-        return FakePort(device)
-
-    link = Link(FakePort(device), url="fake://", timeout=timeout, opener=reopen)
-    link.identify()
-    return link
-
-
-@pytest.fixture
-def device() -> FakeDevice:
-    return FakeDevice(ROOMY)
-
-
-@pytest.fixture
-def link(device: FakeDevice) -> Iterator[Link]:
-    lk = _link(device)
-    yield lk
-    lk.close()
+from ..fake_device import FakeDevice, FakePort, PipePort
+from .conftest import ROOMY, fake_link
 
 
 def _data(seed: int) -> bytes:
@@ -48,7 +23,7 @@ def _data(seed: int) -> bytes:
 
 def test_another_host_ends_our_session(link: Link, device: FakeDevice) -> None:
     link.load_bank(0, _data(1))
-    with _link(device) as other:  # a second host on the same device identifies
+    with fake_link(device) as other:  # a second host on the same device identifies
         assert other.session == device.session != link.session
         passes = device.executed[c.TriggerPass]
         with pytest.raises(SessionLostError, match="ended our session"):
@@ -73,7 +48,7 @@ def test_device_changed_sees_what_other_hosts_did(link: Link, device: FakeDevice
 
 
 def test_a_lost_chunk_cut_again_is_still_predicted(device: FakeDevice) -> None:
-    with _link(device) as link:
+    with fake_link(device) as link:
         device.faults.drop_replies = 1  # the first 4 KiB chunk executes, its ACK is lost
         link.load_bank(2, _data(3))
         assert bytes(device.banks[2]) == _data(3)

@@ -3,36 +3,14 @@ and the cases where the COMMIT must wait (several commands, a frame sent again).
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
-from dataclasses import replace
-
 import numpy as np
-import pytest
 
 from protocol import commands as c
 from station.transport.link import Link
 
-from ..fake_device import TINY, FakeDevice, FakePort
-
-ROOMY = replace(TINY, width=128, height=64, max_payload=4096)
-
-
-def _link(device: FakeDevice) -> Link:
-    link = Link(FakePort(device), url="fake://", timeout=0.5, opener=lambda url: FakePort(device))
-    link.identify()
-    return link
-
-
-@pytest.fixture
-def device() -> FakeDevice:
-    return FakeDevice(ROOMY)
-
-
-@pytest.fixture
-def link(device: FakeDevice) -> Iterator[Link]:
-    lk = _link(device)
-    yield lk
-    lk.close()
+from ..device_link import record_batches
+from ..fake_device import FakeDevice
+from .conftest import fake_link
 
 
 def _lut(seed: int, processor: int = 0) -> c.LoadLut:
@@ -40,22 +18,8 @@ def _lut(seed: int, processor: int = 0) -> c.LoadLut:
     return c.LoadLut(c.LutKind.INPUT, processor, 0, 0, values.tobytes())
 
 
-def _batches(link: Link) -> list[list[type]]:
-    """Record the command types of every batch the link waits for."""
-    seen: list[list[type]] = []
-    exchange = link._exchange
-    call: Callable[..., list[c.Reply]] = exchange.call
-
-    def recording(commands: list[c.Command], window: int = 1) -> list[c.Reply]:
-        seen.append([type(command) for command in commands])
-        return call(commands, window)
-
-    exchange.call = recording  # type: ignore[method-assign]
-    return seen
-
-
 def test_check_command_and_commit_go_in_one_burst(link: Link, device: FakeDevice) -> None:
-    batches = _batches(link)
+    batches = record_batches(link)
     device.faults.batch = 3  # no reply leaves before all three commands arrived
     lut = _lut(1)
     done = link.update([lut], check=True, commit=True)
@@ -70,7 +34,7 @@ def test_check_command_and_commit_go_in_one_burst(link: Link, device: FakeDevice
 def test_several_commands_are_acknowledged_before_the_commit(
     link: Link, device: FakeDevice
 ) -> None:
-    batches = _batches(link)
+    batches = record_batches(link)
     done = link.update([_lut(1, 0), _lut(2, 1)], check=True, commit=True)
     # a COMMIT behind two commands could show one without the other if a frame were lost
     assert batches == [[c.Status, c.LoadLut, c.LoadLut], [c.Commit]]
@@ -79,7 +43,7 @@ def test_several_commands_are_acknowledged_before_the_commit(
 
 
 def test_a_command_cut_into_chunks_is_acknowledged_before_the_commit(link: Link) -> None:
-    batches = _batches(link)
+    batches = record_batches(link)
     big = c.LoadLut(c.LutKind.OUTPUT, 0, 0, 0, bytes(range(256)) * 32)  # 8 KiB: two chunks
     link.update([big], commit=True)
     assert batches == [[c.LoadLut], [c.Commit]]
@@ -97,7 +61,7 @@ def test_another_hosts_change_is_seen_and_nothing_committed_after(
 
 
 def test_a_lost_session_is_reported_as_changed(link: Link, device: FakeDevice) -> None:
-    with _link(device) as other:
+    with fake_link(device) as other:
         assert other.session == device.session != link.session
     done = link.update([_lut(1)], check=True, commit=True)
     assert done.changed and done.replies == []
