@@ -17,6 +17,7 @@ import sys
 from datetime import UTC, datetime
 
 from station.apps.arguments import PNG_FILE, Integer
+from station.apps.build_options import read_dem
 from station.apps.render import (
     add_aspect_arguments,
     add_dem_options,
@@ -27,7 +28,6 @@ from station.apps.render import (
     aspect_from_args,
     check_dem_options,
     load_scene_arg,
-    read_dem_arg,
     scene_from_dem,
     scene_spec,
 )
@@ -98,7 +98,7 @@ def _main(args: argparse.Namespace) -> int:
         os.environ["QT_QPA_PLATFORM"] = "offscreen"
     check_dem_options(args)
     if args.dem is not None:  # built once, here, in memory (a recording saves it)
-        dem = read_dem_arg(args)
+        dem = read_dem(args)
         aspect = default_aspect(args)
         scene = scene_from_dem(args, dem)
     else:  # loaded once, here: refuses a --coding/--view the bundle was not built with

@@ -54,7 +54,6 @@ __all__ = [
     "add_dem_options",
     "check_dem_options",
     "add_scene_argument",
-    "read_dem_arg",
     "scene_from_dem",
     "scene_spec",
     "check_scene_options",
@@ -224,18 +223,13 @@ def check_dem_options(args: argparse.Namespace) -> None:
         )
 
 
-def read_dem_arg(args: argparse.Namespace) -> Dem:
-    """The DEM of ``--dem`` (with ``--cell-size`` and ``--nodata``): a SceneError if unusable."""
-    return read_dem(args)
-
-
 def scene_from_dem(args: argparse.Namespace, dem: Dem | None = None) -> SceneBundle:
     """The scene of ``--dem`` (``dem`` if read already), built in memory with ``--coding``,
     ``--view`` and the build options, as ``station scene build`` builds it; the DEM's
     warnings and the build's are in ``SceneBundle.warnings``."""
     coding, view = scene_spec(args)
     albedo = "photo" if args.albedo == "photo" or args.photo is not None else "constant"
-    dem = read_dem_arg(args) if dem is None else dem
+    dem = read_dem(args) if dem is None else dem
     return build_from_args(dem, args, coding=coding, view=view, albedo=albedo)
 
 
@@ -488,7 +482,7 @@ def _main(args: argparse.Namespace) -> int:
     check_dem_options(args)
     spec = str(args.scene)
     if args.dem is not None:
-        dem = read_dem_arg(args)  # the DEM's problems first, then the sun's, then the build
+        dem = read_dem(args)  # the DEM's problems first, then the sun's, then the build
         aspect = aspect_from_args(args)
         scene = scene_from_dem(args, dem)
     elif spec.startswith("sample:"):
