@@ -20,6 +20,7 @@ test: $(STAMP)
 
 lint: $(STAMP)
 	$(BIN)/ruff check protocol dpmodel devicesim station tests
+	$(BIN)/ruff format --check protocol dpmodel devicesim station tests
 	$(BIN)/mypy protocol dpmodel devicesim station
 	$(BIN)/lint-imports
 

@@ -39,18 +39,37 @@ def build_parser() -> argparse.ArgumentParser:
             "protocol until SIGINT or SIGTERM."
         ),
     )
-    serve.add_argument("--profile", default="gmr270", choices=sorted(PROFILES),
-                       help="device profile (default: gmr270)")
-    serve.add_argument("--timing", default="faithful", choices=TIMINGS,
-                       help="faithful: commits and passes wait for the 30 Hz vertical blank; "
-                            "fast: they happen at once (default: faithful)")
-    serve.add_argument("--size", type=_size, metavar="WxH",
-                       help="frame size at start-up, within the profile's maximum")
-    serve.add_argument("--engine", default="fast", choices=ENGINES,
-                       help="emulation engine: fast path or stage-by-stage reference")
-    serve.add_argument("--video-stream", metavar="HOST:PORT",
-                       help="also stream the video output, compressed, to TCP viewers there "
-                            "(port 0: any free one; SPEC.md section 4.4)")
+    serve.add_argument(
+        "--profile",
+        default="gmr270",
+        choices=sorted(PROFILES),
+        help="device profile (default: gmr270)",
+    )
+    serve.add_argument(
+        "--timing",
+        default="faithful",
+        choices=TIMINGS,
+        help="faithful: commits and passes wait for the 30 Hz vertical blank; "
+        "fast: they happen at once (default: faithful)",
+    )
+    serve.add_argument(
+        "--size",
+        type=_size,
+        metavar="WxH",
+        help="frame size at start-up, within the profile's maximum",
+    )
+    serve.add_argument(
+        "--engine",
+        default="fast",
+        choices=ENGINES,
+        help="emulation engine: fast path or stage-by-stage reference",
+    )
+    serve.add_argument(
+        "--video-stream",
+        metavar="HOST:PORT",
+        help="also stream the video output, compressed, to TCP viewers there "
+        "(port 0: any free one; SPEC.md section 4.4)",
+    )
     line = sub.add_parser(
         "line",
         help="a noisy serial line: a pty proxy that flips, drops and duplicates bytes",
@@ -62,10 +81,19 @@ def build_parser() -> argparse.ArgumentParser:
     )
     line.add_argument("--upstream", required=True, metavar="PORT", help="the device's pty")
     for name, what in (("flip", "one bit inverted"), ("drop", "lost"), ("dup", "sent twice")):
-        line.add_argument(f"--{name}", type=_rate, default=0.0, metavar="R",
-                          help=f"rate of bytes {what}, per byte (default 0)")
-    line.add_argument("--direction", default="both", choices=("both", "to-device", "to-host"),
-                      help="which way the damage applies (default both)")
+        line.add_argument(
+            f"--{name}",
+            type=_rate,
+            default=0.0,
+            metavar="R",
+            help=f"rate of bytes {what}, per byte (default 0)",
+        )
+    line.add_argument(
+        "--direction",
+        default="both",
+        choices=("both", "to-device", "to-host"),
+        help="which way the damage applies (default both)",
+    )
     line.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     _add_trackball(sub)
     return parser
@@ -83,14 +111,26 @@ def _add_trackball(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> 
         ),
     )
     ball.add_argument("--protocol", required=True, choices=("ms", "logitech", "mousesystems"))
-    ball.add_argument("--pattern", default="circle", choices=("circle", "sweep", "still"),
-                      help="motion when no --script is given (default circle)")
+    ball.add_argument(
+        "--pattern",
+        default="circle",
+        choices=("circle", "sweep", "still"),
+        help="motion when no --script is given (default circle)",
+    )
     ball.add_argument("--script", metavar="FILE", help="timed moves and buttons")
-    ball.add_argument("--rate", type=float, default=40.0, metavar="HZ",
-                      help="pattern samples per second (default 40)")
+    ball.add_argument(
+        "--rate",
+        type=float,
+        default=40.0,
+        metavar="HZ",
+        help="pattern samples per second (default 40)",
+    )
     ball.add_argument("--fast", action="store_true", help="no 1200-baud pacing")
-    ball.add_argument("--no-wait", action="store_true",
-                      help="start moving at once, not when a host opens the port")
+    ball.add_argument(
+        "--no-wait",
+        action="store_true",
+        help="start moving at once, not when a host opens the port",
+    )
 
 
 def _rate(text: str) -> float:
@@ -120,8 +160,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         from .noisy_line import run as run_line
 
         try:
-            return run_line(args.upstream, Faults(args.flip, args.drop, args.dup),
-                            args.direction, args.seed)
+            return run_line(
+                args.upstream, Faults(args.flip, args.drop, args.dup), args.direction, args.seed
+            )
         except OSError as exc:
             print(f"devicesim: error: {exc}", file=sys.stderr)
             return 2

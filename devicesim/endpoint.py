@@ -64,7 +64,13 @@ from .core.device import rgb_from_rgbx
 from .errors import DeviceFault
 
 __all__ = [
-    "Endpoint", "Timing", "TIMINGS", "HISTORY", "MAX_HELD", "DEVICE_NAME", "DEVICE_VERSION",
+    "Endpoint",
+    "Timing",
+    "TIMINGS",
+    "HISTORY",
+    "MAX_HELD",
+    "DEVICE_NAME",
+    "DEVICE_VERSION",
 ]
 
 Timing = Literal["faithful", "fast"]
@@ -96,7 +102,10 @@ class Endpoint:
     MAX_HELD: Final = MAX_HELD
 
     def __init__(
-        self, device: Device, timing: Timing = "fast", *,
+        self,
+        device: Device,
+        timing: Timing = "fast",
+        *,
         new_session: Callable[[], int] = new_session_token,
     ) -> None:
         if timing not in TIMINGS:
@@ -104,7 +113,9 @@ class Endpoint:
         self.device = device
         self.timing: Timing = timing
         self.connection = Connection(
-            "device", max_payload=device.profile.max_payload, history=HISTORY,
+            "device",
+            max_payload=device.profile.max_payload,
+            history=HISTORY,
             new_session=new_session,
         )
         self._queue: deque[_Item] = deque()  # decoded, not yet answered, in stream order
@@ -324,9 +335,12 @@ class Endpoint:
         count = self.device.profile.processors
         if not 0 <= command.processor < count:  # refused at once, costing no frame
             self.refused += 1
-            self._reply(event, c.ErrorReply(
-                c.ErrorCode.OUT_OF_RANGE, f"processor {command.processor} not in 0..{count - 1}"
-            ))
+            self._reply(
+                event,
+                c.ErrorReply(
+                    c.ErrorCode.OUT_OF_RANGE, f"processor {command.processor} not in 0..{count - 1}"
+                ),
+            )
             return
         self._running = (event, self.device.frame_number)
         self._at_blank = False  # one pass a frame
@@ -348,8 +362,9 @@ class Endpoint:
         assert isinstance(command, c.Command)
         facts = c.facts(command)
         try:
-            if facts.writes_picture and not (self.timing == "fast" and facts.blank_after_in_fast
-                                             or pass_frame is not None):
+            if facts.writes_picture and not (
+                self.timing == "fast" and facts.blank_after_in_fast or pass_frame is not None
+            ):
                 self._pin()  # no blank follows at once: keep the frame on display
             if pass_frame is not None:
                 reply = self._pass_done(command, pass_frame)
@@ -376,8 +391,14 @@ class Endpoint:
 
     def _identify(self, command: c.Command, event: Received) -> c.Reply:
         assert event.session is not None  # the Connection opened it
-        return c.IdentifyReply(DEVICE_NAME, DEVICE_VERSION, self.timing, self.device.profile,
-                               event.session, self.generation)
+        return c.IdentifyReply(
+            DEVICE_NAME,
+            DEVICE_VERSION,
+            self.timing,
+            self.device.profile,
+            event.session,
+            self.generation,
+        )
 
     def _reset(self, command: c.Command, event: Received) -> c.Reply:
         assert isinstance(command, c.Reset)
@@ -388,8 +409,12 @@ class Endpoint:
     def _status(self, command: c.Command, event: Received) -> c.Reply:
         dev = self.device
         return c.StatusReply(
-            frame=dev.frame_number & _U32, frame_crc=self.frame_crc(), pending=dev.pending,
-            committing=self.changes_waiting, errors=self.errors & _U32, session=self.session,
+            frame=dev.frame_number & _U32,
+            frame_crc=self.frame_crc(),
+            pending=dev.pending,
+            committing=self.changes_waiting,
+            errors=self.errors & _U32,
+            session=self.session,
             generation=self.generation,
         )
 
@@ -412,14 +437,16 @@ class Endpoint:
 
     def _load_lut(self, command: c.Command, event: Received) -> c.Reply:
         assert isinstance(command, c.LoadLut)
-        self.device.load_lut(command.kind, command.processor, command.index, command.offset,
-                             command.data)
+        self.device.load_lut(
+            command.kind, command.processor, command.index, command.offset, command.data
+        )
         return c.Ack()
 
     def _set_selector(self, command: c.Command, event: Received) -> c.Reply:
         assert isinstance(command, c.SetSelector)
-        self.device.set_selector(command.processor, command.path, command.source,
-                                 command.index, command.index2)
+        self.device.set_selector(
+            command.processor, command.path, command.source, command.index, command.index2
+        )
         return c.Ack()
 
     def _set_alu(self, command: c.Command, event: Received) -> c.Reply:
@@ -429,8 +456,7 @@ class Endpoint:
 
     def _set_routing(self, command: c.Command, event: Received) -> c.Reply:
         assert isinstance(command, c.SetRouting)
-        self.device.set_routing(command.processor, command.route, command.channel,
-                                command.bank)
+        self.device.set_routing(command.processor, command.route, command.channel, command.bank)
         return c.Ack()
 
     def _set_display(self, command: c.Command, event: Received) -> c.Reply:
@@ -463,16 +489,22 @@ class Endpoint:
                 c.ErrorCode.OUT_OF_RANGE,
                 f"bytes {command.offset}..{end} outside the frame of {len(data)} bytes",
             )
-        return c.FrameData(self.device.frame_number & _U32, command.offset,
-                           bytes(data[command.offset:end]))
+        return c.FrameData(
+            self.device.frame_number & _U32, command.offset, bytes(data[command.offset : end])
+        )
 
     def _read_frame_z(self, command: c.Command, event: Received) -> c.Reply:
         assert isinstance(command, c.ReadFrameZ)
         self._check_reply_size(c.FrameZData, command.length)
         stream = self.frame_stream()  # a slice at or past its end is empty (SPEC 3.16)
         end = command.offset + command.length
-        return c.FrameZData(self.device.frame_number & _U32, self.frame_crc(), len(stream),
-                            command.offset, stream[command.offset:end])
+        return c.FrameZData(
+            self.device.frame_number & _U32,
+            self.frame_crc(),
+            len(stream),
+            command.offset,
+            stream[command.offset : end],
+        )
 
     def _check_reply_size(
         self, kind: type[c.BankData] | type[c.FrameData] | type[c.FrameZData], length: int

@@ -32,9 +32,22 @@ from .framing import REPLY_BIT, FrameDecoder, encode_frame
 from .profile import Profile
 
 __all__ = [
-    "REPLY_BIT", "COMMAND_TYPES", "REPLY_TYPES", "DATA_HEADER", "PROFILE_INT_FIELDS",
-    "reply_opcode", "encode", "decode", "decode_envelope", "encode_payload", "decode_payload",
-    "encode_profile", "max_data", "is_reply_to", "FRAME_Z_LEVEL", "deflate_frame",
+    "REPLY_BIT",
+    "COMMAND_TYPES",
+    "REPLY_TYPES",
+    "DATA_HEADER",
+    "PROFILE_INT_FIELDS",
+    "reply_opcode",
+    "encode",
+    "decode",
+    "decode_envelope",
+    "encode_payload",
+    "decode_payload",
+    "encode_profile",
+    "max_data",
+    "is_reply_to",
+    "FRAME_Z_LEVEL",
+    "deflate_frame",
     "inflate_frame",
 ]
 
@@ -83,14 +96,31 @@ _UNIQUE_REPLY_OPCODE: dict[type[Reply], int] = {
 
 #: Bytes in front of the data of each message that carries bulk data.
 DATA_HEADER: dict[type[Command] | type[Reply], int] = {
-    c.LoadBank: 5, c.LoadLut: 7, c.BankData: 5, c.FrameData: 8, c.FrameZData: 16,
+    c.LoadBank: 5,
+    c.LoadLut: 7,
+    c.BankData: 5,
+    c.FrameData: 8,
+    c.FrameZData: 16,
 }
 
 #: The integer fields of a ``Profile`` in wire order (each a u32; SPEC.md §3, IDENTIFY).
 PROFILE_INT_FIELDS: tuple[str, ...] = (
-    "width", "height", "max_width", "max_height", "frame_rate_mhz", "banks", "processors",
-    "paths", "input_lut_entries", "input_lut_bits", "pair_lut_entries", "alu_bits",
-    "output_luts", "output_lut_entries", "output_bits", "max_payload",
+    "width",
+    "height",
+    "max_width",
+    "max_height",
+    "frame_rate_mhz",
+    "banks",
+    "processors",
+    "paths",
+    "input_lut_entries",
+    "input_lut_bits",
+    "pair_lut_entries",
+    "alu_bits",
+    "output_luts",
+    "output_lut_entries",
+    "output_bits",
+    "max_payload",
 )
 _PROFILE_INTS = struct.Struct("<B" + "I" * len(PROFILE_INT_FIELDS))
 
@@ -143,13 +173,16 @@ def inflate_frame(stream: bytes | bytearray | memoryview, size: int) -> bytes:
         out = inflater.decompress(stream, size)
     except zlib.error as exc:
         raise PayloadError(f"compressed frame is not a zlib stream: {exc}", None, op) from None
-    if inflater.unconsumed_tail or (not inflater.eof and len(out) == size and
-                                    inflater.decompress(b"", 1)):
+    if inflater.unconsumed_tail or (
+        not inflater.eof and len(out) == size and inflater.decompress(b"", 1)
+    ):
         raise PayloadError(f"compressed frame inflates beyond {size} bytes: refused", None, op)
     if not inflater.eof or len(out) != size:
         raise PayloadError(
             f"compressed frame holds {len(out)} bytes{'' if inflater.eof else ' so far'} "
-            f"and ends {'there' if inflater.eof else 'early'}; the frame has {size}", None, op,
+            f"and ends {'there' if inflater.eof else 'early'}; the frame has {size}",
+            None,
+            op,
         )
     if inflater.unused_data:
         raise PayloadError(
@@ -172,16 +205,23 @@ _LAYOUTS: dict[type[Any], tuple[struct.Struct, tuple[tuple[str, _Conv], ...]]] =
     c.Identify: (struct.Struct("<"), ()),
     c.Reset: (struct.Struct("<HH"), (("width", _ident), ("height", _ident))),
     c.Status: (struct.Struct("<"), ()),
-    c.ReadBank: (struct.Struct("<BII"), (("bank", _ident), ("offset", _ident),
-                                          ("length", _ident))),
+    c.ReadBank: (struct.Struct("<BII"), (("bank", _ident), ("offset", _ident), ("length", _ident))),
     c.BankChecksum: (struct.Struct("<B"), (("bank", _ident),)),
-    c.SetSelector: (struct.Struct("<BBBBB"), (("processor", _ident), ("path", _ident),
-                                               ("source", c.Source), ("index", _ident),
-                                               ("index2", _ident))),
-    c.SetAlu: (struct.Struct("<BBB"), (("processor", _ident), ("op", c.AluOp),
-                                        ("shift", _ident))),
-    c.SetRouting: (struct.Struct("<BBBB"), (("processor", _ident), ("route", c.Route),
-                                             ("channel", _ident), ("bank", _ident))),
+    c.SetSelector: (
+        struct.Struct("<BBBBB"),
+        (
+            ("processor", _ident),
+            ("path", _ident),
+            ("source", c.Source),
+            ("index", _ident),
+            ("index2", _ident),
+        ),
+    ),
+    c.SetAlu: (struct.Struct("<BBB"), (("processor", _ident), ("op", c.AluOp), ("shift", _ident))),
+    c.SetRouting: (
+        struct.Struct("<BBBB"),
+        (("processor", _ident), ("route", c.Route), ("channel", _ident), ("bank", _ident)),
+    ),
     c.Commit: (struct.Struct("<"), ()),
     c.TriggerPass: (struct.Struct("<B"), (("processor", _ident),)),
     c.ReadFrame: (struct.Struct("<II"), (("offset", _ident), ("length", _ident))),
@@ -194,12 +234,16 @@ _LAYOUTS: dict[type[Any], tuple[struct.Struct, tuple[tuple[str, _Conv], ...]]] =
 # Messages whose fixed head is followed by a ``data`` field running to the end.
 _DATA_LAYOUTS: dict[type[Any], tuple[struct.Struct, tuple[tuple[str, _Conv], ...]]] = {
     c.LoadBank: (struct.Struct("<BI"), (("bank", _ident), ("offset", _ident))),
-    c.LoadLut: (struct.Struct("<BBBI"), (("kind", c.LutKind), ("processor", _ident),
-                                          ("index", _ident), ("offset", _ident))),
+    c.LoadLut: (
+        struct.Struct("<BBBI"),
+        (("kind", c.LutKind), ("processor", _ident), ("index", _ident), ("offset", _ident)),
+    ),
     c.BankData: (struct.Struct("<BI"), (("bank", _ident), ("offset", _ident))),
     c.FrameData: (struct.Struct("<II"), (("frame", _ident), ("offset", _ident))),
-    c.FrameZData: (struct.Struct("<IIII"), (("frame", _ident), ("frame_crc", _ident),
-                                            ("total", _ident), ("offset", _ident))),
+    c.FrameZData: (
+        struct.Struct("<IIII"),
+        (("frame", _ident), ("frame_crc", _ident), ("total", _ident), ("offset", _ident)),
+    ),
 }
 _DISPLAY = struct.Struct("<BBBBB")
 _STATUS = struct.Struct("<IIBIII")
@@ -284,9 +328,19 @@ def encode_payload(
         flags = (_FLAG_PENDING if message.pending else 0) | (
             _FLAG_COMMITTING if message.committing else 0
         )
-        return opcode, (_pack(_STATUS, (message.frame, message.frame_crc, flags,
-                                        message.errors, message.session,
-                                        message.generation)),)
+        return opcode, (
+            _pack(
+                _STATUS,
+                (
+                    message.frame,
+                    message.frame_crc,
+                    flags,
+                    message.errors,
+                    message.session,
+                    message.generation,
+                ),
+            ),
+        )
     if isinstance(message, c.IdentifyReply):
         return opcode, (
             _pack(_SESSION_GENERATION, (message.session, message.generation)),
@@ -394,8 +448,15 @@ def _build(kind: type[Any], payload: bytes, reader: _Reader) -> Any:
         frame, crc, flags, errors, session, generation = _STATUS.unpack(payload)
         if flags & ~(_FLAG_PENDING | _FLAG_COMMITTING):
             raise reader.fail(f"unknown status flags 0x{flags:02X}")
-        return c.StatusReply(frame, crc, bool(flags & _FLAG_PENDING),
-                             bool(flags & _FLAG_COMMITTING), errors, session, generation)
+        return c.StatusReply(
+            frame,
+            crc,
+            bool(flags & _FLAG_PENDING),
+            bool(flags & _FLAG_COMMITTING),
+            errors,
+            session,
+            generation,
+        )
     if kind is c.IdentifyReply:
         session, generation = _SESSION_GENERATION.unpack(reader.take(_SESSION_GENERATION.size))
         device = reader.string("device")

@@ -51,8 +51,16 @@ from .errors import (
 from .framing import DEFAULT_MAX_PAYLOAD, REPLY_BIT, FrameDecoder
 
 __all__ = [
-    "Connection", "Role", "Event", "Received", "Rejected", "Duplicate", "NEED_DATA",
-    "NeedData", "DEFAULT_HISTORY", "new_session_token",
+    "Connection",
+    "Role",
+    "Event",
+    "Received",
+    "Rejected",
+    "Duplicate",
+    "NEED_DATA",
+    "NeedData",
+    "DEFAULT_HISTORY",
+    "new_session_token",
 ]
 
 Role = Literal["host", "device"]
@@ -153,8 +161,12 @@ class Connection:
     """
 
     def __init__(
-        self, role: Role, *, max_payload: int = DEFAULT_MAX_PAYLOAD,
-        history: int = DEFAULT_HISTORY, new_session: Callable[[], int] = new_session_token,
+        self,
+        role: Role,
+        *,
+        max_payload: int = DEFAULT_MAX_PAYLOAD,
+        history: int = DEFAULT_HISTORY,
+        new_session: Callable[[], int] = new_session_token,
     ) -> None:
         if role not in ("host", "device"):
             raise ValueError(f"role must be 'host' or 'device', not {role!r}")
@@ -232,7 +244,8 @@ class Connection:
                     what = "a reply" if is_reply else "a command"
                     raise UnknownOpcodeError(
                         f"opcode 0x{frame.opcode:02X} is {what}, not accepted by a {self.role}",
-                        frame.seq, frame.opcode,
+                        frame.seq,
+                        frame.opcode,
                     )
                 if frame.session is not None and frame.opcode != Opcode.IDENTIFY:
                     self._check_session(frame.seq, frame.opcode, frame.session)
@@ -258,7 +271,9 @@ class Connection:
         if session != current:
             raise StaleSessionError(
                 f"session {session:#010x} is not the current session {current:#010x}",
-                seq, opcode, session,
+                seq,
+                opcode,
+                session,
             )
 
     def _device_event(self, seq: int, crc: int, opcode: int, message: Command) -> Event | None:
@@ -300,8 +315,7 @@ class Connection:
         if self.role == "host":
             if not isinstance(message, Command):
                 raise EncodeError(f"a host sends commands, not {type(message).__name__}")
-            wire = encode(seq, message, max_payload=self.max_payload,
-                          session=self._session or 0)
+            wire = encode(seq, message, max_payload=self.max_payload, session=self._session or 0)
             return self._sent(wire)
         key = next((k for k in self._open if k[0] == seq), None)
         return self._reply(seq, key, message)

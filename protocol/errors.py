@@ -17,8 +17,14 @@ A ``DecodeError`` raised after the CRC was checked carries the frame's ``seq`` a
 from __future__ import annotations
 
 __all__ = [
-    "ProtocolError", "DecodeError", "FramingError", "CrcError", "UnknownOpcodeError",
-    "PayloadError", "StaleSessionError", "EncodeError",
+    "ProtocolError",
+    "DecodeError",
+    "FramingError",
+    "CrcError",
+    "UnknownOpcodeError",
+    "PayloadError",
+    "StaleSessionError",
+    "EncodeError",
 ]
 
 

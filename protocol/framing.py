@@ -30,9 +30,19 @@ from .crc import crc32, crc32_parts
 from .errors import CrcError, EncodeError, FramingError, PayloadError
 
 __all__ = [
-    "DELIMITER", "HEADER_SIZE", "SESSION_SIZE", "CRC_SIZE", "OVERHEAD", "COMMAND_OVERHEAD",
-    "REPLY_BIT", "DEFAULT_MAX_PAYLOAD", "Frame", "is_command_opcode", "encode_frame",
-    "max_encoded_size", "FrameDecoder",
+    "DELIMITER",
+    "HEADER_SIZE",
+    "SESSION_SIZE",
+    "CRC_SIZE",
+    "OVERHEAD",
+    "COMMAND_OVERHEAD",
+    "REPLY_BIT",
+    "DEFAULT_MAX_PAYLOAD",
+    "Frame",
+    "is_command_opcode",
+    "encode_frame",
+    "max_encoded_size",
+    "FrameDecoder",
 ]
 
 DELIMITER = b"\x00"
@@ -66,9 +76,7 @@ class Frame:
     session: int | None = None  #: a command's session token; ``None`` for a reply
 
 
-def encode_frame(
-    seq: int, opcode: int, parts: Iterable[bytes] = (), *, session: int = 0
-) -> bytes:
+def encode_frame(seq: int, opcode: int, parts: Iterable[bytes] = (), *, session: int = 0) -> bytes:
     """The wire bytes of one frame whose payload is the concatenation of ``parts``.
 
     A command frame (``opcode`` bit 7 clear) carries ``session`` in its header; a reply
@@ -215,6 +223,7 @@ class FrameDecoder:
         if payload_size > self._max_payload:
             raise PayloadError(
                 f"payload of {payload_size} bytes exceeds the limit {self._max_payload}",
-                seq, opcode,
+                seq,
+                opcode,
             )
         return Frame(seq, opcode, raw[start : size - CRC_SIZE], expected, session)

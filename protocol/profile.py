@@ -90,13 +90,25 @@ _COMMON = dict(
 PROFILES: dict[str, Profile] = {
     # Close to the 1982 machine: fixed 512 x 512 frame, 8 banks, no bank pairs.
     "gmr270": Profile(
-        name="gmr270", width=512, height=512, max_width=512, max_height=512,
-        banks=8, pair_lut_entries=0, **_COMMON,
+        name="gmr270",
+        width=512,
+        height=512,
+        max_width=512,
+        max_height=512,
+        banks=8,
+        pair_lut_entries=0,
+        **_COMMON,
     ),
     # For accuracy studies: frames up to 4096 x 4096 and bank-pair (16-bit) input addressing.
     "extended": Profile(
-        name="extended", width=1024, height=1024, max_width=4096, max_height=4096,
-        banks=16, pair_lut_entries=65536, **_COMMON,
+        name="extended",
+        width=1024,
+        height=1024,
+        max_width=4096,
+        max_height=4096,
+        banks=16,
+        pair_lut_entries=65536,
+        **_COMMON,
     ),
 }
 

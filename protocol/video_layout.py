@@ -39,10 +39,28 @@ from __future__ import annotations
 import struct
 
 __all__ = [
-    "MAGIC", "VERSION", "HEADER_SIZE", "CHANNELS", "NAME_PREFIX", "SEQUENCE_OFFSET",
-    "BODY_OFFSET", "PREAMBLE", "SEQUENCE", "BODY", "HEADER_FIELDS", "Header",
-    "segment_size", "slot_offset", "frame_size", "write_preamble", "read_preamble",
-    "read_sequence", "write_sequence", "read_header", "write_header", "frame_span",
+    "MAGIC",
+    "VERSION",
+    "HEADER_SIZE",
+    "CHANNELS",
+    "NAME_PREFIX",
+    "SEQUENCE_OFFSET",
+    "BODY_OFFSET",
+    "PREAMBLE",
+    "SEQUENCE",
+    "BODY",
+    "HEADER_FIELDS",
+    "Header",
+    "segment_size",
+    "slot_offset",
+    "frame_size",
+    "write_preamble",
+    "read_preamble",
+    "read_sequence",
+    "write_sequence",
+    "read_header",
+    "write_header",
+    "frame_span",
 ]
 
 MAGIC = b"GMRV"
@@ -102,9 +120,7 @@ def write_sequence(buf: _Buffer, value: int) -> None:
 
 def read_header(buf: bytes | _Buffer) -> Header:
     """The fields after the sequence, in ``HEADER_FIELDS`` order."""
-    frame, width, height, channels, slot, capacity, publishes = BODY.unpack_from(
-        buf, BODY_OFFSET
-    )
+    frame, width, height, channels, slot, capacity, publishes = BODY.unpack_from(buf, BODY_OFFSET)
     return frame, width, height, channels, slot, capacity, publishes
 
 

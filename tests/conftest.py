@@ -99,7 +99,7 @@ def _orphan_shm() -> frozenset[str]:
     orphans = set()
     own = os.getpid()
     for name in names:
-        pid = name[len(_VIDEO_PREFIX):].split("_", 1)[0]
+        pid = name[len(_VIDEO_PREFIX) :].split("_", 1)[0]
         if pid.isdigit() and (int(pid) == own or not _alive(int(pid))):
             orphans.add(name)
     return frozenset(orphans)

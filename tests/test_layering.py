@@ -36,8 +36,9 @@ def test_import_contracts_are_kept() -> None:
 
 def test_an_upward_import_breaks_the_layers(tmp_path: Path) -> None:
     for package in ("protocol", "devicesim", "station"):
-        shutil.copytree(ROOT / package, tmp_path / package,
-                        ignore=shutil.ignore_patterns("__pycache__"))
+        shutil.copytree(
+            ROOT / package, tmp_path / package, ignore=shutil.ignore_patterns("__pycache__")
+        )
     shutil.copy(ROOT / "pyproject.toml", tmp_path / "pyproject.toml")
     # physics sits below the scene layer: reaching up into it must be refused
     (tmp_path / "station" / "physics" / "upward.py").write_text(

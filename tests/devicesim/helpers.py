@@ -15,8 +15,9 @@ from protocol.connection import Connection, NeedData, Received
 from protocol.profile import get_profile
 
 
-def small(profile: str = "gmr270", width: int = 4, height: int = 2, engine: str = "fast",
-          **options: int) -> Device:
+def small(
+    profile: str = "gmr270", width: int = 4, height: int = 2, engine: str = "fast", **options: int
+) -> Device:
     """A device of the named profile configured for a tiny frame."""
     return Device(get_profile(profile).with_size(width, height), engine, **options)
 
@@ -25,8 +26,9 @@ def in_lut(dev: Device, p: int, path: int, values: Sequence[int], offset: int = 
     dev.load_lut(LutKind.INPUT, p, path, offset, np.asarray(values, dtype="<i2").tobytes())
 
 
-def out_lut(dev: Device, p: int, c: int, values: Sequence[int] | np.ndarray,
-            offset: int = 0) -> None:
+def out_lut(
+    dev: Device, p: int, c: int, values: Sequence[int] | np.ndarray, offset: int = 0
+) -> None:
     dev.load_lut(LutKind.OUTPUT, p, c, offset, np.asarray(values, dtype=np.uint8).tobytes())
 
 

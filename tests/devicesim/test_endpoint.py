@@ -111,7 +111,7 @@ def test_bank_round_trip_whole_and_byte_by_byte(device: Device, timing: Timing) 
     try:
         stream = whole.wire(c.LoadBank(3, 0, data)) + whole.wire(c.ReadBank(3, 0, 128))
         got_whole = whole.feed(stream)
-        got_split = [r for i in range(len(stream)) for r in split.feed(stream[i:i + 1])]
+        got_split = [r for i in range(len(stream)) for r in split.feed(stream[i : i + 1])]
     finally:
         split.endpoint.device.close()
     assert got_whole == got_split
@@ -228,8 +228,12 @@ def test_faithful_pass_costs_a_frame(device: Device) -> None:
 
 def test_fast_timing_needs_no_clock(device: Device) -> None:
     host = Host(Endpoint(device, "fast"))
-    replies = host.feed(b"".join(host.wire(cmd) for cmd in [
-        *increment_pass(PROFILE), c.TriggerPass(0), c.ReadBank(0, 0, 4)]))
+    replies = host.feed(
+        b"".join(
+            host.wire(cmd)
+            for cmd in [*increment_pass(PROFILE), c.TriggerPass(0), c.ReadBank(0, 0, 4)]
+        )
+    )
     assert len(replies) == len(increment_pass(PROFILE)) + 2
     assert replies[-1][1] == c.BankData(0, 0, bytes([1, 1, 1, 1]))
 
@@ -336,21 +340,31 @@ def test_generation_counts_state_changing_commands_only(host: Host) -> None:
     endpoint = host.endpoint
     host.call(c.Identify())
     changing = [
-        c.Reset(), c.LoadBank(0, 0, b"\x01\x02"), c.LoadBank(0, 0, b""),
-        output_lut([5], 0, 0, offset=4096), c.SetSelector(0, 1, c.Source.BANK, 1),
-        c.SetAlu(0, c.AluOp.SUB, 1), c.SetRouting(0, c.Route.DISPLAY),
-        c.SetDisplay(c.DisplayMode.LIVE, 0), c.Commit(), c.TriggerPass(1),
+        c.Reset(),
+        c.LoadBank(0, 0, b"\x01\x02"),
+        c.LoadBank(0, 0, b""),
+        output_lut([5], 0, 0, offset=4096),
+        c.SetSelector(0, 1, c.Source.BANK, 1),
+        c.SetAlu(0, c.AluOp.SUB, 1),
+        c.SetRouting(0, c.Route.DISPLAY),
+        c.SetDisplay(c.DisplayMode.LIVE, 0),
+        c.Commit(),
+        c.TriggerPass(1),
     ]
-    reading = [c.Status(), c.ReadBank(0, 0, 2), c.BankChecksum(0), c.ReadFrame(0, 3),
-               c.Identify()]
-    refused = [c.LoadBank(99, 0, b"x"), c.SetAlu(5, c.AluOp.ADD), c.ReadBank(0, 0, 10**6),
-               c.TriggerPass(7)]
+    reading = [c.Status(), c.ReadBank(0, 0, 2), c.BankChecksum(0), c.ReadFrame(0, 3), c.Identify()]
+    refused = [
+        c.LoadBank(99, 0, b"x"),
+        c.SetAlu(5, c.AluOp.ADD),
+        c.ReadBank(0, 0, 10**6),
+        c.TriggerPass(7),
+    ]
     for command in changing + reading + refused:
         before = endpoint.generation
         reply = host.call(command)
         assert isinstance(reply, c.ErrorReply) == (command in refused), (command, reply)
         assert endpoint.generation == before + c.changes_state(command) * (
-            command not in refused), command
+            command not in refused
+        ), command
     assert endpoint.generation == len(changing)
     assert all(c.changes_state(cmd) for cmd in changing)
     assert not any(c.changes_state(cmd) for cmd in reading)
@@ -507,13 +521,23 @@ def test_a_frame_number_names_one_picture(seed: int, timing: Timing) -> None:
     with Device(PROFILE) as dev:
         host = Host(Endpoint(dev, timing))
         watch = Observer(host)
-        host.run([*increment_pass(PROFILE), c.SetSelector(1, 0, c.Source.BANK, 1),
-                  output_lut(np.arange(8192) % 256, 1, 1)])
+        host.run(
+            [
+                *increment_pass(PROFILE),
+                c.SetSelector(1, 0, c.Source.BANK, 1),
+                output_lut(np.arange(8192) % 256, 1, 1),
+            ]
+        )
         choices: list[c.Command] = [
             c.LoadBank(0, 0, rng.integers(0, 256, pixels, np.uint8).tobytes()),
-            c.LoadBank(1, 3, b"\x07\x08"), c.TriggerPass(0), c.Commit(), c.Status(),
-            c.ReadFrame(0, 3 * pixels), c.SetDisplay(c.DisplayMode.LIVE, 1),
-            c.SetDisplay(c.DisplayMode.BANKS, 0, (0, 1, 0)), c.Reset(),
+            c.LoadBank(1, 3, b"\x07\x08"),
+            c.TriggerPass(0),
+            c.Commit(),
+            c.Status(),
+            c.ReadFrame(0, 3 * pixels),
+            c.SetDisplay(c.DisplayMode.LIVE, 1),
+            c.SetDisplay(c.DisplayMode.BANKS, 0, (0, 1, 0)),
+            c.Reset(),
         ]
         for _ in range(30):
             if rng.random() < 0.3:
@@ -580,8 +604,9 @@ def test_faithful_holds_at_most_max_held_commands(device: Device) -> None:
     decoded and held; the rest stays undecoded input, which the server stops reading."""
     host = Host(Endpoint(device, "faithful"))
     host.run(increment_pass(PROFILE))
-    stream = b"".join(host.wire(c.TriggerPass(0) if i % 2 else c.LoadBank(1, 0, bytes(128)))
-                      for i in range(1000))
+    stream = b"".join(
+        host.wire(c.TriggerPass(0) if i % 2 else c.LoadBank(1, 0, bytes(128))) for i in range(1000)
+    )
     replies = host.feed(stream)
     endpoint = host.endpoint
     assert [type(r) for _, r in replies] == [c.Ack]  # the first load; then a pass waits

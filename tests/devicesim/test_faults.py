@@ -18,8 +18,12 @@ from protocol.profile import get_profile
 
 from .helpers import Wire, go_live, load, out_lut, small
 
-OOR, BAD, UNS, STATE = (ErrorCode.OUT_OF_RANGE, ErrorCode.BAD_PAYLOAD, ErrorCode.UNSUPPORTED,
-                        ErrorCode.BAD_STATE)
+OOR, BAD, UNS, STATE = (
+    ErrorCode.OUT_OF_RANGE,
+    ErrorCode.BAD_PAYLOAD,
+    ErrorCode.UNSUPPORTED,
+    ErrorCode.BAD_STATE,
+)
 
 # (profile, call, expected code); gmr270 is configured 4 x 2 (8 bytes a bank), 8 banks.
 CASES: list[tuple[str, Callable[[Device], object], ErrorCode]] = [
@@ -65,8 +69,10 @@ CASES: list[tuple[str, Callable[[Device], object], ErrorCode]] = [
 
 
 def _snapshot(dev: Device) -> tuple[object, ...]:
-    banks = tuple(dev.read_bank(b, 0, dev.profile.width * dev.profile.height)
-                  for b in range(dev.profile.banks))
+    banks = tuple(
+        dev.read_bank(b, 0, dev.profile.width * dev.profile.height)
+        for b in range(dev.profile.banks)
+    )
     dev.commit()
     dev.vblank()  # makes anything a refused command might have staged visible
     return (dev.profile, dev.pending, banks, dev.frame().tobytes())

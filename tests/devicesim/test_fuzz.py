@@ -78,7 +78,7 @@ class Driver:
                 self.take(endpoint.receive(b"", max_output=OUTPUT_LIMIT), OUTPUT_LIMIT)
             if view and endpoint.backlog < INPUT_LIMIT:
                 part = bytes(view[: min(chunk, INPUT_LIMIT - endpoint.backlog)])
-                view = view[len(part):]
+                view = view[len(part) :]
                 self.take(endpoint.receive(part, max_output=OUTPUT_LIMIT), OUTPUT_LIMIT)
             self.peak_backlog = max(self.peak_backlog, endpoint.backlog)
             if (endpoint.backlog, len(view)) == before:  # waiting: for a blank, or for bytes
@@ -124,7 +124,8 @@ _opcodes = st.one_of(st.sampled_from(sorted(COMMAND_TYPES)), st.integers(0, 255)
 @given(
     frames=st.lists(
         st.tuples(st.integers(0, 65535), _opcodes, st.binary(max_size=600)),
-        min_size=1, max_size=40,
+        min_size=1,
+        max_size=40,
     ),
     chunk=st.integers(1, 2000),
 )
@@ -197,11 +198,21 @@ def test_a_mixed_hostile_stream_leaves_a_working_device(timing: Timing, seed: in
     driver = Driver(timing)
     _identified(driver)
     hostile: list[c.Command] = [
-        c.ReadFrame(0, PROFILE.max_payload - 8), c.ReadFrame(2**32 - 1, 2**32 - 1),
-        c.ReadFrame(700, 100), c.ReadBank(0, 0, PROFILE.max_payload - 5), c.ReadBank(0, 0, 256),
-        c.ReadBank(200, 2**31, 10), c.LoadBank(0, 250, bytes(10)),
-        c.LoadBank(7, 0, bytes(PROFILE.max_payload - 5)), c.TriggerPass(1), c.TriggerPass(9),
-        c.Reset(16, 16), c.Reset(9999, 1), c.Commit(), c.Status(), c.BankChecksum(99),
+        c.ReadFrame(0, PROFILE.max_payload - 8),
+        c.ReadFrame(2**32 - 1, 2**32 - 1),
+        c.ReadFrame(700, 100),
+        c.ReadBank(0, 0, PROFILE.max_payload - 5),
+        c.ReadBank(0, 0, 256),
+        c.ReadBank(200, 2**31, 10),
+        c.LoadBank(0, 250, bytes(10)),
+        c.LoadBank(7, 0, bytes(PROFILE.max_payload - 5)),
+        c.TriggerPass(1),
+        c.TriggerPass(9),
+        c.Reset(16, 16),
+        c.Reset(9999, 1),
+        c.Commit(),
+        c.Status(),
+        c.BankChecksum(99),
     ]
     parts: list[bytes] = []
     size = 0

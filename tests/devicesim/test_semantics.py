@@ -166,8 +166,16 @@ def test_bank_pair_addressing_on_extended(engine: str) -> None:
     load(dev, 4, [0, 1, 2, 255, 0, 0, 1, 1])  # high
     load(dev, 7, [0, 1, 2, 255, 1, 255, 0, 255])  # low
     entries = np.zeros(65536, dtype=np.int64)
-    for hi, lo, value in [(0, 0, 5), (1, 1, -7), (2, 2, 4095), (255, 255, -4096),
-                          (0, 1, 11), (0, 255, 12), (1, 0, 13), (1, 255, 14)]:
+    for hi, lo, value in [
+        (0, 0, 5),
+        (1, 1, -7),
+        (2, 2, 4095),
+        (255, 255, -4096),
+        (0, 1, 11),
+        (0, 255, 12),
+        (1, 0, 13),
+        (1, 255, 14),
+    ]:
         entries[256 * hi + lo] = value
     in_lut(dev, 0, 0, entries.tolist())
     dev.set_selector(0, 0, Source.BANK_PAIR, 4, 7)

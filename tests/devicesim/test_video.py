@@ -36,10 +36,17 @@ def test_layout_is_the_spec_table_and_needs_only_struct() -> None:
     assert len(layout.HEADER_FIELDS) == len(layout.BODY.unpack(bytes(layout.BODY.size)))
     assert layout.segment_size(100) == 264 and layout.slot_offset(1, 100) == 164
     tree = ast.parse(Path(layout.__file__).read_text())
-    imported = {alias.name for node in ast.walk(tree) if isinstance(node, ast.Import)
-                for alias in node.names}
-    imported |= {str(node.module) for node in ast.walk(tree)
-                 if isinstance(node, ast.ImportFrom) and node.module != "__future__"}
+    imported = {
+        alias.name
+        for node in ast.walk(tree)
+        if isinstance(node, ast.Import)
+        for alias in node.names
+    }
+    imported |= {
+        str(node.module)
+        for node in ast.walk(tree)
+        if isinstance(node, ast.ImportFrom) and node.module != "__future__"
+    }
     assert imported == {"struct"}
     assert vars(dv)["layout"] is layout and vars(sv)["layout"] is layout
 
@@ -66,7 +73,7 @@ def test_header_bytes_match_the_documented_layout(writer: VideoWriter) -> None:
     assert (version, seq, number, width, height, channels, slot) == (2, 2, 42, 3, 2, 4, 0)
     assert (capacity, publishes) == (64 * 32 * 4, 1)
     assert raw[56:64] == bytes(8)
-    assert bytes(writer._shm.buf[64:64 + 24]) == bytes([7, 7, 7, 0] * 6)  # RGBX, X = 0
+    assert bytes(writer._shm.buf[64 : 64 + 24]) == bytes([7, 7, 7, 0] * 6)  # RGBX, X = 0
 
 
 def test_rgbx_frames_are_published_as_they_are(writer: VideoWriter) -> None:
@@ -74,7 +81,7 @@ def test_rgbx_frames_are_published_as_they_are(writer: VideoWriter) -> None:
     rgbx[..., 3] = 0
     writer.publish(9, rgbx)
     assert writer._shm is not None and writer._shm.buf is not None
-    assert bytes(writer._shm.buf[64:64 + rgbx.size]) == rgbx.tobytes()
+    assert bytes(writer._shm.buf[64 : 64 + rgbx.size]) == rgbx.tobytes()
     with VideoReader(writer.name) as reader:
         number, rgb = reader.read()  # type: ignore[misc]
     assert number == 9 and rgb.shape == (4, 5, 3)
@@ -158,8 +165,7 @@ with VideoWriter(segment_name(process_id()), 256, 256) as w:
 def test_reader_never_sees_a_torn_frame() -> None:
     """Another process publishes uniform frames as fast as it can, really concurrently on
     a second core; every frame read is whole: uniform, and of the number it claims."""
-    writer = subprocess.Popen([sys.executable, "-c", _WRITER], stdout=subprocess.PIPE,
-                              text=True)
+    writer = subprocess.Popen([sys.executable, "-c", _WRITER], stdout=subprocess.PIPE, text=True)
     assert writer.stdout is not None
     seen: set[int] = set()
     try:
@@ -185,6 +191,7 @@ def test_a_publish_during_the_copy_is_detected(
 ) -> None:
     """The worst interleaving, made to happen: while the reader copies slot 0, the writer
     publishes twice (slot 1, then slot 0 again).  The reader must notice and read again."""
+
     def full(n: int) -> np.ndarray:
         return np.full((32, 64, 3), n, np.uint8)
 
@@ -216,8 +223,9 @@ def test_reader_process_leaves_the_segment_alone(writer: VideoWriter) -> None:
         f"r = VideoReader({writer.name!r}); n, f = r.read(); r.close()\n"
         "assert n == 3 and f.sum() == 12\n"
     )
-    done = subprocess.run([sys.executable, "-W", "error", "-c", code], capture_output=True,
-                          text=True, timeout=60)
+    done = subprocess.run(
+        [sys.executable, "-W", "error", "-c", code], capture_output=True, text=True, timeout=60
+    )
     assert done.returncode == 0, done.stderr
     assert done.stderr == ""
     with VideoReader(writer.name) as reader:  # still there

@@ -51,8 +51,9 @@ class RawHost:
         self.port.write(data)
         self.port.flush()
 
-    def replies(self, count: int, timeout: float = 2.0,
-                settle: float = 0.1) -> list[tuple[int, c.Reply]]:
+    def replies(
+        self, count: int, timeout: float = 2.0, settle: float = 0.1
+    ) -> list[tuple[int, c.Reply]]:
         """At least ``count`` replies (waiting up to ``timeout``), then whatever else comes
         within ``settle`` seconds, so that an extra reply is not missed."""
         out: list[tuple[int, c.Reply]] = []

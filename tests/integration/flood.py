@@ -58,8 +58,9 @@ class FloodHost:
         self.seq = self.seq % 65535 + 1
         return self.conn.send(self.seq, command)
 
-    def write_until_blocked(self, data: bytes, stall_s: float = 1.0,
-                            deadline_s: float = 60.0) -> int:
+    def write_until_blocked(
+        self, data: bytes, stall_s: float = 1.0, deadline_s: float = 60.0
+    ) -> int:
         """Write ``data`` without reading; stop when the line took nothing for ``stall_s``
         seconds (the device stopped reading).  The number of bytes the line took."""
         view = memoryview(data)
@@ -76,17 +77,17 @@ class FloodHost:
             last = time.monotonic()
         return len(data) - len(view)
 
-    def exchange(self, data: bytes, done: Callable[[c.Reply], bool],
-                 timeout: float = 120.0) -> bool:
+    def exchange(
+        self, data: bytes, done: Callable[[c.Reply], bool], timeout: float = 120.0
+    ) -> bool:
         """Write ``data`` while reading every reply, until ``done(reply)`` or ``timeout``."""
         view = memoryview(data)
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
-            readable, writable, _ = select.select([self.fd], [self.fd] if view else [], [],
-                                                  0.2)
+            readable, writable, _ = select.select([self.fd], [self.fd] if view else [], [], 0.2)
             if writable:
                 try:
-                    view = view[os.write(self.fd, view):]
+                    view = view[os.write(self.fd, view) :]
                 except BlockingIOError:
                     pass
             if not readable:
@@ -134,15 +135,22 @@ def read_frame_burst(proc: DeviceProcess, size: int = 256 * 1024) -> dict[str, o
         time.sleep(1.0)
         held = memory(proc.pid)
         before = len(host.replies)
-        answered = host.exchange(burst[taken:] + host.frame(c.Identify()),
-                                 lambda r: isinstance(r, c.IdentifyReply))
+        answered = host.exchange(
+            burst[taken:] + host.frame(c.Identify()), lambda r: isinstance(r, c.IdentifyReply)
+        )
         frames = sum(isinstance(r, c.FrameData) for r in host.replies[before:])
         return {
-            "case": "read_frame_burst", "timing": proc.timing, "burst_bytes": len(burst),
-            "requests": requests, "taken_before_blocking": taken,
-            "rss_start_MB": start.rss / MIB, "peak_while_not_reading_MB": held.peak / MIB,
-            "peak_end_MB": memory(proc.pid).peak / MIB, "identify_answered": answered,
-            "frame_replies": frames, "replies_MB": host.received / MIB,
+            "case": "read_frame_burst",
+            "timing": proc.timing,
+            "burst_bytes": len(burst),
+            "requests": requests,
+            "taken_before_blocking": taken,
+            "rss_start_MB": start.rss / MIB,
+            "peak_while_not_reading_MB": held.peak / MIB,
+            "peak_end_MB": memory(proc.pid).peak / MIB,
+            "identify_answered": answered,
+            "frame_replies": frames,
+            "replies_MB": host.received / MIB,
         }
     finally:
         host.close()
@@ -171,13 +179,18 @@ def pass_and_load_flood(proc: DeviceProcess, seconds: float = 20.0) -> dict[str,
                 pending, sent = pending[n:], sent + n
         held = memory(proc.pid)
         began = time.monotonic()
-        answered = host.exchange(pending + host.frame(c.Identify()),
-                                 lambda r: isinstance(r, c.IdentifyReply))
+        answered = host.exchange(
+            pending + host.frame(c.Identify()), lambda r: isinstance(r, c.IdentifyReply)
+        )
         return {
-            "case": "pass_and_load_flood", "timing": proc.timing, "seconds": seconds,
-            "sent_MB": sent / MIB, "rss_start_MB": start.rss / MIB,
+            "case": "pass_and_load_flood",
+            "timing": proc.timing,
+            "seconds": seconds,
+            "sent_MB": sent / MIB,
+            "rss_start_MB": start.rss / MIB,
             "peak_while_not_reading_MB": held.peak / MIB,
-            "peak_end_MB": memory(proc.pid).peak / MIB, "identify_answered": answered,
+            "peak_end_MB": memory(proc.pid).peak / MIB,
+            "identify_answered": answered,
             "identify_after_s": round(time.monotonic() - began, 2),
         }
     finally:
@@ -192,8 +205,7 @@ def main(argv: list[str]) -> int:
             figures = pass_and_load_flood(proc, float(argv[1]) if len(argv) > 1 else 20.0)
         else:
             figures = read_frame_burst(proc)
-    print(json.dumps({k: round(v, 1) if isinstance(v, float) else v
-                      for k, v in figures.items()}))
+    print(json.dumps({k: round(v, 1) if isinstance(v, float) else v for k, v in figures.items()}))
     return 0
 
 

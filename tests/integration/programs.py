@@ -24,16 +24,15 @@ def apply_reference(d: Device, command: c.Command) -> None:
     if isinstance(command, c.LoadBank):
         d.load_bank(command.bank, command.offset, command.data)
     elif isinstance(command, c.LoadLut):
-        d.load_lut(command.kind, command.processor, command.index, command.offset,
-                   command.data)
+        d.load_lut(command.kind, command.processor, command.index, command.offset, command.data)
     elif isinstance(command, c.SetSelector):
-        d.set_selector(command.processor, command.path, command.source,
-                       command.index, command.index2)
+        d.set_selector(
+            command.processor, command.path, command.source, command.index, command.index2
+        )
     elif isinstance(command, c.SetAlu):
         d.set_alu(command.processor, command.op, command.shift)
     elif isinstance(command, c.SetRouting):
-        d.set_routing(command.processor, command.route, command.channel,
-                      command.bank)
+        d.set_routing(command.processor, command.route, command.channel, command.bank)
     elif isinstance(command, c.SetDisplay):
         d.set_display(command.mode, command.processor, command.banks)
     elif isinstance(command, c.Commit):
@@ -54,14 +53,16 @@ def run_reference(dev: Device, program: Sequence[c.Command]) -> None:
         apply_reference(dev, command)
 
 
-def input_lut(values: np.ndarray | Sequence[int], processor: int, path: int,
-              offset: int = 0) -> c.LoadLut:
+def input_lut(
+    values: np.ndarray | Sequence[int], processor: int, path: int, offset: int = 0
+) -> c.LoadLut:
     data = np.asarray(values, dtype="<i2").tobytes()
     return c.LoadLut(c.LutKind.INPUT, processor, path, offset, data)
 
 
-def output_lut(values: np.ndarray | Sequence[int], processor: int, channel: int,
-               offset: int = 0) -> c.LoadLut:
+def output_lut(
+    values: np.ndarray | Sequence[int], processor: int, channel: int, offset: int = 0
+) -> c.LoadLut:
     data = np.asarray(values, dtype=U8).tobytes()
     return c.LoadLut(c.LutKind.OUTPUT, processor, channel, offset, data)
 
@@ -91,8 +92,9 @@ def increment_pass(profile: Profile, bank: int = 0, processor: int = 0) -> list[
     ]
 
 
-def random_program(rng: np.random.Generator, profile: Profile, steps: int = 24,
-                   banks: int = 4) -> list[c.Command]:
+def random_program(
+    rng: np.random.Generator, profile: Profile, steps: int = 24, banks: int = 4
+) -> list[c.Command]:
     """A random but valid program over the first ``banks`` banks and every processor.
 
     It loads random banks and LUTs (input values wide enough to saturate the ALU), picks
@@ -101,13 +103,10 @@ def random_program(rng: np.random.Generator, profile: Profile, steps: int = 24,
     """
     pixels = profile.width * profile.height
     procs = profile.processors
-    program: list[c.Command] = [
-        bank_load(b, rng.integers(0, 256, pixels)) for b in range(banks)
-    ]
+    program: list[c.Command] = [bank_load(b, rng.integers(0, 256, pixels)) for b in range(banks)]
     for p in range(procs):
         for path in range(profile.paths):
-            program.append(input_lut(rng.integers(-3000, 3000, profile.input_lut_entries),
-                                     p, path))
+            program.append(input_lut(rng.integers(-3000, 3000, profile.input_lut_entries), p, path))
         for ch in range(profile.output_luts):
             program.append(output_lut(rng.integers(0, 256, profile.output_lut_entries), p, ch))
     program.append(c.Commit())
@@ -119,35 +118,46 @@ def random_program(rng: np.random.Generator, profile: Profile, steps: int = 24,
         elif kind == 1:
             n = int(rng.integers(1, 64))
             off = int(rng.integers(0, profile.input_lut_entries - n + 1))
-            program.append(input_lut(rng.integers(-5000, 5000, n), p, int(rng.integers(0, 2)),
-                                     off))
+            program.append(input_lut(rng.integers(-5000, 5000, n), p, int(rng.integers(0, 2)), off))
         elif kind == 2:
             n = int(rng.integers(1, 2048))
             off = int(rng.integers(0, profile.output_lut_entries - n + 1))
-            program.append(output_lut(rng.integers(0, 256, n), p,
-                                      int(rng.integers(0, profile.output_luts)), off))
+            program.append(
+                output_lut(
+                    rng.integers(0, 256, n), p, int(rng.integers(0, profile.output_luts)), off
+                )
+            )
         elif kind == 3:
             path = int(rng.integers(0, profile.paths))
             if p > 0 and rng.integers(0, 2):
-                program.append(c.SetSelector(p, path, c.Source.PREVIOUS,
-                                             int(rng.integers(0, profile.output_luts))))
+                program.append(
+                    c.SetSelector(
+                        p, path, c.Source.PREVIOUS, int(rng.integers(0, profile.output_luts))
+                    )
+                )
             else:
-                program.append(c.SetSelector(p, path, c.Source.BANK,
-                                             int(rng.integers(0, banks))))
+                program.append(c.SetSelector(p, path, c.Source.BANK, int(rng.integers(0, banks))))
         elif kind == 4:
-            program.append(c.SetAlu(p, c.AluOp(int(rng.integers(0, 2))),
-                                    int(rng.integers(0, 4))))
+            program.append(c.SetAlu(p, c.AluOp(int(rng.integers(0, 2))), int(rng.integers(0, 4))))
         elif kind == 5:
-            program.append(c.SetRouting(p, c.Route.WRITEBACK,
-                                        int(rng.integers(0, profile.output_luts)),
-                                        int(rng.integers(0, banks))))
+            program.append(
+                c.SetRouting(
+                    p,
+                    c.Route.WRITEBACK,
+                    int(rng.integers(0, profile.output_luts)),
+                    int(rng.integers(0, banks)),
+                )
+            )
         elif kind == 6:
             if rng.integers(0, 2):
                 program.append(c.SetDisplay(c.DisplayMode.LIVE, p))
             else:
                 chosen = rng.integers(0, banks, 3)
-                program.append(c.SetDisplay(c.DisplayMode.BANKS, 0,
-                                            (int(chosen[0]), int(chosen[1]), int(chosen[2]))))
+                program.append(
+                    c.SetDisplay(
+                        c.DisplayMode.BANKS, 0, (int(chosen[0]), int(chosen[1]), int(chosen[2]))
+                    )
+                )
         elif kind == 7:
             program.append(c.Commit())
         else:

@@ -42,8 +42,9 @@ def _displayed(link: Link, timing: str, frame: int) -> None:
         time.sleep(0.005)
 
 
-def _run_and_compare(link: Link, ref: Device, program: Sequence[c.Command], timing: str,
-                     banks: int) -> int:
+def _run_and_compare(
+    link: Link, ref: Device, program: Sequence[c.Command], timing: str, banks: int
+) -> int:
     """Run ``program`` on both; compare the frame at every commit and pass, and every bank
     at the end.  Returns the number of frames compared."""
     assert link.profile is not None
@@ -65,9 +66,7 @@ def _run_and_compare(link: Link, ref: Device, program: Sequence[c.Command], timi
     return compared
 
 
-def test_identify_reports_the_servers_profile_and_timing(
-    link: Link, server: DeviceProcess
-) -> None:
+def test_identify_reports_the_servers_profile_and_timing(link: Link, server: DeviceProcess) -> None:
     assert link.identity is not None and link.profile is not None
     assert link.identity.timing == server.timing
     assert link.profile == Profile(**server.info["profile"])
@@ -88,7 +87,7 @@ def test_duplicate_pass_with_writeback_runs_once(raw: RawHost) -> None:
     size = 512 * 512
     start = (np.arange(size) * 7 % 256).astype(np.uint8)
     for offset in range(0, size, 32768):
-        raw.call(c.LoadBank(0, offset, start[offset:offset + 32768].tobytes()))
+        raw.call(c.LoadBank(0, offset, start[offset : offset + 32768].tobytes()))
     profile = raw.call(c.Identify()).profile  # type: ignore[attr-defined]
     for command in increment_pass(profile):
         assert not isinstance(raw.call(command), c.ErrorReply)
@@ -162,9 +161,7 @@ def test_video_output_shows_the_committed_frame(link: Link, server: DeviceProces
             assert np.array_equal(got[1], link.read_frame())
 
 
-def test_reset_to_a_smaller_frame_reaches_link_and_video(
-    link: Link, server: DeviceProcess
-) -> None:
+def test_reset_to_a_smaller_frame_reaches_link_and_video(link: Link, server: DeviceProcess) -> None:
     link.reset(64, 32)
     assert link.profile is not None and (link.profile.width, link.profile.height) == (64, 32)
     link.load_bank(2, np.full(64 * 32, 9, np.uint8))
@@ -212,6 +209,10 @@ def test_device_cli_help() -> None:
     import subprocess
     import sys
 
-    done = subprocess.run([sys.executable, "-m", "devicesim", "serve", "--help"],
-                          capture_output=True, text=True, timeout=60)
+    done = subprocess.run(
+        [sys.executable, "-m", "devicesim", "serve", "--help"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert done.returncode == 0 and "--timing" in done.stdout

@@ -60,8 +60,9 @@ def test_a_burst_of_reads_is_held_back_not_buffered(timing: str) -> None:
             assert held.peak - start.rss < ALLOWED, (held, start)
 
             before = len(host.replies)
-            assert host.exchange(burst[taken:] + host.frame(c.Identify()),
-                                 lambda r: isinstance(r, c.IdentifyReply))
+            assert host.exchange(
+                burst[taken:] + host.frame(c.Identify()), lambda r: isinstance(r, c.IdentifyReply)
+            )
             replies = host.replies[before:]
             assert [type(r) for r in replies] == [c.FrameData] * len(requests) + [
                 c.IdentifyReply
@@ -89,8 +90,11 @@ def test_faithful_passes_and_loads_sent_without_waiting_stay_bounded() -> None:
         try:
             host.call(c.Identify())
             start = memory(proc.pid)
-            frames = [host.frame(m) for _ in range(200)
-                      for m in (c.LoadBank(0, 0, chunk), c.TriggerPass(0))]  # 26 MB
+            frames = [
+                host.frame(m)
+                for _ in range(200)
+                for m in (c.LoadBank(0, 0, chunk), c.TriggerPass(0))
+            ]  # 26 MB
             ends = list(itertools.accumulate(len(f) for f in frames))
             flood = b"".join(frames)
             taken = host.write_until_blocked(flood, deadline_s=1.5)
@@ -101,12 +105,14 @@ def test_faithful_passes_and_loads_sent_without_waiting_stay_bounded() -> None:
             assert memory(proc.pid).peak - start.rss < ALLOWED
             sent = bisect.bisect_left(ends, taken) + 1  # frames begun; finish the last one
             before = len(host.replies)
-            assert host.exchange(flood[taken:ends[sent - 1]] + host.frame(c.Identify()),
-                                 lambda r: isinstance(r, c.IdentifyReply))
+            assert host.exchange(
+                flood[taken : ends[sent - 1]] + host.frame(c.Identify()),
+                lambda r: isinstance(r, c.IdentifyReply),
+            )
             replies = host.replies[before:]
-            assert [type(r) for r in replies] == [c.Ack, c.PassReply] * (sent // 2) + [
-                c.Ack
-            ] * (sent % 2) + [c.IdentifyReply]
+            assert [type(r) for r in replies] == [c.Ack, c.PassReply] * (sent // 2) + [c.Ack] * (
+                sent % 2
+            ) + [c.IdentifyReply]
             passes = [r.frame for r in replies if isinstance(r, c.PassReply)]
             assert passes == sorted(set(passes))  # one frame a pass, each its own
             done = sum(frame < shown for frame in passes)  # ran before the host stopped

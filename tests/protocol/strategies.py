@@ -26,8 +26,9 @@ commands: st.SearchStrategy[c.Command] = st.one_of(
     st.builds(c.ReadBank, u8, u32, u32),
     st.builds(c.BankChecksum, u8),
     st.builds(c.LoadLut, st.just(c.LutKind.OUTPUT), u8, u8, u32, data),
-    st.builds(c.LoadLut, st.just(c.LutKind.INPUT), u8, u8, u32,
-              data.map(lambda b: b[: len(b) // 2 * 2])),
+    st.builds(
+        c.LoadLut, st.just(c.LutKind.INPUT), u8, u8, u32, data.map(lambda b: b[: len(b) // 2 * 2])
+    ),
     st.builds(c.SetSelector, u8, u8, st.sampled_from(c.Source), u8, u8),
     st.builds(c.SetAlu, u8, st.sampled_from(c.AluOp), st.integers(0, 15)),
     st.builds(c.SetRouting, u8, st.sampled_from(c.Route), u8, u8),

@@ -178,10 +178,12 @@ def _wire(seq: int, opcode: int, payload: bytes, session: int = 0) -> bytes:
         (0xFF, b"\x63\x00\x00", PayloadError),  # no ErrorCode 99
         (0xFF, b"\x01\x05\x00ab", PayloadError),  # message shorter than its length
         (0xFF, b"\x01\x02\x00\xff\xfe", PayloadError),  # not UTF-8
-        (0x81, b"\x01" + b"\x00" * 7 + b"\x00\x00" * 4 + b"\x03" + b"\x00" * 12,
-         PayloadError),  # 3 profile fields
-        (0x81, b"\x00" * 8 + b"\x00\x00" * 4 + b"\x10" + b"\x00" * 64,
-         PayloadError),  # session 0
+        (
+            0x81,
+            b"\x01" + b"\x00" * 7 + b"\x00\x00" * 4 + b"\x03" + b"\x00" * 12,
+            PayloadError,
+        ),  # 3 profile fields
+        (0x81, b"\x00" * 8 + b"\x00\x00" * 4 + b"\x10" + b"\x00" * 64, PayloadError),  # session 0
         (0xC0, b"\x01\x00\x00\x00\x00", PayloadError),  # trailing byte
     ],
 )

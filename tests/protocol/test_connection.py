@@ -55,9 +55,14 @@ def test_need_data_until_a_frame_is_complete() -> None:
     assert repr(NEED_DATA) == "NEED_DATA"
 
 
-@given(st.lists(st.tuples(st.integers(0, 0xFFFF),
-                         commands.filter(lambda m: not isinstance(m, c.Identify))),
-                max_size=6, unique_by=lambda sent: sent[0]), st.data())
+@given(
+    st.lists(
+        st.tuples(st.integers(0, 0xFFFF), commands.filter(lambda m: not isinstance(m, c.Identify))),
+        max_size=6,
+        unique_by=lambda sent: sent[0],
+    ),
+    st.data(),
+)
 @settings(max_examples=100, deadline=None)
 def test_commands_reach_the_device_whole_split_or_bytewise(
     sent: list[tuple[int, c.Command]], data: st.DataObject
@@ -163,8 +168,11 @@ def _identify(host: Connection, device: Connection, seq: int) -> int:
     (event,) = _events(device)
     assert isinstance(event, Received) and event.session == device.session
     assert device.session is not None
-    host.receive_data(device.answer(event, c.IdentifyReply(
-        "d", "1", "fast", PROFILES["gmr270"], device.session, 0)))
+    host.receive_data(
+        device.answer(
+            event, c.IdentifyReply("d", "1", "fast", PROFILES["gmr270"], device.session, 0)
+        )
+    )
     (reply,) = _events(host)
     assert isinstance(reply, Received) and host.session == device.session
     return device.session
@@ -325,7 +333,10 @@ def test_statistics_count_bytes_and_frames() -> None:
     _events(device)
     assert (host.bytes_sent, host.frames_sent) == (len(wire), 1)
     assert (device.bytes_received, device.frames_received, device.frames_rejected) == (
-        len(wire) + 3, 1, 1)
+        len(wire) + 3,
+        1,
+        1,
+    )
 
 
 @pytest.mark.parametrize("role", ["host", "device"])
@@ -347,9 +358,7 @@ def test_bad_role() -> None:
 
 @given(st.lists(commands, max_size=8), st.integers(1, 0xFFFFFFFF))
 @settings(max_examples=100, deadline=None)
-def test_every_command_reaches_the_device_in_session(
-    sent: list[c.Command], token: int
-) -> None:
+def test_every_command_reaches_the_device_in_session(sent: list[c.Command], token: int) -> None:
     """After IDENTIFY the host stamps the token it learnt on every command, whatever it is,
     and the device accepts each one under that session (IDENTIFY opens a new one)."""
     host = Connection("host")
@@ -363,8 +372,11 @@ def test_every_command_reaches_the_device_in_session(
         assert event.session == device.session
         if isinstance(command, c.Identify):  # the host learns the new token from the reply
             assert device.session is not None
-            host.receive_data(device.answer(event, c.IdentifyReply(
-                "d", "1", "fast", PROFILES["gmr270"], device.session, 0)))
+            host.receive_data(
+                device.answer(
+                    event, c.IdentifyReply("d", "1", "fast", PROFILES["gmr270"], device.session, 0)
+                )
+            )
             _events(host)
         else:
             assert event.session == host.session

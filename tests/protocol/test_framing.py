@@ -59,8 +59,10 @@ def test_whole_buffer() -> None:
     items = _feed([STREAM])
     assert _decoded(items) == FRAMES
     assert len(items) == len(FRAMES)
-    assert all(isinstance(f, Frame) and f.crc == zlib.crc32(w) for f, w in zip(
-        items, [_header(s, o) + p for s, o, p in FRAMES], strict=True))
+    assert all(
+        isinstance(f, Frame) and f.crc == zlib.crc32(w)
+        for f, w in zip(items, [_header(s, o) + p for s, o, p in FRAMES], strict=True)
+    )
     assert [f.session for f in items if isinstance(f, Frame)] == [0, 0, None, None]
 
 

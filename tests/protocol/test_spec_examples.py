@@ -16,7 +16,8 @@ from protocol.profile import Profile, get_profile
 SPEC = Path(codec.__file__).with_name("SPEC.md")
 _BLOCK = re.compile(r"^```frame-example\n(.*?)^```", re.S | re.M)
 _NAMESPACE = {name: getattr(c, name) for name in c.__all__} | {
-    "Profile": Profile, "get_profile": get_profile,
+    "Profile": Profile,
+    "get_profile": get_profile,
 }
 
 
@@ -111,7 +112,9 @@ def test_profile_table_gives_every_profile_value() -> None:
         profile = get_profile(name)
         for field_name in codec.PROFILE_INT_FIELDS:
             assert int(rows[field_name].split(" | ")[i]) == getattr(profile, field_name), (
-                name, field_name)
+                name,
+                field_name,
+            )
 
 
 def test_crc_check_value_quoted_in_spec() -> None:
@@ -134,8 +137,11 @@ def test_profile_fields_listed_in_spec_cover_the_profile() -> None:
 def test_facts_table_in_spec_matches_the_code() -> None:
     """Section 1's table of commands says what ``protocol.commands.FACTS`` says."""
     text = SPEC.read_text(encoding="utf-8")
-    rows = [[cell.strip() for cell in line.split("|")[1:6]]
-            for line in text.splitlines() if re.match(r"^\| [A-Z_, ]+ \| (yes|no) \|", line)]
+    rows = [
+        [cell.strip() for cell in line.split("|")[1:6]]
+        for line in text.splitlines()
+        if re.match(r"^\| [A-Z_, ]+ \| (yes|no) \|", line)
+    ]
     seen: set[c.Opcode] = set()
     for names, changing, staged, picture, reports in rows:
         for name in names.split(", "):
