@@ -189,6 +189,20 @@ def _hash(*parts: str) -> str:
     return hashlib.blake2b("|".join(parts).encode(), digest_size=12).hexdigest()
 
 
+def _fingerprint(program: DeviceProgram) -> str:
+    """Everything of a compiled program that decides the device's final state: two programs
+    with the same fingerprint leave the device showing the same picture."""
+    parts = [repr(program.frame), repr(program.region), repr(program.display_sets)]
+    parts += [f"{i}={d}" for i, d in sorted(program.bank_digest.items())]
+    for step in program.steps:
+        for p, cfg in sorted(step.processors.items()):
+            parts.append(f"{p}:{cfg.signature()}:{cfg.route}:{cfg.channel}:{cfg.bank}")
+        parts += [repr((q.processor, q.bank, q.reads, q.cascade)) for q in step.passes]
+        parts.append(repr(step.display))
+    parts.append(repr(program.display))
+    return _hash(*parts)
+
+
 class Station:
     """Shows aspects of one scene on the device behind ``link`` (see the module docstring).
 
@@ -232,6 +246,8 @@ class Station:
         self.aspect: Aspect | None = None
         self.program: DeviceProgram | None = None
         self._mirror: DeviceMirror | None = None
+        #: the fingerprint of the last program the device completed, and that program as sent
+        self._applied: tuple[str, DeviceProgram] | None = None
         self._shadow: Device | None = None
         self.readback = readback
         self.last_report: UpdateReport | None = None
@@ -295,6 +311,7 @@ class Station:
         """Forget what the device holds (someone else drove it): the next update resets it."""
         self._mirror = None
         self._shadow = None
+        self._applied = None
         self._verified, self._status = False, None
 
     def reconnect(self, link: Link | None = None) -> UpdateReport | None:
@@ -365,6 +382,13 @@ class Station:
             self._shadow = Device(self.profile, threads=1)  # the reset device
         m, shadow = self._mirror, self._shadow
         assert shadow is not None
+        fingerprint = _fingerprint(program)
+        if self._applied is not None and self._applied[0] == fingerprint:
+            # The device already shows what this program makes (a night sun move, say):
+            # re-running its passes would only rebuild the same picture.
+            self._checked()
+            return (0, 0, 0, 0), -1, self._applied[1]
+        self._applied = None
         banks = luts = passes = commits = 0
         target = -1
         for idx, data in program.banks.items():
@@ -413,6 +437,7 @@ class Station:
                 target = max(target, frame)
                 commits += done
         self._checked()  # nothing was sent: still make sure the device shows our state
+        self._applied = (fingerprint, program)
         return (luts, banks, passes, commits), target, program
 
     def _pick_display_set(self, program: DeviceProgram, m: DeviceMirror) -> DeviceProgram:

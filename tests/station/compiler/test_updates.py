@@ -138,3 +138,23 @@ def test_time_of_day_sequence_and_night(scene_for, station_for):
         assert err.rmse <= 6.0, (hour, err)  # the palette coding's bound on this scene
         assert rep.change in ("time", "scene")
     assert not math.isnan(st.aspect.sun()[1])
+
+
+def test_a_night_sun_move_in_a_multipass_plan_sends_nothing(scene_for, station_for):
+    # linear3 colour with haze on gmr270 shares its work banks between channels, so the
+    # passes' own signatures cannot show that the picture stays: the whole program does
+    scene = scene_for("linear3", sky=True)
+    st = station_for(scene)
+    night = Aspect(sun_azimuth=100.0, sun_elevation=-12.0, visibility_km=8.0, method="multipass")
+    assert st.apply(night).wire.passes > 0
+    frame = st.link.read_frame()
+    n0 = len(st.link.commands)
+    rep = st.apply(night.with_(sun_azimuth=200.0))
+    assert rep.change == "sun"
+    assert rep.wire.bytes == 0 and rep.wire.passes == 0 and rep.wire.luts == 0
+    assert not [x for x in st.link.commands[n0:] if not isinstance(x, c.Status)]
+    np.testing.assert_array_equal(st.link.read_frame(), frame)
+    assert_fresh(st, scene, station_for)
+    # a change that matters still goes out
+    assert st.apply(night.with_(visibility_km=3.0)).wire.passes > 0
+    assert_fresh(st, scene, station_for)
