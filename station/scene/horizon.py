@@ -24,10 +24,14 @@ exact hull walk along the lines that this replaced (RMS 0.05-0.09 deg against 0.
 deg on Jacksboro), and 9-12 times faster (``bench shadows``). Earth curvature (with
 standard refraction, ``R_EFF``) enters the far field as ``z - u^2 / (2 R)`` on the distance
 ``u`` along the line, and a ``-u / R`` correction of each cell's slope; the near field
-takes ``-d / (2 R)`` on its own distance ``d``. The sectors run two at a time in threads.
+takes ``-d / (2 R)`` on its own distance ``d``.
 
-The sky-view factor integrates the sectors' horizons over the circle
-(:func:`station.physics.shadows.sky_view_from_horizons`).
+The loops run compiled (:mod:`station.scene.horizon_kernels`, row by row so each row's work
+stays in the cache); the sectors that turn the grid the same way share one turned copy of
+it, and those groups run side by side in threads. :func:`horizon_banks` codes each sector as
+it is swept and adds its term to the sky-view factor on the way (the integral of
+:func:`station.physics.shadows.sky_view_from_horizons`, in terms of the slopes: no angle of
+every sector is kept, and no trigonometric call is made per cell).
 
 Quantisation (recorded in the bundle, :class:`HorizonCoding`, :class:`SkyViewCoding`):
 horizon angles uniform in degrees over the range the sector's cells reach (clipped below
@@ -39,18 +43,19 @@ from __future__ import annotations
 
 import math
 import os
+import queue
+import threading
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
-from numpy.lib.stride_tricks import sliding_window_view
 from numpy.typing import NDArray
 
 from station.errors import SceneError
-from station.physics.shadows import DIRECT_FLOOR_DEG, R_EFF, sky_view_from_horizons
+from station.physics.shadows import DIRECT_FLOOR_DEG, R_EFF
 from station.scene.codings import BankCoding
-from station.scene.quantise import padded_range, uniform_centres, uniform_codes
+from station.scene.quantise import padded_bounds, padded_range, uniform_centres, uniform_codes
 
 __all__ = [
     "SECTORS",
@@ -71,25 +76,23 @@ __all__ = [
 Floats = NDArray[np.float64]
 F32 = NDArray[np.float32]
 
-#: Sectors of the horizon banks: 32 sectors of 11.25 degrees. ``bench shadows`` measures
-#: the wrong-side pixels at 10 degrees of sun on Jacksboro: about 0.1-0.4 % at a sector's
-#: centre (the sweep and the 8-bit code) and about 3 % at its edge (the sun 5.6 degrees off
-#: the bank's azimuth). Interpolating the two neighbouring banks would bring the edge to
-#: about 0.7-0.9 % with 32 sectors and 0.4-0.5 % with 64 (measured offline on the banks).
-SECTORS = 32
+#: Sectors of the horizon banks: 64 sectors of 5.625 degrees. The device interpolates the
+#: horizon between the two sector centres either side of the sun; ``bench shadows --quick
+#: --sectors N`` measures the wrong-side pixels at 10 degrees of sun on Jacksboro through
+#: the compiled LUTs: worst 0.93 % with 32 sectors, 0.50 % with 48, 0.41 % with 64 (mean
+#: 0.26 %), against a target of 0.5 % at every azimuth; 64 leaves the margin.
+SECTORS = 64
 #: Horizons below this many degrees are coded as this value: the direct light is faded out
 #: before the sun sinks that low (``station.physics.lighting.DIRECT_FADE``).
 FLOOR_DEG = DIRECT_FLOOR_DEG
 SKYVIEW_BANK = "skyview"
 #: Rows next to a cell whose terrain is marched exactly on the cell's own line.
 NEAR_ROWS = 14
-#: Blocks per octave of distance in the far field's pyramid (see ``_far_chunk``): the
+#: Blocks per octave of distance in the far field's pyramid (see ``horizon_kernels.far``): the
 #: highest point of a block at most a seventh of its distance stands for the whole block.
 FAR_OFFSETS = 8
-#: Sectors swept at once (threads; at most the CPUs).
+#: Groups of sectors swept at once (threads; at most the CPUs).
 THREADS = 2
-#: Cells per block of the sky-view integral.
-SKY_BLOCK = 32768
 #: Lines per chunk of the far field (the pyramid of a chunk stays in the cache).
 FAR_CHUNK = 128
 
@@ -218,190 +221,225 @@ def _orient(azimuth: float, cell_x: float, cell_y: float) -> tuple[bool, bool, b
     return transpose, flip_r, flip_c, min(s, 1.0)
 
 
-def _shifted(g: F32, a: int, fr: float, b: int, fc: float) -> F32:
-    """Heights (bilinear) at row ``i - a + fr`` and column ``j + b + fc`` for the cells
-    ``i >= a``, ``j < w - b - (fc > 0)`` that have them (``0 <= fr, fc < 1``)."""
-    n, w = g.shape
-    rows, cols = n - a, w - b - (1 if fc > 0 else 0)
-    zz: F32 = g[:rows, b : b + cols]
-    if fc > 0:
-        zz = zz + (g[:rows, b + 1 : b + 1 + cols] - zz) * np.float32(fc)
-    if fr > 0:
-        low: F32 = g[1 : rows + 1, b : b + cols]
-        if fc > 0:
-            low = low + (g[1 : rows + 1, b + 1 : b + 1 + cols] - low) * np.float32(fc)
-        zz = zz + (low - zz) * np.float32(fr)
-    return zz
+def _turn(a: np.ndarray, transpose: bool, flip_r: bool, flip_c: bool) -> np.ndarray:
+    """The view of a plan-view grid turned as :func:`_orient` says."""
+    g = a.T if transpose else a
+    if flip_r:
+        g = g[::-1]
+    return g[:, ::-1] if flip_c else g
 
 
-def _near(g: F32, s: float, step: float) -> F32:
-    """The steepest slope (curvature included) from each cell to its own line's crossings of
-    the rows and the columns within ``NEAR_ROWS`` rows (-inf where the line leaves the grid)."""
-    n, w = g.shape
+def _unturn(a: np.ndarray, transpose: bool, flip_r: bool, flip_c: bool) -> np.ndarray:
+    """The plan-view view of a turned grid (the inverse of :func:`_turn`)."""
+    g = a[:, ::-1] if flip_c else a
+    if flip_r:
+        g = g[::-1]
+    return g.T if transpose else g
+
+
+def _crossings(
+    s: float, step: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The near field's crossings of a cell's own line with the rows and the columns within
+    ``NEAR_ROWS`` rows: rows up ``a``, columns right ``b``, the bilinear fractions (row
+    ``i - a + fr``, column ``j + b + fc``), ``1 / d`` and the curvature drop ``d / 2R``."""
     ts = [float(k) for k in range(1, NEAR_ROWS + 1)]  # row crossings, in rows
     if s > 0:  # column crossings
         ts += [m / s for m in range(1, int(NEAR_ROWS * s) + 1) if m / s < NEAR_ROWS - 1e-9]
-    best = np.full((n, w), -np.inf, dtype=np.float32)
+    cr: list[tuple[int, int, float, float, float, float]] = []
     for t in ts:
         a = int(math.ceil(t - 1e-9))
         b = int(math.floor(s * t + 1e-9))
         fr, fc = max(a - t, 0.0), max(s * t - b, 0.0)
         fr, fc = (fr if fr > 1e-9 else 0.0), (fc if fc > 1e-9 else 0.0)
-        cols = w - b - (1 if fc > 0 else 0)
-        if a >= n or cols <= 0:
-            continue
         d = t * step
-        sl = _shifted(g, a, fr, b, fc) - g[a:, :cols]
-        sl *= np.float32(1.0 / d)
-        sl -= np.float32(d / (2.0 * R_EFF))
-        np.maximum(best[a:, :cols], sl, out=best[a:, :cols])
-    return best
+        cr.append((a, b, fr, fc, 1.0 / d, d / (2.0 * R_EFF)))
+
+    def col(k: int, dtype: type[np.generic]) -> np.ndarray:
+        return np.array([c[k] for c in cr], dtype=dtype)
+
+    f32 = np.float32
+    return col(0, np.int64), col(1, np.int64), col(2, f32), col(3, f32), col(4, f32), col(5, f32)
 
 
-def _lines(g: F32, s: float, step: float) -> F32:
-    """(n, W) the heights of the lines at each row less the curvature drop from row 0, -inf
-    off the grid: line ``l`` passes row ``i`` at column ``l - i s`` (linear along the row)."""
-    n, w = g.shape
-    wc = w + int(math.ceil((n - 1) * s)) + 1
-    lam = np.arange(wc, dtype=np.float64)
-    xs = np.arange(w, dtype=np.float64)
-    zs = np.empty((n, wc), dtype=np.float32)
-    curv = 1.0 / (2.0 * R_EFF)
-    for i in range(n):
-        u = i * step
-        zs[i] = np.interp(lam - i * s, xs, g[i], left=-np.inf, right=-np.inf) - curv * u * u
-    return zs
+@dataclass
+class _Sector:
+    """One sector's result: its angles (plan view; None unless kept), the lowest and
+    highest angle of the terrain cells, and its bank (None unless coded)."""
+
+    angles: F32 | None
+    low: float
+    high: float
+    codes: NDArray[np.uint8] | None
 
 
-def _far(zs: F32) -> tuple[F32, F32]:
-    """The far horizon point (height, row) of every pair of rows of each line: the terrain
-    ``2 FAR_OFFSETS - 3`` rows or more up the line (height -inf: none); line by line in
-    chunks, so that the pyramid of a chunk stays in the cache."""
-    n, wc = zs.shape
-    nb = (n + 1) // 2
-    hz = np.empty((nb, wc), np.float32)
-    hr = np.empty((nb, wc), np.float32)
-    for a in range(0, wc, FAR_CHUNK):
-        hz[:, a : a + FAR_CHUNK], hr[:, a : a + FAR_CHUNK] = _far_chunk(
-            np.ascontiguousarray(zs[:, a : a + FAR_CHUNK])
-        )
-    return hz, hr
+class _Scratch:
+    """Arrays one thread reuses from sector to sector: a fresh large array costs the
+    system a page fault per 4 KB on first touch, about as long as the sweep itself."""
+
+    def __init__(self) -> None:
+        self._flat: dict[str, np.ndarray] = {}
+
+    def take(self, name: str, shape: tuple[int, ...], dtype: type[np.generic]) -> np.ndarray:
+        """A C-contiguous (uninitialised) array of ``shape`` under ``name``."""
+        size = math.prod(shape)
+        flat = self._flat.get(name)
+        if flat is None or flat.dtype != dtype or flat.size < size:
+            flat = self._flat[name] = np.empty(size, dtype)
+        return flat[:size].reshape(shape)
 
 
-def _far_chunk(zs: F32) -> tuple[F32, F32]:
-    """:func:`_far` of a few lines.
-
-    Level ``L`` of the pyramid pools blocks of ``2^L`` rows: the highest point of each
-    block (its height and row: a real terrain point, so the horizon is never raised by the
-    pooling) and the middle height of the block's cells as its viewer. From the top level
-    down, each block takes its parent's far point and keeps the steepest, seen from its
-    viewer, of that and of the blocks ``FAR_OFFSETS - 1 .. 2 FAR_OFFSETS - 1`` up the line
-    (an octave of distance per level, the block at most a seventh of its distance).
-    """
-    n, wc = zs.shape
-    levels: list[tuple[F32, F32, F32]] = []  # per level: highest point, its row, viewer
-    pz: F32 = zs
-    pr: F32 = np.broadcast_to(np.arange(n, dtype=np.float32)[:, None], zs.shape)
-    lo: F32 = np.where(np.isfinite(zs), zs, np.float32(np.nan))  # the viewers' heights
-    hi: F32 = lo
-    size = 1
-    while True:
-        if pz.shape[0] % 2:
-            pz = np.concatenate([pz, np.full((1, wc), -np.inf, np.float32)])
-            pr = np.concatenate([pr, np.zeros((1, wc), np.float32)])
-            lo, hi = np.concatenate([lo, lo[-1:]]), np.concatenate([hi, hi[-1:]])
-        take = pz[1::2] > pz[0::2]
-        pz = np.where(take, pz[1::2], pz[0::2])
-        pr = np.where(take, pr[1::2], pr[0::2])
-        lo, hi = np.fmin(lo[0::2], lo[1::2]), np.fmax(hi[0::2], hi[1::2])  # nan: no cell
-        size *= 2
-        levels.append((pz, pr, np.nan_to_num((lo + hi) * np.float32(0.5))))
-        if pz.shape[0] <= FAR_OFFSETS or size >= n:
-            break
-    bz: F32 | None = None
-    br: F32 = np.zeros((0, wc), np.float32)
-    for lev in range(len(levels) - 1, -1, -1):
-        pz, pr, view = levels[lev]
-        nb = pz.shape[0]
-        u = ((np.arange(nb, dtype=np.float32) + 0.5) * 2 ** (lev + 1) - 0.5)[:, None]
-        if bz is None:
-            bz = np.full((nb, wc), -np.inf, np.float32)
-            br = np.zeros((nb, wc), np.float32)
-            sl = np.full((nb, wc), -np.inf, np.float32)
-        else:
-            bz, br = np.repeat(bz, 2, axis=0)[:nb], np.repeat(br, 2, axis=0)[:nb]
-            sl = (bz - view) / (u - br)
-        cs = np.empty((nb, wc), np.float32)
-        den = np.empty((nb, wc), np.float32)
-        up = np.empty((nb, wc), bool)
-        for k in range(FAR_OFFSETS - 1, min(2 * FAR_OFFSETS, nb)):
-            m = nb - k
-            np.subtract(pz[:m], view[k:], out=cs[:m])
-            np.subtract(u[k:], pr[:m], out=den[:m])
-            np.divide(cs[:m], den[:m], out=cs[:m])
-            np.greater(cs[:m], sl[k:], out=up[:m])
-            np.copyto(sl[k:], cs[:m], where=up[:m])
-            np.copyto(bz[k:], pz[:m], where=up[:m])
-            np.copyto(br[k:], pr[:m], where=up[:m])
-    assert bz is not None
-    return bz, br
-
-
-def _sweep(z: Floats, s: float, row_m: float, col_m: float) -> NDArray[np.float32]:
+def _sweep(
+    g: F32,
+    s: float,
+    row_m: float,
+    col_m: float,
+    mask: NDArray[np.bool_],
+    sky: tuple[Floats, F32, F32, F32, float] | None,
+    scratch: _Scratch,
+) -> tuple[F32, float, float]:
     """Horizon angles (degrees) of a grid whose obstacles lie up the rows, ``s`` columns to
-    the right per row (0 <= s <= 1); -90 where nothing is in the way.
+    the right per row (0 <= s <= 1); -90 where nothing is in the way (in ``scratch``: valid
+    until its next sweep). Also the lowest and highest angle of the cells in ``mask``; with
+    ``sky`` (its running integral, the cells' ``n_x / n_z``, ``n_y / n_z``, ``n_z`` and the
+    azimuth in radians) the sky-view term of this azimuth is added to the integral.
 
     The near field (``NEAR_ROWS`` rows) is marched exactly on each cell's own line, at its
     crossings of the rows and columns (bilinear heights). The far field comes from lines one
     column apart (line ``l`` passes row ``i`` at column ``l - i s``, heights linear along
-    the row), whose far horizon points (:func:`_far`) each cell sees from its own height,
-    weighted between the two lines beside it by its distance to them.
+    the row), whose far horizon points (the pyramid, ``horizon_kernels.far``) each cell
+    sees from its own height, weighted between the two lines beside it by its distance to
+    them.
     """
-    n, w = z.shape
-    g = z.astype(np.float32)
+    from station.scene import horizon_kernels as hk
+
+    n, w = g.shape
     step = math.hypot(row_m, s * col_m)  # metres along the line per row
-    zs = _lines(g, s, step)
-    wc = zs.shape[1]
-    hz, hr = _far(zs)
-    rows = np.arange(n)
-    u_row = rows * step
-    zcell = g - (u_row * u_row / (2.0 * R_EFF)).astype(np.float32)[:, None]
-    off = np.floor(rows * s + 1e-9).astype(np.intp)  # the line at cell (i, 0) is off[i]
-    frac = (rows * s - off).astype(np.float32)[:, None]
-    ucell = u_row.astype(np.float32)[:, None]
-    acc, dsum, wsum, zsum, zw = (np.zeros((n, w), np.float32) for _ in range(5))
-    for shift, weight in ((0, 1.0 - frac), (1, frac)):
-        if not (weight > 0).any():
-            continue  # an axis direction: the cells lie on the lines
-        # row i of the cells lies on w consecutive lines; row i // 2 of their far points
-        at = (rows >> 1) * wc + off + shift
-        pz = sliding_window_view(hz.reshape(-1), w)[at]  # copies
-        du = sliding_window_view(hr.reshape(-1), w)[at]
-        zl = sliding_window_view(zs.reshape(-1), w)[rows * wc + off + shift]
-        on = np.isfinite(zl) & (weight > 0)
-        ok = on & np.isfinite(pz)
-        np.copyto(zl, np.float32(0.0), where=~on)
-        zsum += weight * zl
-        zw += weight * on
-        np.copyto(pz, zl, where=~ok)
-        du *= np.float32(-step)
-        du += ucell
-        np.maximum(du, np.float32(1e-3), out=du)
-        wk = weight * ok
-        acc += wk * ((pz - zl) / du)
-        dsum += wk * du
-        wsum += wk
-    # the mean of the lines' own horizons, and the cell's height against theirs
-    has = wsum > 0
-    np.copyto(wsum, np.float32(1.0), where=~has)
-    np.copyto(dsum, np.float32(1.0), where=~has)
-    np.copyto(zw, np.float32(1.0), where=zw <= 0)
-    far = (acc + (zsum / zw - zcell) * (wsum * wsum / dsum)) / wsum
-    far -= (u_row / R_EFF).astype(np.float32)[:, None]
-    np.copyto(far, np.float32(-np.inf), where=~has)
-    slope = np.maximum(far, _near(g, s, step))
-    out: NDArray[np.float32] = np.arctan(slope) * np.float32(180.0 / math.pi)
-    return out
+    wc = w + int(math.ceil((n - 1) * s)) + 1
+    curv = 1.0 / (2.0 * R_EFF)
+    hz = scratch.take("hz", ((n + 1) // 2, wc), np.float32)
+    hr = scratch.take("hr", ((n + 1) // 2, wc), np.float32)
+    hk.far(g, s, step, curv, FAR_OFFSETS, FAR_CHUNK, hz, hr)
+    deg = scratch.take("deg", (n, w), np.float32)
+    if sky is None:
+        none = np.zeros((0, 0), np.float32)
+        acc, px, py, nz, az = np.zeros((0, 0)), none, none, none, 0.0
+    else:
+        acc, px, py, nz, az = sky
+    low, high = hk.sweep_rows(
+        g, hz, hr, s, step, R_EFF, curv, *_crossings(s, step),
+        px, py, nz, math.sin(az), math.cos(az), acc, mask, deg,
+    )  # fmt: skip
+    return deg, float(low), float(high)
+
+
+def _sectors(
+    z: Floats,
+    cell_x: float,
+    cell_y: float,
+    azimuths: list[float] | np.ndarray,
+    mask: NDArray[np.bool_],
+    *,
+    keep: bool,
+    code: bool,
+    normals: Floats | None,
+) -> tuple[list[_Sector], Floats | None]:
+    """Every sector's :class:`_Sector` and, given ``normals``, the sky-view integral's sum
+    over them. The sectors that turn the grid the same way run together (one turned copy
+    of the grid, the normals and the integral), those groups side by side in threads, each
+    thread with its own :class:`_Scratch`."""
+    from station.scene import horizon_kernels as hk
+
+    z32 = z.astype(np.float32)
+    groups: dict[tuple[bool, bool, bool], list[tuple[int, float]]] = {}
+    for k, a in enumerate(azimuths):
+        transpose, flip_r, flip_c, s = _orient(float(a), cell_x, cell_y)
+        groups.setdefault((transpose, flip_r, flip_c), []).append((k, s))
+    results: list[_Sector | None] = [None] * len(azimuths)
+    total = None
+    grads: tuple[F32, F32, F32] | None = None
+    if normals is not None:
+        total = np.zeros(z.shape)
+        nzc = np.maximum(normals[..., 2], 1e-6)
+        grads = (
+            (normals[..., 0] / nzc).astype(np.float32),
+            (normals[..., 1] / nzc).astype(np.float32),
+            nzc.astype(np.float32),
+        )
+    lock = threading.Lock()
+    order = sorted(groups, key=lambda how: -len(groups[how]))
+    workers = max(1, min(THREADS, os.cpu_count() or 1, len(order)))
+    spare: queue.SimpleQueue[_Scratch] = queue.SimpleQueue()
+    for _ in range(workers):
+        spare.put(_Scratch())
+
+    def turned(
+        a: np.ndarray, how: tuple[bool, bool, bool], name: str, scratch: _Scratch
+    ) -> np.ndarray:
+        view = _turn(a, *how)
+        out = scratch.take(name, view.shape, a.dtype.type)
+        hk.copy_view(out, view)
+        return out
+
+    def group(how: tuple[bool, bool, bool]) -> None:
+        scratch = spare.get()
+        try:
+            sweep_group(how, scratch)
+        finally:
+            spare.put(scratch)
+
+    def sweep_group(how: tuple[bool, bool, bool], scratch: _Scratch) -> None:
+        transpose = how[0]
+        g = turned(z32, how, "g", scratch)
+        row_m, col_m = (cell_x, cell_y) if transpose else (cell_y, cell_x)
+        m = turned(mask, how, "mask", scratch)
+        sky = None
+        if grads is not None:
+            px, py, nz = (turned(a, how, f"n{i}", scratch) for i, a in enumerate(grads))
+            acc = scratch.take("sky", g.shape, np.float64)
+            acc[...] = 0.0
+        for k, s in groups[how]:
+            if grads is not None:
+                sky = (acc, px, py, nz, math.radians(float(azimuths[k])))
+            deg, low, high = _sweep(g, s, row_m, col_m, m, sky, scratch)
+            angles = codes = None
+            if keep:
+                angles = np.empty(z.shape, np.float32)
+                hk.copy_view(angles, _unturn(deg, *how))
+            if code:
+                lo, hi = _coded_range(low, high)
+                codes = np.empty(z.shape, np.uint8)  # coded straight into the plan view
+                hk.encode(deg, lo, 256 / (hi - lo), 256, _turn(codes, *how))
+            results[k] = _Sector(angles, low, high, codes)
+        if total is not None:
+            with lock:
+                hk.add_view(total, _unturn(acc, *how))
+
+    # the compiled loops let go of the interpreter: the groups run side by side
+    if workers == 1:
+        for how in order:
+            group(how)
+    else:
+        with ThreadPoolExecutor(workers, thread_name_prefix="horizon") as pool:
+            list(pool.map(group, order))
+    done = [r for r in results if r is not None]
+    assert len(done) == len(results)
+    return done, total
+
+
+def _coded_range(low: float, high: float) -> tuple[float, float]:
+    """The range a sector's codes span: its terrain's angles, floored at ``FLOOR_DEG``."""
+    floor = np.float32(FLOOR_DEG)
+    lo = float(max(np.float32(low), floor))
+    hi = float(max(np.float32(high), floor))
+    return padded_bounds(lo, hi)
+
+
+def _grid(elevation: np.ndarray) -> Floats:
+    z = np.asarray(elevation, dtype=np.float64)
+    if z.ndim != 2 or min(z.shape) < 2 or not np.isfinite(z).all():
+        raise SceneError("horizon angles need a finite 2-D elevation grid of at least 2x2")
+    return z
 
 
 def horizon_angles(
@@ -420,34 +458,13 @@ def horizon_angles(
     >>> round(float(h[0, 1, 2]), 1), float(h[1, 1, 2]) < 0
     (45.0, True)
     """
-    z = np.asarray(elevation, dtype=np.float64)
-    if z.ndim != 2 or min(z.shape) < 2 or not np.isfinite(z).all():
-        raise SceneError("horizon angles need a finite 2-D elevation grid of at least 2x2")
-    out = np.empty((len(azimuths), *z.shape), dtype=np.float32)
-
-    def one(k: int) -> None:
-        transpose, flip_r, flip_c, s = _orient(float(azimuths[k]), cell_x, cell_y)
-        g = z.T if transpose else z
-        row_m, col_m = (cell_x, cell_y) if transpose else (cell_y, cell_x)
-        if flip_r:
-            g = g[::-1]
-        if flip_c:
-            g = g[:, ::-1]
-        h = _sweep(np.ascontiguousarray(g), s, row_m, col_m)
-        if flip_c:
-            h = h[:, ::-1]
-        if flip_r:
-            h = h[::-1]
-        out[k] = h.T if transpose else h
-
-    # numpy lets go of the interpreter in its loops: the sectors run side by side
-    workers = max(1, min(THREADS, os.cpu_count() or 1, len(azimuths)))
-    if workers == 1:
-        for k in range(len(azimuths)):
-            one(k)
-    else:
-        with ThreadPoolExecutor(workers, thread_name_prefix="horizon") as pool:
-            list(pool.map(one, range(len(azimuths))))
+    z = _grid(elevation)
+    everywhere = np.ones(z.shape, bool)
+    done, _ = _sectors(z, cell_x, cell_y, azimuths, everywhere, keep=True, code=False, normals=None)
+    out = np.empty((len(done), *z.shape), dtype=np.float32)
+    for k, sector in enumerate(done):
+        assert sector.angles is not None
+        out[k] = sector.angles
     return out
 
 
@@ -464,21 +481,6 @@ class HorizonBanks:
     sectors: int
 
 
-def _sky_view(hz: NDArray[np.float32], az: Floats, normals: Floats) -> Floats:
-    """:func:`station.physics.shadows.sky_view_from_horizons` in blocks of rows (each block's
-    temporaries stay in the cache), side by side in threads: the same values."""
-    n, w = hz.shape[1:]
-    rows = max(1, SKY_BLOCK // max(w, 1))
-    out = np.empty((n, w))
-
-    def block(a: int) -> None:
-        out[a : a + rows] = sky_view_from_horizons(hz[:, a : a + rows], az, normals[a : a + rows])
-
-    with ThreadPoolExecutor(max(1, min(THREADS, os.cpu_count() or 1))) as pool:
-        list(pool.map(block, range(0, n, rows)))
-    return out
-
-
 def horizon_banks(
     elevation: np.ndarray,
     cell_x: float,
@@ -490,6 +492,10 @@ def horizon_banks(
 ) -> HorizonBanks:
     """Horizon banks of ``sectors`` sectors and the sky-view bank of a plan-view grid.
 
+    Each sector is coded as it is swept and the sky-view factor summed over the sectors on
+    the way (:func:`station.physics.shadows.sky_view_from_horizons` of the sectors' angles,
+    in the slopes' terms: no float angles of every sector are kept).
+
     Examples
     --------
     >>> from station.scene.orientation import horn_normals
@@ -500,22 +506,24 @@ def horizon_banks(
     """
     if not 4 <= sectors <= 256:
         raise SceneError(f"horizon sectors must be 4..256, not {sectors}")
-    z = np.asarray(elevation, dtype=np.float64)
+    z = _grid(elevation)
     terrain = np.ones(z.shape, bool) if mask is None else np.asarray(mask, dtype=bool)
+    if not terrain.any():
+        terrain = np.ones(z.shape, bool)
     az = np.arange(sectors) * (360.0 / sectors)
-    hz = horizon_angles(z, cell_x, cell_y, az)
+    n = np.asarray(normals, dtype=np.float64)
+    done, total = _sectors(z, cell_x, cell_y, az, terrain, keep=False, code=True, normals=n)
+    assert total is not None
     banks: dict[str, np.ndarray] = {}
     codings: dict[str, BankCoding] = {}
-    for k in range(sectors):
-        h = hz[k]
-        vals = h[terrain] if terrain.any() else h.reshape(-1)
-        top = float(vals.max())
-        lo, hi = padded_range(np.maximum(vals, FLOOR_DEG).astype(np.float64))
-        coding = HorizonCoding(k, sectors, lo, hi, top)
-        banks[sector_bank(k)] = coding.encode(h)
-        codings[sector_bank(k)] = coding
-    svf = _sky_view(hz, az.astype(np.float64), np.asarray(normals, dtype=np.float64))
-    lo, hi = padded_range(svf[terrain] if terrain.any() else svf.reshape(-1))
+    for k, sector in enumerate(done):
+        assert sector.codes is not None
+        lo, hi = _coded_range(sector.low, sector.high)
+        codings[sector_bank(k)] = HorizonCoding(k, sectors, lo, hi, sector.high)
+        banks[sector_bank(k)] = sector.codes
+    total *= 2.0 / sectors  # (1/pi) * sum * (2 pi / K)
+    svf = np.clip(total, 0.0, 1.0, out=total)
+    lo, hi = padded_range(svf[terrain])
     sv = SkyViewCoding(lo, hi, sectors)
     banks[SKYVIEW_BANK] = sv.encode(svf)
     codings[SKYVIEW_BANK] = sv

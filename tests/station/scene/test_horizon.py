@@ -6,12 +6,15 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from station.errors import SceneError
 from station.physics.shadows import R_EFF, horizon_reference, sky_view_from_horizons
 from station.scene.bundle import SceneBundle, build_scene
 from station.scene.codings import coding_from_json
 from station.scene.horizon import (
+    FLOOR_DEG,
     HorizonCoding,
     SkyViewCoding,
     add_horizon,
@@ -134,3 +137,37 @@ def test_horizon_banks_quantise_within_half_a_step():
     step = (coding.hi - coding.lo) / 256
     above = hz >= coding.lo
     assert np.abs(decoded - hz)[above].max() <= step / 2 + 1e-4
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    st.integers(6, 40),
+    st.integers(6, 40),
+    st.floats(5.0, 120.0),
+    st.floats(0.5, 2.0),
+    st.sampled_from([4, 7, 12]),
+    st.integers(0, 2**31),
+)
+def test_banks_code_the_angles_and_sum_the_sky_view_of_every_sector(h, w, cell, aspect, k, seed):
+    # the banks are swept, coded and summed into the sky view sector by sector (no float
+    # angles kept): the same codes and ranges as coding horizon_angles, and the sky view of
+    # sky_view_from_horizons, for any grid, cell shape and terrain mask
+    rng = np.random.default_rng(seed)
+    z = rng.normal(0.0, rng.uniform(1.0, 80.0), size=(h, w)).cumsum(axis=int(seed % 2))
+    cx, cy = cell, cell * aspect
+    mask = rng.random((h, w)) > 0.3
+    normals = horn_normals(z, cx, cy)
+    hb = horizon_banks(z, cx, cy, normals, mask, sectors=k)
+    az = np.arange(k) * (360.0 / k)
+    angles = horizon_angles(z, cx, cy, az)
+    terrain = mask if mask.any() else np.ones_like(mask)
+    for s in range(k):
+        coding = hb.codings[f"horizon_{s:02d}"]
+        vals = angles[s][terrain]
+        lo = float(max(vals.min(), np.float32(FLOOR_DEG)))
+        hi = float(max(vals.max(), np.float32(FLOOR_DEG)))
+        assert isinstance(coding, HorizonCoding) and coding.top == float(vals.max())
+        assert (coding.lo, coding.hi) == pytest.approx((lo, hi), abs=1e-6)
+        np.testing.assert_array_equal(hb.banks[f"horizon_{s:02d}"], coding.encode(angles[s]))
+    expect = sky_view_from_horizons(angles, az, normals)
+    np.testing.assert_allclose(hb.sky_view, expect, atol=1e-6)

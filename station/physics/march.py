@@ -1,0 +1,117 @@
+"""The reference horizon march as a compiled loop (``shadows.horizon_reference``).
+
+The march is a loop per cell: step along the direction, sample the DEM bilinearly, keep the
+steepest slope, stop when the grid ends or the highest point of the DEM could no longer
+rise above what was found. As whole-array NumPy steps every cell walked until the last one
+finished and each step gathered a scattered sample per cell (about 20 ns each); a compiled
+loop lets every cell stop on its own and keeps its samples in the cache, so the dense
+sky-view integral of a scene (64 marched azimuths) takes seconds instead of a minute. The
+arithmetic is the NumPy version's, in float64, step for step; rows run in threads (the
+loop releases the interpreter), and the compiled code is cached on disk.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+
+__all__ = ["march_slopes"]
+
+Floats = NDArray[np.float64]
+
+#: Rows of cells per task of the thread pool.
+ROWS_PER_TASK = 16
+#: Threads the march runs in (at most the CPUs).
+THREADS = 2
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _march_rows(  # pragma: no cover - compiled
+    z: Floats,
+    r0: int,
+    r1: int,
+    dr: float,
+    dc: float,
+    step: float,
+    growth: float,
+    t0: float,
+    zmax: float,
+    floor: float,
+    curv: float,
+    max_distance: float,
+    out: Floats,
+) -> None:
+    """Steepest slopes (curvature included) of the cells of rows ``r0 .. r1 - 1``."""
+    h, w = z.shape
+    for i in range(r0, r1):
+        for j in range(w):
+            zp = z[i, j]
+            best = -np.inf
+            t = t0
+            while True:
+                t += max(step, growth * t)
+                r = i + dr * t
+                c = j + dc * t
+                if r < 0.0 or r > h - 1 or c < 0.0 or c > w - 1:
+                    break
+                if (zmax - zp) / t - t * curv <= max(best, floor):
+                    break  # the highest point of the DEM can no longer rise above it
+                if t > max_distance:
+                    break
+                ri = min(max(int(math.floor(r)), 0), h - 2)
+                ci = min(max(int(math.floor(c)), 0), w - 2)
+                fr, fc = r - ri, c - ci
+                top = z[ri, ci] * (1 - fc) + z[ri, ci + 1] * fc
+                bot = z[ri + 1, ci] * (1 - fc) + z[ri + 1, ci + 1] * fc
+                slope = (top * (1 - fr) + bot * fr - zp) / t - t * curv
+                if slope > best:
+                    best = slope
+            out[i, j] = best
+
+
+def march_slopes(
+    z: Floats,
+    dr: float,
+    dc: float,
+    *,
+    step: float,
+    growth: float,
+    t0: float,
+    floor: float,
+    curv: float,
+    max_distance: float,
+) -> Floats:
+    """(H, W) the steepest slope from every cell along the direction (``dr``, ``dc`` cells
+    per metre), ``-inf`` where the march meets no terrain; the parameters as
+    :func:`station.physics.shadows.horizon_reference` derives them."""
+    z = np.ascontiguousarray(z, dtype=np.float64)
+    h = z.shape[0]
+    out = np.empty(z.shape)
+    zmax = float(z.max())
+
+    def rows(a: int) -> None:
+        _march_rows(
+            z,
+            a,
+            min(a + ROWS_PER_TASK, h),
+            dr,
+            dc,
+            step,
+            growth,
+            t0,
+            zmax,
+            floor,
+            curv,
+            max_distance,
+            out,
+        )
+
+    workers = max(1, min(THREADS, os.cpu_count() or 1))
+    with ThreadPoolExecutor(workers, thread_name_prefix="march") as pool:
+        list(pool.map(rows, range(0, h, ROWS_PER_TASK)))
+    return out
