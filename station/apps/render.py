@@ -403,8 +403,8 @@ def add_light_options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--shadows",
         action="store_true",
-        help="cast shadows: the sun is tested against the horizon of its azimuth sector "
-        "(one horizon bank on the device)",
+        help="cast shadows: the sun is tested against the horizon interpolated between the "
+        "two azimuth sectors either side of it (two horizon banks on the device)",
     )
     p.add_argument(
         "--skylight",
@@ -422,13 +422,11 @@ def shadow_json(scene: SceneBundle, aspect: Aspect, program: Any) -> dict[str, A
     plan = program.plan.shadow
     vis, _ = reference_light(scene, aspect.with_(skylight=False))
     assert vis is not None
-    if program.shadow_factor is None:  # no horizon bank needed: nothing is shadowed
-        device = np.ones(scene.shape)
-    else:
-        name, factor = program.shadow_factor
-        device = factor[np.asarray(scene.banks[name])]
+    device = program.sun_visible()  # as the LUTs compute it (1 where no bank is needed)
     return {
         "wrong_side_share": round(wrong_side_share(device, vis, scene.attributes.mask), 6),
+        "banks": list(plan.banks) if plan is not None and plan.banks is not None else None,
+        "weight": round(plan.weight, 6) if plan is not None else None,
         "bank": plan.bank if plan is not None else None,
         "sector": plan.sector if plan is not None else None,
         "sectors": plan.sectors if plan is not None else None,

@@ -30,6 +30,7 @@ from station.compiler.plan import (
     NoInput,
     PairInput,
     Schedule,
+    cascaded_from,
     plan_or_explain,
 )
 from station.compiler.prepare import PreparedScene, Tuples, prepare_scene
@@ -42,12 +43,13 @@ from station.compiler.program import (
     ProcessorConfig,
     ShadowPlan,
     Step,
+    SunMask,
 )
 from station.errors import PlanError
 from station.physics.atmosphere import Atmosphere
 from station.physics.lighting import Lighting
 from station.physics.reference import render_radiance
-from station.physics.shadows import SUN_RADIUS_DEG, disc_fraction, light_weights
+from station.physics.shadows import SUN_RADIUS_DEG, bracket, light_weights
 from station.physics.tone import ToneCurve
 from station.scene.bundle import SceneBundle
 from station.scene.codings import OrientationKind
@@ -99,7 +101,10 @@ class _Ctx:
     terrain_idx: Ints  # their indices
     sun_elevation: float = 90.0  # apparent, degrees (the shadow test)
     sky: float = 1.0  # the lighting model's sky scale (sky light)
-    shadow_factor: tuple[str, Floats] | None = None  # set by the shadow evaluation
+    weight_b: float = 0.5  # the weight of the horizon bank on the sunlit evaluation's path B
+    #: the sunlit evaluation's input LUTs, shift and output code per entry (the shadow mask)
+    sunlit: tuple[I16, I16, int, U8] | None = None
+    sun_mask: SunMask | None = None  # set by the shadow evaluation
 
 
 def _sky_dn(aspect: Aspect, lighting: Lighting, atm: Atmosphere | None, tone: ToneCurve) -> Floats:
@@ -165,7 +170,7 @@ def compile_aspect(
         profile.name,
         aspect.shading,
         "depth" if aspect.shading or photo or hazy else _mask_bank(prep),
-        shadow.bank if shadow is not None else None,
+        shadow.banks if shadow is not None else None,
         shadow is not None and shadow.skylight,
     )
     lighting = aspect.lighting()
@@ -196,19 +201,22 @@ def compile_aspect(
         terrain_idx=np.flatnonzero(terrain),
         sun_elevation=aspect.sun()[1],
         sky=sky,
+        weight_b=_weight_b(shadow) if shadow is not None else 0.5,
     )
     configs = {n.name: _build(n, ctx, sched) for n in nodes}
     program = _assemble(scene, nodes, sched, configs, prep, aspect, photo, hazy, shadow)
-    program.shadow_factor = ctx.shadow_factor
+    program.sun_mask = ctx.sun_mask
     return program
 
 
 def _shadow_plan(scene: SceneBundle, aspect: Aspect) -> ShadowPlan | None:
-    """Which horizon bank (if any) the aspect needs; PlanError if the scene has none.
+    """Which horizon banks (if any) the aspect needs; PlanError if the scene has none.
 
-    No bank when the direct light is off (night) or the sun's lower limb stands above the
-    highest horizon of its sector (no cell can be shadowed): only the sun's sector's bank is
-    ever loaded, so a sun move within it loads none and a move into the next loads one.
+    The banks of the two sectors whose centres bracket the sun's azimuth, the even-numbered
+    one on path A of the sunlit evaluation (``_slots``): a sun move within the bracket loads
+    none and a move into the next loads one. None when the direct light is off (night) or
+    the sun's lower limb stands above the highest horizon of both sectors (no cell can be
+    shadowed).
     """
     if not aspect.shading or not (aspect.shadows or aspect.skylight):
         return None
@@ -222,16 +230,42 @@ def _shadow_plan(scene: SceneBundle, aspect: Aspect) -> ShadowPlan | None:
     if not aspect.shadows:
         return ShadowPlan(False, True)
     az, el = aspect.sun()
-    k = sector_of(az, sectors)
-    name = sector_bank(k)
-    coding = scene.codings.get(name)
-    top = coding.top if isinstance(coding, HorizonCoding) else 90.0
+    lower, upper, w = bracket(az, sectors)
+    tops = []
+    for k in (lower, upper):
+        coding = scene.codings.get(sector_bank(k))
+        tops.append(coding.top if isinstance(coding, HorizonCoding) else 90.0)
     reason = ""
     if aspect.lighting().direct <= 0.0:
         reason = "no direct light"
-    elif el - SUN_RADIUS_DEG >= top:
-        reason = f"the sun ({el:.1f} deg) is above every horizon of its sector ({top:.1f} deg)"
-    return ShadowPlan(True, aspect.skylight, sectors, k, None if reason else name, reason)
+    elif el - SUN_RADIUS_DEG >= max(tops):
+        reason = (
+            f"the sun ({el:.1f} deg) is above every horizon of sectors {lower} and {upper} "
+            f"({max(tops):.1f} deg at most)"
+        )
+    banks = None if reason else _slots(lower, upper)
+    return ShadowPlan(
+        True, aspect.skylight, sectors, sector_of(az, sectors), (lower, upper), w, banks, reason
+    )
+
+
+def _slots(lower: int, upper: int) -> tuple[str, str]:
+    """(path A, path B) banks of a bracket: the even-numbered sector on A, the odd on B, so
+    the next bracket keeps one of them where it is (an odd sector count's wrap-around
+    bracket has two even sectors: the lower then goes on B)."""
+    if lower % 2 == 0 and upper % 2 == 1:
+        return sector_bank(lower), sector_bank(upper)
+    if upper % 2 == 0 and lower % 2 == 1:
+        return sector_bank(upper), sector_bank(lower)
+    return sector_bank(upper), sector_bank(lower)
+
+
+def _weight_b(shadow: ShadowPlan) -> float:
+    """The weight of the bank on the sunlit evaluation's path B."""
+    if shadow.banks is None or shadow.bracket is None:
+        return 0.5
+    upper = sector_bank(shadow.bracket[1])
+    return shadow.weight if shadow.banks[1] == upper else 1.0 - shadow.weight
 
 
 def _mask_bank(prep: PreparedScene) -> str:
@@ -373,18 +407,28 @@ def _build(node: NodeSpec, ctx: _Ctx, sched: Schedule) -> ProcessorConfig:
         reach_x = np.clip(va[ra].max(initial=0.0) + vb[rb].max(initial=0.0), 0.0, 1.0)
         xmax = float(reach_x)
         colour = np.asarray(ctx.colour)
+    elif node.kind == NodeKind.SUNLIT:
+        # the horizon interpolated between two sectors' banks against the sun (luts)
+        assert isinstance(node.a, BankInput) and isinstance(node.b, BankInput)
+        ha, hb = vals[node.a.bank], vals[node.b.bank]
+        lut_a, lut_b, sun = L.sunlit_luts(dp, ha, ka, hb, kb, ctx.sun_elevation, ctx.weight_b)
+        layout = sun
+
+        def post(r: Ints) -> Floats:
+            return sun.value(r)
+
+        xmax, colour = 1.0, np.asarray(ctx.colour)
     elif node.kind == NodeKind.SHADOW:
         # shading x the visible share of the sun's disc, on a fixed log scale (luts)
         if isinstance(wa, NodeInput):
             xa = np.clip(ctx.tables[wa.node][0], 0.0, 1.0)
         else:
             xa = ctx.direct * np.clip(_shading(wa, ctx), 0.0, 1.0)
-        assert isinstance(node.b, BankInput)
-        horizon = vals[node.b.bank]
-        xb = disc_fraction((ctx.sun_elevation - horizon) / SUN_RADIUS_DEG)
+        assert isinstance(node.b, NodeInput)
+        xb = np.clip(ctx.tables[node.b.node][0], 0.0, 1.0)  # fixed codes: path B never changes
         lut_a, lut_b, log = L.fixed_log_luts(dp, xa, ka, xb, kb)
         layout = log
-        ctx.shadow_factor = (node.b.bank, L.log_factor(dp, lut_b[:nb], log))
+        ctx.sun_mask = _sun_mask(node.b.node, L.log_factor(dp, lut_b[:nb], log), ctx, sched)
 
         def post(r: Ints) -> Floats:
             out: Floats = np.clip(log.value(r), 0.0, 1.0)
@@ -479,6 +523,8 @@ def _build(node: NodeSpec, ctx: _Ctx, sched: Schedule) -> ProcessorConfig:
         ctx.tables[node.name] = enc.decode()
         ctx.codes[node.name] = np.take(code.astype(np.intp), r)
         care_out = _output_reach(node.name, code, r, ctx)
+        if node.kind == NodeKind.SUNLIT:
+            ctx.sunlit = (lut_a, lut_b, layout.shift, code)
     # A displayed linear shading has output LUTs that do not depend on the sun: send them
     # whole once, so a later sun move (reaching other output entries) needs no output LUT.
     # The shadow and sky evaluations have fixed layouts and intermediate codes (their values
@@ -497,6 +543,24 @@ def _build(node: NodeSpec, ctx: _Ctx, sched: Schedule) -> ProcessorConfig:
         (care_a, care_b),
         care_out,
         full,
+    )
+
+
+def _sun_mask(sunlit: str, factor: Floats, ctx: _Ctx, sched: Schedule) -> SunMask:
+    """The device's visible share per pixel: the sunlit evaluation's LUTs and ALU, then the
+    factor the shadow's path B takes for each of its codes."""
+    assert ctx.sunlit is not None
+    lut_a, lut_b, shift, code = ctx.sunlit
+    pa, pb = sched.sources[sunlit]
+    dp = ctx.dp
+    return SunMask(
+        (pa.index, pb.index),
+        (lut_a, lut_b),
+        shift,
+        dp.alu_min,
+        dp.alu_max,
+        dp.drop,
+        np.take(factor, code.astype(np.intp)),
     )
 
 
@@ -624,8 +688,7 @@ def _assemble(
         passes = []
         for pp in s.passes:
             name = s.procs[pp.processor]
-            src = by_name[name].node_input()
-            cascade = src is not None and (src, name) in sched.cascade_edges
+            cascade = cascaded_from(by_name[name], sched.cascade_edges) is not None
             units = [s.procs[pp.processor - 1], name] if cascade else [name]
             reads: set[int] = set()
             for u in units:

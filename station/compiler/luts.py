@@ -37,6 +37,12 @@ import numpy as np
 import numpy.typing as npt
 
 from protocol.profile import Profile
+from station.physics.shadows import (
+    BRACKET_CLIP_DEG,
+    BRACKET_MIN_UNIT,
+    SUN_RADIUS_DEG,
+    disc_fraction,
+)
 
 __all__ = [
     "Datapath",
@@ -51,6 +57,8 @@ __all__ = [
     "log_luts",
     "fixed_log_luts",
     "log_factor",
+    "SunlitLayout",
+    "sunlit_luts",
     "haze_luts",
     "table_luts",
     "table_index",
@@ -392,6 +400,60 @@ def log_factor(dp: Datapath, lut: I16, layout: LogLayout) -> Floats:
     v = np.asarray(lut, dtype=np.float64)
     out: Floats = np.where(v <= dp.lut_min, 0.0, np.exp(np.minimum(v, 0.0) / (m * layout.k)))
     return out
+
+
+# ------------------------------------------------------------------ sunlit (two horizon banks)
+
+#: Levels per degree of the sunlit sum (in the smaller weight's units): 1/32 degree, a fifth
+#: of a horizon code's step on Jacksboro; the sum stays within +-2 T of 0, far from the guards.
+SUNLIT_SCALE = 32.0
+
+
+@dataclass(frozen=True)
+class SunlitLayout(Layout):
+    """``r = round(scale * u)``: the sun's visible share is that of its disc ``n u / scale``
+    degrees below the interpolated horizon (``physics.shadows.bracket_visibility``)."""
+
+    scale: float
+    n: float  #: the smaller weight of the bracket (degrees of horizon per unit of ``u``)
+    shift: int
+
+    def value(self, r: npt.ArrayLike) -> Floats:
+        d = np.asarray(r, dtype=np.float64) * (self.n / self.scale)
+        return disc_fraction(-d / SUN_RADIUS_DEG)
+
+
+def sunlit_luts(
+    dp: Datapath,
+    ha: Floats,
+    ka: Kinds,
+    hb: Floats,
+    kb: Kinds,
+    sun_elevation: float,
+    weight_b: float,
+) -> tuple[I16, I16, SunlitLayout]:
+    """Input LUTs of the horizon between two sectors' banks against the sun's elevation.
+
+    Path A reads one sector's horizon bank (``ha`` degrees per code), path B the other's,
+    weighted ``1 - weight_b`` and ``weight_b``; each path holds its term of
+    ``bracket_visibility``, ``clip((h - e) w_p / n, +-T)``, on a fixed scale: the smaller
+    weight's path holds ``clip(h - e, +-T)`` whatever the weights (while it is at least
+    ``BRACKET_MIN_UNIT``), the larger's is clipped outside a band of ``T n / w_p`` degrees,
+    so a sun move sends the entries within ``T`` of the sun and, on an azimuth move, the
+    larger weight's band and the output entries of the disc's soft edge. Path B carries
+    half a level, so the floor of the ALU rounds. A sky code holds ``lut_max`` on both paths
+    (the banks' sky pixels are the same).
+    """
+    w = float(weight_b)
+    n = max(min(w, 1.0 - w), BRACKET_MIN_UNIT)
+    t = BRACKET_CLIP_DEG
+    frac = dp.frac(LOG_FRAC)
+    m = float(dp.unit(frac))
+    ua = np.clip((ha - sun_elevation) * ((1.0 - w) / n), -t, t)
+    ub = np.clip((hb - sun_elevation) * (w / n), -t, t)
+    a = np.where(ka == SKY, dp.lut_max, m * SUNLIT_SCALE * ua)
+    b = np.where(kb == SKY, dp.lut_max, m * (SUNLIT_SCALE * ub + 0.5))
+    return dp.to_lut(a), dp.to_lut(b), SunlitLayout(SUNLIT_SCALE, n, dp.shift(frac))
 
 
 # ------------------------------------------------------------------ haze (equation 4)

@@ -6,9 +6,10 @@ An aspect becomes a small graph of *evaluations* (one processor, two input paths
 - ``partial`` -> ``final`` (linear3): ``Sx nx + Sy ny`` on one processor, an 8-bit code of
   it read by the next, which adds ``Sz nz``;
 - ``mult``: albedo x shading as ``exp(log a + log b)`` (Figure 5);
-- ``shadow``: shading x the share of the sun's disc above the horizon of the sun's sector
-  (a horizon bank), also in the log domain, on a fixed scale so a sun move changes only
-  input LUTs;
+- ``sunlit`` -> ``shadow``: the share of the sun's disc above the horizon interpolated
+  between the two sector centres either side of the sun (two horizon banks, a sum on a fixed
+  scale), then shading x that share in the log domain on a fixed scale, so a sun move
+  changes only a few LUT entries;
 - ``sky``: ``(1 - s) x`` (shading, or the shadowed shading) ``+ s sky V`` (the sky-view
   bank), a sum like equation (3) itself;
 - ``haze``: equation (4) from an 8-bit ``I'`` and the depth bank (Figure 6), or, without
@@ -52,6 +53,7 @@ __all__ = [
     "Schedule",
     "Alternative",
     "make_graph",
+    "cascaded_from",
     "schedule",
     "plan_or_explain",
 ]
@@ -71,6 +73,7 @@ class NodeKind(enum.Enum):
     MULT = "mult"
     HAZE = "haze"
     TABLE = "table"
+    SUNLIT = "sunlit"
     SHADOW = "shadow"
     SKY = "sky"
 
@@ -118,10 +121,13 @@ class NodeSpec:
         return (self.a, self.b)
 
     def node_input(self) -> str | None:
-        for src in self.inputs:
-            if isinstance(src, NodeInput):
-                return src.node
-        return None
+        """The first evaluation this one reads (None: it reads banks only)."""
+        nodes = self.node_inputs()
+        return nodes[0] if nodes else None
+
+    def node_inputs(self) -> list[str]:
+        """Every evaluation this one reads, path A first."""
+        return [src.node for src in self.inputs if isinstance(src, NodeInput)]
 
     def banks_read(self) -> list[str]:
         out: list[str] = []
@@ -140,14 +146,16 @@ def make_graph(
     mono: bool,
     shading: bool = True,
     mask_bank: str = "depth",
-    shadow_bank: str | None = None,
+    horizon: tuple[str, str] | None = None,
     skyview: bool = False,
 ) -> list[NodeSpec]:
     """The evaluations of an aspect, in dependency order.
 
     ``shading`` False is case 2 (no orientation bank); ``mask_bank`` is then the bank a
-    constant albedo without haze reads to tell terrain from sky. ``shadow_bank``: the
-    horizon bank of the sun's sector (cast shadows); ``skyview``: sky light.
+    constant albedo without haze reads to tell terrain from sky. ``horizon``: the two
+    horizon banks of the sectors either side of the sun (cast shadows; the even-numbered
+    sector's on path A, so the banks keep their device banks from one bracket to the next);
+    ``skyview``: sky light.
     """
     groups: list[tuple[tuple[int, ...], int | None]] = (
         [((0, 1, 2), None)] if mono else [((k,), k) for k in range(3)]
@@ -158,7 +166,11 @@ def make_graph(
     orient: Input = PairInput() if kind == OrientationKind.PAIR else BankInput("orient")
     front: Input | None = None  # shading source for mult/haze
     lit_last = not photo and not hazy  # the lit term is the picture
-    extra = shadow_bank is not None or skyview
+    extra = horizon is not None or skyview
+    if horizon is not None:
+        nodes.append(
+            NodeSpec("sunlit", NodeKind.SUNLIT, BankInput(horizon[0]), BankInput(horizon[1]))
+        )
     if kind == OrientationKind.LINEAR3:
         nodes.append(NodeSpec("partial", NodeKind.PARTIAL, BankInput("nx"), BankInput("ny")))
         final_last = lit_last and not extra
@@ -172,13 +184,13 @@ def make_graph(
             )
         )
         front = NodeInput("final")
-    if shadow_bank is not None:
+    if horizon is not None:
         nodes.append(
             NodeSpec(
                 "shadow",
                 NodeKind.SHADOW,
                 front or orient,
-                BankInput(shadow_bank),
+                NodeInput("sunlit"),
                 channels=(0, 1, 2) if lit_last and not skyview else (),
             )
         )
@@ -333,8 +345,7 @@ def schedule(nodes: list[NodeSpec], method: str, processors: int, banks: int) ->
     by_name = {n.name: n for n in nodes}
     consumers: dict[str, list[str]] = {n.name: [] for n in nodes}
     for n in nodes:
-        src = n.node_input()
-        if src is not None:
+        for src in n.node_inputs():
             consumers[src].append(n.name)
     cascade = _cascade_edges(nodes, method, processors)
     finals = [n for n in nodes if n.channels]
@@ -353,6 +364,11 @@ def schedule(nodes: list[NodeSpec], method: str, processors: int, banks: int) ->
         for b in n.banks_read():
             if b not in scene_banks:
                 scene_banks.append(b)
+    # The horizon banks in the profile's top banks (path A's the last): the other banks keep
+    # their device banks whether or not a horizon bank is needed, and each horizon slot
+    # keeps its parity from one bracket to the next.
+    horizon = [b for n in nodes if n.kind == NodeKind.SUNLIT for b in n.banks_read()]
+    scene_banks = [b for b in scene_banks if b not in horizon]
     order = [u[-1] for u in units if u[-1] != live_node]
     n_display = 0 if live_node is not None else (1 if mono_final else 3)
     double_needs = 0
@@ -370,12 +386,23 @@ def schedule(nodes: list[NodeSpec], method: str, processors: int, banks: int) ->
             mono_final,
             banks,
             allow_alias=False,
+            top=horizon,
         )
     except _OverBudget as exc:
         double_needs = exc.needed
         index, work, display, writes, aliased = _allocate(
-            order, by_name, consumers, cascade, live_node, scene_banks, n_display, mono_final, banks
+            order,
+            by_name,
+            consumers,
+            cascade,
+            live_node,
+            scene_banks,
+            n_display,
+            mono_final,
+            banks,
+            top=horizon,
         )
+    scene_banks += horizon
     sources = {n.name: _sources(n, index, writes, cascade) for n in nodes}
     for u, (si, where) in zip(units, unit_step, strict=True):
         name = u[-1]
@@ -423,13 +450,14 @@ def schedule(nodes: list[NodeSpec], method: str, processors: int, banks: int) ->
 
 
 def _cascade_edges(nodes: list[NodeSpec], method: str, processors: int) -> set[tuple[str, str]]:
-    """Edges evaluated by PREVIOUS: the producer (on p-1) must itself read only banks."""
+    """Edges evaluated by PREVIOUS: the producer (on p-1) must itself read only banks; an
+    evaluation reading two others cascades the first that does, the other by write-back."""
     level: dict[str, int] = {}
     cascade: set[tuple[str, str]] = set()
     for n in nodes:
-        src = n.node_input()
-        if src is not None and method == "cascade" and processors >= 2 and level[src] == 0:
-            cascade.add((src, n.name))
+        srcs = [s for s in n.node_inputs() if level[s] == 0]
+        if srcs and method == "cascade" and processors >= 2:
+            cascade.add((srcs[0], n.name))
             level[n.name] = 1
         else:
             level[n.name] = 0
@@ -484,16 +512,20 @@ def _allocate(
     mono_final: bool,
     banks: int,
     allow_alias: bool = True,
+    top: list[str] | None = None,
 ) -> tuple[dict[str, int], dict[str, int], list[int], dict[str, int], list[str]]:
-    """Scene banks, then display banks, then work banks (shared only when over budget).
+    """Scene banks, then display banks, then work banks (shared only when over budget);
+    the scene banks ``top`` in the last banks of the profile (the first in the last).
 
     ``n_display`` 6 is two display sets (double buffering): no work value may then live in a
     display bank (``allow_alias`` False), since the front set is on the screen.
     """
     work_nodes = [n for n in order if not by_name[n].channels]
     last_use = _last_use(order, by_name, cascade, live_node)
+    top = top or []
     base = len(scene_banks) + n_display
-    reuse = base + len(work_nodes) > banks  # then free a work bank after its last reader
+    room = banks - len(top)  # device banks below the top ones
+    reuse = base + len(work_nodes) > room  # then free a work bank after its last reader
     # ... and let a work value read only by one display pass live in that display bank.
     alias = {
         w: consumers[w][0]
@@ -506,16 +538,18 @@ def _allocate(
         and not mono_final
     }
     peak = _work_peak([o for o in order if o not in alias], by_name, last_use, reuse)
-    if base + peak > banks:
+    if base + peak > room:
+        named = [*scene_banks, *top]
         raise _OverBudget(
-            base + peak,
-            f"{len(scene_banks)} scene banks ({', '.join(scene_banks)}), "
+            base + peak + len(top),
+            f"{len(named)} scene banks ({', '.join(named)}), "
             f"{peak} work and {n_display} display banks",
         )
     index: dict[str, int] = {b: i for i, b in enumerate(scene_banks)}
+    index.update({b: banks - 1 - i for i, b in enumerate(top)})
     work: dict[str, int] = {}
     display = list(range(len(scene_banks), base))
-    free_work = list(range(base, banks))
+    free_work = list(range(base, room))
     writes: dict[str, int] = {}
     held: dict[str, int] = {}
     for i, name in enumerate(order):
@@ -558,11 +592,14 @@ def _sources(
     return pair[0], pair[1]
 
 
+def cascaded_from(n: NodeSpec, cascade: set[tuple[str, str]]) -> str | None:
+    """The evaluation ``n`` reads through PREVIOUS (None: none)."""
+    return next((s for s in n.node_inputs() if (s, n.name) in cascade), None)
+
+
 def _unit(n: NodeSpec, cascade: set[tuple[str, str]]) -> tuple[str, ...]:
-    src = n.node_input()
-    if src is not None and (src, n.name) in cascade:
-        return (src, n.name)
-    return (n.name,)
+    src = cascaded_from(n, cascade)
+    return (n.name,) if src is None else (src, n.name)
 
 
 def _placement(
@@ -589,9 +626,9 @@ def _last_use(
     last: dict[str, int] = {}
     for i, name in enumerate([*order, *([live_node] if live_node else [])]):
         for u in _unit(by_name[name], cascade):
-            src = by_name[u].node_input()
-            if src is not None and (src, u) not in cascade:
-                last[src] = i if name != live_node else len(order) + 1
+            for src in by_name[u].node_inputs():
+                if (src, u) not in cascade:
+                    last[src] = i if name != live_node else len(order) + 1
     return last
 
 
@@ -620,12 +657,12 @@ def plan_or_explain(
     profile_name: str,
     shading: bool = True,
     mask_bank: str = "depth",
-    shadow_bank: str | None = None,
+    horizon: tuple[str, str] | None = None,
     skyview: bool = False,
 ) -> tuple[list[NodeSpec], Schedule]:
     """Graph and schedule for the request, or PlanError saying what would fit."""
     methods = ["cascade", "multipass"] if method == "auto" else [method]
-    nodes = make_graph(kind, photo, hazy, mono, shading, mask_bank, shadow_bank, skyview)
+    nodes = make_graph(kind, photo, hazy, mono, shading, mask_bank, horizon, skyview)
     # no orientation bank (None): the other codings are no alternative
     base = kind if shading else None
     needed = None
@@ -645,7 +682,7 @@ def plan_or_explain(
                 methods,
                 processors,
                 banks,
-                shadow=shadow_bank,
+                shadow=horizon,
                 sky=skyview,
             )
         return nodes, sched
@@ -663,13 +700,13 @@ def plan_or_explain(
                 methods,
                 processors,
                 banks,
-                shadow=shadow_bank,
+                shadow=horizon,
                 sky=skyview,
             )
         ):
             fits.append(_CODING[alt_kind])
     if not mono and _fits(
-        base, photo, hazy, True, methods, processors, banks, shadow=shadow_bank, sky=skyview
+        base, photo, hazy, True, methods, processors, banks, shadow=horizon, sky=skyview
     ):
         fits.append(Alternative.MONOCHROME)
     if method != "auto" and _fits(
@@ -680,17 +717,17 @@ def plan_or_explain(
         ["cascade", "multipass"],
         processors,
         banks,
-        shadow=shadow_bank,
+        shadow=horizon,
         sky=skyview,
     ):
         fits.append(Alternative.METHOD_AUTO)
-    if (shadow_bank or skyview) and _fits(base, photo, hazy, mono, methods, processors, banks):
+    if (horizon or skyview) and _fits(base, photo, hazy, mono, methods, processors, banks):
         fits.append(Alternative.NO_SHADOWS)
-    if _fits(base, photo, hazy, mono, methods, processors, 16, shadow=shadow_bank, sky=skyview):
+    if _fits(base, photo, hazy, mono, methods, processors, 16, shadow=horizon, sky=skyview):
         fits.append(Alternative.EXTENDED_PROFILE)
     what = (
         f"{'colour' if not mono else 'monochrome'} {'photo' if photo else 'constant'} "
-        f"albedo{' + haze' if hazy else ''}{' + shadows' if shadow_bank else ''}"
+        f"albedo{' + haze' if hazy else ''}{' + shadows' if horizon else ''}"
         f"{' + sky light' if skyview else ''} "
         + (f"with {kind.value} orientation" if shading else "without shading")
         + f" ({', '.join(methods)})"
@@ -731,7 +768,7 @@ def _not_atomic(
     methods: list[str],
     processors: int,
     banks: int,
-    shadow: str | None = None,
+    shadow: tuple[str, str] | None = None,
     sky: bool = False,
 ) -> NotAtomic:
     """Why a plan is not atomic (shows a mixed frame while an update runs), and what would
@@ -820,7 +857,7 @@ def _fits(
     processors: int,
     banks: int,
     atomic: bool = False,
-    shadow: str | None = None,
+    shadow: tuple[str, str] | None = None,
     sky: bool = False,
 ) -> bool:
     """Whether the request (``kind`` None: without shading) fits ``banks`` (and is atomic)."""
@@ -831,7 +868,7 @@ def _fits(
         hazy,
         mono,
         lit,
-        shadow_bank=shadow if lit else None,
+        horizon=shadow if lit else None,
         skyview=sky and lit,
     )
     for m in methods:

@@ -26,6 +26,7 @@ import numpy as np
 import numpy.typing as npt
 
 from protocol.commands import AluOp, DisplayMode, Route, Source
+from station.scene.horizon import sector_bank
 
 __all__ = [
     "PathConfig",
@@ -38,11 +39,13 @@ __all__ = [
     "NotAtomic",
     "Alternative",
     "ShadowPlan",
+    "SunMask",
 ]
 
 I16 = npt.NDArray[np.int16]
 U8 = npt.NDArray[np.uint8]
 Bools = npt.NDArray[np.bool_]
+F64s = npt.NDArray[np.float64]
 BankSets = tuple[tuple[int, int, int], tuple[int, int, int]]
 
 
@@ -153,23 +156,41 @@ class Alternative(enum.Enum):
 
 @dataclass(frozen=True)
 class ShadowPlan:
-    """What the compiler did for cast shadows and sky light (``Plan.shadow``)."""
+    """What the compiler did for cast shadows and sky light (``Plan.shadow``).
+
+    The sun's azimuth lies between two sector centres (``bracket``); their horizon banks are
+    on the device, the even-numbered sector's in one slot and the odd one's in the other
+    (``banks``), so a move into the next bracket replaces one bank.
+    """
 
     shadows: bool  #: asked for
     skylight: bool  #: asked for
     sectors: int = 0  #: horizon sectors of the scene
-    sector: int | None = None  #: the sun's sector
-    bank: str | None = None  #: the horizon bank loaded (None: none needed)
+    sector: int | None = None  #: the sector whose centre is nearest the sun
+    bracket: tuple[int, int] | None = None  #: the sectors either side of the sun (lower, upper)
+    weight: float = 0.0  #: the upper sector's weight in the interpolation (as the LUTs use it)
+    banks: tuple[str, str] | None = None  #: horizon banks loaded (even slot, odd slot)
     reason: str = ""  #: why no horizon bank is loaded
+
+    @property
+    def bank(self) -> str | None:
+        """The loaded horizon bank of the nearest sector (None: none loaded)."""
+        if self.banks is None or self.sector is None:
+            return None
+        name = sector_bank(self.sector)
+        return name if name in self.banks else None
 
     def note(self) -> str:
         parts = []
         if self.shadows:
-            if self.bank is not None and self.sector is not None:
+            if self.banks is not None and self.bracket is not None:
                 width = 360.0 / self.sectors
+                lo, hi = self.bracket
                 parts.append(
-                    f"shadows: horizon bank {self.bank} (sector {self.sector} of "
-                    f"{self.sectors}, azimuth {self.sector * width:g} +- {width / 2:g} deg)"
+                    f"shadows: horizon banks {self.banks[0]} and {self.banks[1]}, the horizon "
+                    f"interpolated between sectors {lo} ({lo * width:g} deg, weight "
+                    f"{1.0 - self.weight:.3f}) and {hi} ({hi * width:g} deg, weight "
+                    f"{self.weight:.3f}) of {self.sectors}"
                 )
             else:
                 parts.append(f"shadows: no horizon bank loaded ({self.reason})")
@@ -183,9 +204,36 @@ class ShadowPlan:
             "skylight": self.skylight,
             "sectors": self.sectors,
             "sector": self.sector,
+            "bracket": list(self.bracket) if self.bracket is not None else None,
+            "weight": round(self.weight, 6),
+            "banks": list(self.banks) if self.banks is not None else None,
             "bank": self.bank,
             "reason": self.reason or None,
         }
+
+
+@dataclass(frozen=True, eq=False)
+class SunMask:
+    """The share of the sun's disc the device lets through at each pixel, exactly as its
+    LUTs compute it: the sunlit evaluation's input LUTs on the two horizon banks, the ALU
+    (SPEC section 1), and the factor the shadow evaluation's log LUT takes for each output
+    entry's code."""
+
+    banks: tuple[int, int]  #: device banks paths A and B read
+    luts: tuple[I16, I16]  #: the input LUTs (indexed by bank code)
+    shift: int
+    alu_min: int
+    alu_max: int
+    drop: int  #: ALU result bits below the output LUT index
+    share: F64s  #: (output entries,) the visible share each entry stands for
+
+    def visible(self, a: npt.ArrayLike, b: npt.ArrayLike) -> F64s:
+        """The visible share of pixels whose banks hold codes ``a`` (path A) and ``b``."""
+        s = np.take(self.luts[0].astype(np.int64), np.asarray(a, dtype=np.intp))
+        s += np.take(self.luts[1].astype(np.int64), np.asarray(b, dtype=np.intp))
+        r = np.clip(np.right_shift(s, self.shift), self.alu_min, self.alu_max)
+        out: F64s = np.take(self.share, np.right_shift(r - self.alu_min, self.drop))
+        return out
 
 
 @dataclass(frozen=True)
@@ -323,9 +371,18 @@ class DeviceProgram:
     plan: Plan
     #: (set 0, set 1) display banks R, G, B; the program as compiled writes and shows set 0
     display_sets: BankSets | None = None
-    #: the horizon bank in use and the share of the sun each of its codes lets through, as
-    #: the device's input LUT holds it (for the shadow mask's error)
-    shadow_factor: tuple[str, npt.NDArray[np.float64]] | None = None
+    #: how the device's LUTs turn the two horizon banks into the sun's visible share (the
+    #: shadow mask's error; None: no horizon bank on the device)
+    sun_mask: SunMask | None = None
+
+    def sun_visible(self) -> F64s:
+        """(H, W) the share of the sun's disc the device lets through at each scene pixel
+        (1 everywhere when no horizon bank is needed)."""
+        h, w = self.region
+        if self.sun_mask is None:
+            return np.ones((h, w))
+        a, b = (self.banks[i][:h, :w] for i in self.sun_mask.banks)
+        return self.sun_mask.visible(a, b)
 
     @property
     def passes(self) -> list[PassSpec]:

@@ -41,6 +41,10 @@ __all__ = [
     "R_EFF",
     "SKY_SHARE",
     "SUN_RADIUS_DEG",
+    "BRACKET_CLIP_DEG",
+    "BRACKET_MIN_UNIT",
+    "bracket",
+    "bracket_visibility",
     "disc_fraction",
     "light_weights",
     "sky_view_from_horizons",
@@ -61,6 +65,13 @@ STEP_CELLS = 0.25  #: the reference's marching step, in cells
 #: cell around it) is its orientation, shaded by equation (3); a cast shadow comes from
 #: other cells.
 START_CELLS = 1.0
+#: Between two sector centres each bank's horizon minus the sun's elevation, scaled by its
+#: weight over the unit ``n`` (:func:`bracket_visibility`), is clipped to +- this many
+#: degrees: codes beyond it need not follow a sun move.
+BRACKET_CLIP_DEG = 3.0
+#: The unit ``n`` is the smaller weight of a bracket but at least this, so that ``n`` times
+#: the clip covers the sun's disc (0.27 degree) and the sum stays a few output entries wide.
+BRACKET_MIN_UNIT = 0.1
 DENSE_AZIMUTHS = 64  #: azimuths of the reference sky-view integration
 SKY_GROWTH = 1.0 / 64  #: its steps grow to this share of the distance (1.6 %, past 16 cells)
 
@@ -78,6 +89,47 @@ def disc_fraction(x: ArrayLike) -> Floats:
     u = np.clip(np.asarray(x, dtype=np.float64), -1.0, 1.0)
     out: Floats = 1.0 - (np.arccos(u) - u * np.sqrt(1.0 - u * u)) / math.pi
     return np.clip(out, 0.0, 1.0)
+
+
+def bracket(azimuth: float, sectors: int) -> tuple[int, int, float]:
+    """(lower sector, upper sector, weight of the upper) of the two sector centres either
+    side of ``azimuth`` (sector ``k`` centred on ``k * 360 / sectors``).
+
+    Examples
+    --------
+    >>> lower, upper, w = bracket(300.0, 64)
+    >>> lower, upper, round(w, 3)
+    (53, 54, 0.333)
+    """
+    u = (azimuth % 360.0) / (360.0 / sectors)
+    k = int(math.floor(u))
+    return k % sectors, (k + 1) % sectors, u - k
+
+
+def bracket_visibility(
+    h_a: ArrayLike, h_b: ArrayLike, weight_b: float, sun_elevation: float
+) -> Floats:
+    """The share of the sun's disc above the horizon interpolated between two sectors.
+
+    The horizon is ``(1 - w) h_a + w h_b`` (``w = weight_b``, degrees). What the device
+    evaluates is that in units of ``n``, the smaller weight (at least ``BRACKET_MIN_UNIT``),
+    each term clipped: ``u = sum_p clip((h_p - e) w_p / n, +-T)`` with
+    ``T = BRACKET_CLIP_DEG``, and the disc's share ``n u`` degrees below the sun. The
+    smaller weight's term is then its bank's horizon alone (a sun move along the bracket
+    changes none of it), the larger's is clipped outside a narrow band around the sun, and
+    where neither is clipped this is the exact interpolation.
+
+    Examples
+    --------
+    >>> bracket_visibility([9.0, 12.0, 12.0], [11.0, 8.0, 9.0], 0.5, 10.0).round(3).tolist()
+    [0.5, 0.5, 0.0]
+    """
+    w = float(weight_b)
+    n = max(min(w, 1.0 - w), BRACKET_MIN_UNIT)
+    t = BRACKET_CLIP_DEG
+    u_a = np.clip((np.asarray(h_a, dtype=np.float64) - sun_elevation) * ((1.0 - w) / n), -t, t)
+    u_b = np.clip((np.asarray(h_b, dtype=np.float64) - sun_elevation) * (w / n), -t, t)
+    return disc_fraction(-(u_a + u_b) * n / SUN_RADIUS_DEG)
 
 
 def light_weights(skylight: bool) -> tuple[float, float]:
@@ -122,19 +174,6 @@ def sky_view_from_horizons(horizons: ArrayLike, azimuths: ArrayLike, normals: Ar
     return res
 
 
-def _bilinear(z: Floats, r: Floats, c: Floats) -> Floats:
-    h, w = z.shape
-    r0 = np.clip(np.floor(r).astype(np.intp), 0, h - 2)
-    c0 = np.clip(np.floor(c).astype(np.intp), 0, w - 2)
-    fr, fc = r - r0, c - c0
-    i = r0 * w + c0
-    flat = z.reshape(-1)
-    top = flat[i] * (1 - fc) + flat[i + 1] * fc
-    bot = flat[i + w] * (1 - fc) + flat[i + w + 1] * fc
-    out: Floats = top * (1 - fr) + bot * fr
-    return out
-
-
 def horizon_reference(
     elevation: ArrayLike,
     cell_x: float,
@@ -158,38 +197,24 @@ def horizon_reference(
     starts ``start`` cells out (the cell's own facet is its orientation, equation 3).
     ``-inf`` (no terrain in the way) comes out as -90.
     """
+    from station.physics.march import march_slopes  # numba: loaded only when marching
+
     z = np.asarray(elevation, dtype=np.float64)
-    h, w = z.shape
     a = math.radians(azimuth)
     dr, dc = -math.cos(a) / cell_y, math.sin(a) / cell_x  # cells per metre
     step = step_cells * min(cell_x, cell_y)
     near = 1.0 / max(abs(dr), abs(dc))  # metres to the next row or column of cells
-    zmax = float(z.max())
-    best = np.full(z.shape, -np.inf)
-    idx = np.arange(z.size)
-    rows, cols = (idx // w).astype(np.float64), (idx % w).astype(np.float64)
-    zp = z.reshape(-1).copy()
-    floor = math.tan(math.radians(max(above, -89.0)))
-    t = start * near - max(step, growth * start * near)  # the first sample at ``start``
-    active = np.ones(idx.size, dtype=bool)
-    while idx.size:
-        t += max(step, growth * t)
-        r, c = rows + dr * t, cols + dc * t
-        cur = best.reshape(-1)[idx]
-        # inside the grid, and where the highest point could still rise above the best
-        reach = (zmax - zp) / t - t / (2 * R_EFF) > np.maximum(cur, floor)
-        active &= (r >= 0) & (r <= h - 1) & (c >= 0) & (c <= w - 1) & reach
-        if t > max_distance:
-            break
-        n_on = int(np.count_nonzero(active))
-        if n_on == 0:
-            break
-        if n_on < 0.875 * idx.size:  # drop the finished cells now and then, not every step
-            idx, rows, cols, zp = idx[active], rows[active], cols[active], zp[active]
-            r, c, cur = r[active], c[active], cur[active]
-            active = np.ones(idx.size, dtype=bool)
-        slope = (_bilinear(z, r, c) - zp) / t - t / (2 * R_EFF)
-        best.reshape(-1)[idx] = np.where(active, np.maximum(cur, slope), cur)
+    best = march_slopes(
+        z,
+        dr,
+        dc,
+        step=step,
+        growth=growth,
+        t0=start * near - max(step, growth * start * near),  # the first sample at ``start``
+        floor=math.tan(math.radians(max(above, -89.0))),
+        curv=1.0 / (2.0 * R_EFF),
+        max_distance=max_distance,
+    )
     out: Floats = np.degrees(np.arctan(best))
     return np.nan_to_num(out, neginf=-90.0)
 
@@ -219,6 +244,10 @@ def sky_view_reference(
     directions (offset half a step from north, so none is a device sector's centre)."""
     az = (np.arange(azimuths) + 0.5) * (360.0 / azimuths)
     hz = np.stack(
-        [horizon_reference(elevation, cell_x, cell_y, float(a), growth=SKY_GROWTH) for a in az]
+        # a horizon below the horizontal lets the whole sky in (the integral clips it)
+        [
+            horizon_reference(elevation, cell_x, cell_y, float(a), above=0.0, growth=SKY_GROWTH)
+            for a in az
+        ]
     )
     return sky_view_from_horizons(hz, az, normals)

@@ -28,8 +28,8 @@ def horizon_scene(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def test_scene_build_horizon_writes_the_banks(horizon_scene: Path) -> None:
     bundle = SceneBundle.load(horizon_scene)
-    assert bundle.meta["horizon"]["sectors"] == 32
-    assert {"horizon_00", "horizon_31", "skyview"} <= set(bundle.banks)
+    assert bundle.meta["horizon"]["sectors"] == 64
+    assert {"horizon_00", "horizon_63", "skyview"} <= set(bundle.banks)
     assert bundle.attributes.elevation is not None
 
 
@@ -53,7 +53,9 @@ def test_the_shadow_sheet_shows_each_sun_without_and_with_shadows(
     plain, lit = record["frames"]
     assert (plain["shadows"], lit["shadows"], lit["skylight"]) == (False, True, True)
     assert "shadow" not in plain and 0.0 <= lit["shadow"]["wrong_side_share"] <= 0.05
-    assert lit["shadow"]["sector"] == 27  # 300 deg: nearest 303.75, sector 27 of 32
+    # 300 deg: between the centres of sectors 53 (298.125) and 54 (303.75) of 64
+    assert lit["shadow"]["banks"] == ["horizon_54", "horizon_53"]
+    assert lit["shadow"]["weight"] == pytest.approx(1 / 3) and lit["shadow"]["sector"] == 53
     # each against its own reference: the shadowed frame is not far worse than the plain one
     assert 0.0 < plain["error"]["rmse"] and lit["error"]["rmse"] < 1.5 * plain["error"]["rmse"]
     assert lit["title"].startswith("az 300 el 10, shadows + sky light")

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from scenes import make_scene, terrain
 
+from protocol import commands as c
 from protocol.profile import get_profile
 from station.aspect import Aspect
 from station.compiler import compile_aspect
@@ -24,32 +25,49 @@ def lit_scene():
     return scene
 
 
-def test_multipass_and_cascade_show_the_same_bytes(lit_scene, station_for):
+@pytest.mark.parametrize("skylight", [False, True])
+def test_multipass_and_cascade_show_the_same_bytes(lit_scene, station_for, skylight):
     frames = []
     for method in ("cascade", "multipass"):
         st = station_for(lit_scene)
-        report = st.apply(LOW.with_(method=method, visibility_km=6.0, monochrome=True))
+        aspect = LOW.with_(method=method, visibility_km=6.0, monochrome=True, skylight=skylight)
+        report = st.apply(aspect)
         assert report.plan.method == method
         st.verify()
         frames.append(st.predicted_frame())
     np.testing.assert_array_equal(frames[0], frames[1])
 
 
-def test_a_sun_move_within_a_sector_sends_luts_only_and_the_next_sector_one_bank(
-    lit_scene, station_for
+@pytest.mark.parametrize("method", ["cascade", "multipass"])
+def test_a_sun_move_within_a_bracket_sends_luts_only_and_the_next_bracket_one_bank(
+    lit_scene, station_for, method
 ):
     st = station_for(lit_scene)
-    st.apply(LOW)
-    within = st.apply(LOW.with_(sun_azimuth=302.0, sun_elevation=13.0)).wire
+    shadows = LOW.with_(skylight=False, method=method)  # 292.5 .. 315: sectors 13 and 14 of 16
+    first = st.apply(shadows)
+    assert first.plan.shadow is not None and first.plan.shadow.bracket == (13, 14)
+    slots = {b: first.plan.scene_banks[b] for b in ("horizon_14", "horizon_13")}
+    within = st.apply(shadows.with_(sun_azimuth=306.0, sun_elevation=13.0)).wire
     assert within.banks == 0 and within.bytes <= 1024
-    across = st.apply(LOW.with_(sun_azimuth=320.0, sun_elevation=13.0)).wire
-    assert across.banks == 1
+    n0 = len(st.link.commands)
+    across = st.apply(shadows.with_(sun_azimuth=320.0, sun_elevation=13.0))
+    loads = [x for x in st.link.commands[n0:] if isinstance(x, c.LoadBank)]
+    assert across.wire.banks == 1 and [x.bank for x in loads] == [slots["horizon_13"]]
+    assert across.plan.shadow is not None and across.plan.shadow.bracket == (14, 15)
+    assert across.plan.scene_banks["horizon_14"] == slots["horizon_14"]  # stays in its slot
+    assert across.plan.scene_banks["horizon_15"] == slots["horizon_13"]
+    st.verify()
+    # with sky light too: three evaluations on two processors take two steps, still no bank
+    sky = st.apply(shadows.with_(sun_azimuth=320.0, sun_elevation=13.0, skylight=True))
+    assert sky.plan.steps == 2
+    within = st.apply(shadows.with_(sun_azimuth=322.0, sun_elevation=14.0, skylight=True)).wire
+    assert within.banks == 0
     st.verify()
 
 
 def test_the_picture_follows_the_exact_reference(lit_scene, station_for):
     st = station_for(lit_scene)
-    st.apply(LOW.with_(sun_azimuth=292.5))  # a sector centre
+    st.apply(LOW.with_(sun_azimuth=292.5))  # a sector's centre
     with_light = st.error()
     st.apply(Aspect(sun_azimuth=292.5, sun_elevation=12.0))
     without = st.error()
@@ -58,13 +76,44 @@ def test_the_picture_follows_the_exact_reference(lit_scene, station_for):
 
 def test_no_horizon_bank_when_no_cell_can_be_shadowed(lit_scene):
     high = compile_aspect(lit_scene, get_profile("gmr270"), LOW.with_(sun_elevation=80.0))
-    assert high.plan.shadow is not None and high.plan.shadow.bank is None
+    assert high.plan.shadow is not None and high.plan.shadow.banks is None
     assert not any(b.startswith("horizon_") for b in high.plan.scene_banks)
-    assert "no horizon bank" in " ".join(high.plan.notes())
+    assert "no horizon bank" in " ".join(high.plan.notes()) and high.sun_mask is None
+    assert (high.sun_visible() == 1.0).all()
     low = compile_aspect(lit_scene, get_profile("gmr270"), LOW)
-    assert sum(b.startswith("horizon_") for b in low.plan.scene_banks) == 1
+    assert sorted(b for b in low.plan.scene_banks if b.startswith("horizon_")) == [
+        "horizon_13",
+        "horizon_14",
+    ]
+    night = compile_aspect(lit_scene, get_profile("gmr270"), LOW.with_(sun_elevation=-8.0))
+    assert night.plan.shadow is not None and night.plan.shadow.reason == "no direct light"
     plain = compile_aspect(lit_scene, get_profile("gmr270"), Aspect(sun_azimuth=1, sun_elevation=9))
     assert plain.plan.shadow is None and len(plain.plan.scene_banks) == 1
+
+
+def test_a_sun_rising_above_every_horizon_or_sky_light_loads_no_horizon_bank(
+    lit_scene, station_for
+):
+    st = station_for(lit_scene)
+    st.apply(LOW.with_(skylight=False))
+    high = st.apply(LOW.with_(skylight=False, sun_elevation=80.0))  # no horizon bank needed
+    assert high.plan.shadow is not None and high.plan.shadow.banks is None
+    assert high.wire.banks == 0  # the orientation bank keeps its device bank
+    st.apply(LOW.with_(skylight=False))
+    sky = st.apply(LOW)  # sky light on: the sky-view bank only, the horizon banks stay
+    assert sky.wire.banks == 1 and sky.plan.scene_banks["horizon_14"] == 7  # gmr270's last
+    st.verify()
+
+
+def test_the_sun_is_above_both_sectors_horizons_or_it_needs_them(lit_scene):
+    tops = [lit_scene.codings[f"horizon_{k:02d}"].top for k in (13, 14)]
+    above = max(tops) + 1.0
+    program = compile_aspect(lit_scene, get_profile("gmr270"), LOW.with_(sun_elevation=above))
+    assert program.plan.shadow is not None and program.plan.shadow.banks is None
+    assert max(tops) - min(tops) > 1.0  # 63.7 and 65.3 degrees
+    between = 0.5 * (min(tops) + max(tops))  # above one sector's horizons only: both banks
+    program = compile_aspect(lit_scene, get_profile("gmr270"), LOW.with_(sun_elevation=between))
+    assert program.plan.shadow is not None and program.plan.shadow.banks is not None
 
 
 def test_a_scene_without_horizon_banks_says_how_to_get_them():
