@@ -519,6 +519,18 @@ class Session:
         self._edit(method=name)
 
     @_recorded
+    def shadows(self, on: bool = True) -> None:
+        """Cast shadows on or off: the sun tested against the horizon of its azimuth sector
+        (a sample scene gets its horizon banks at the next ``apply``)."""
+        self._edit(shadows=bool(on))
+
+    @_recorded
+    def skylight(self, on: bool = True) -> None:
+        """Sky light on or off: a share of the light from the open sky, by each cell's
+        sky-view factor (a sample scene gets its banks at the next ``apply``)."""
+        self._edit(skylight=bool(on))
+
+    @_recorded
     def albedo(self, source: str, colour: tuple[float, float, float] | None = None) -> None:
         """``photo`` (the deshaded photograph) or ``constant`` (of ``colour``).
 
@@ -561,13 +573,30 @@ class Session:
         if self._station_stale:
             self._station = Station(self.link, self._scene, tone=self.tone, video=self.video)
             self._station_stale = False
-        report = self._station.apply(self.aspect)
+        aspect = self.aspect
+        if aspect.shadows or aspect.skylight:
+            self._horizon_banks()
+        report = self._station.apply(aspect)
         self._pending = False
         profile = self._profile()  # a station's reset may have changed the frame size
         self.width, self.height = int(profile.width), int(profile.height)
         self.updates.append(report)
         self._commit_frame = max(self._commit_frame, int(report.frame))
         return report
+
+    def _horizon_banks(self) -> None:
+        """Give a sample scene its horizon banks, once; a bundle file carries its own (built
+        with ``--horizon``), and the compiler's ``PlanError`` says so when it does not."""
+        from station.compiler.prepare import forget_prepared
+        from station.scene.horizon import add_horizon, has_horizon
+
+        scene = self._scene
+        if scene is None or has_horizon(scene.banks):
+            return
+        if not self._scene_args[0].startswith("sample:"):
+            return
+        add_horizon(scene)  # SceneError for a perspective view: its pixels are not DEM cells
+        forget_prepared()  # the scene may have been prepared without these banks
 
     def reconnect(self, port: str | None = None) -> UpdateReport | None:
         """Reconnect after the device went away (same port, or ``port``) and restore the

@@ -381,6 +381,17 @@ def _method(a: _Args) -> _Parsed:
     return "method", {"name": _choice(a.pop("method"), "method", {m: m for m in METHODS})}
 
 
+_SWITCH = {"on": True, "off": False}
+
+
+def _shadows(a: _Args) -> _Parsed:
+    return "shadows", {"on": _choice(a.pop("on|off"), "shadows", _SWITCH)}
+
+
+def _skylight(a: _Args) -> _Parsed:
+    return "skylight", {"on": _choice(a.pop("on|off"), "skylight", _SWITCH)}
+
+
 def _albedo(a: _Args) -> _Parsed:
     value = a.pop("photo|constant|V|R,G,B")
     if value in ("photo", "constant"):
@@ -422,6 +433,8 @@ COMMANDS: dict[str, Callable[[_Args], _Parsed]] = {
     "place": _place,
     "haze": _haze,
     "method": _method,
+    "shadows": _shadows,
+    "skylight": _skylight,
     "albedo": _albedo,
     "apply": _no_args("apply"),
     "snapshot": _snapshot,

@@ -157,6 +157,8 @@ def format_step(method: str, kw: dict[str, Any]) -> str:
         return "haze off" if math.isinf(v) else f"haze {_num(v)}"
     if method == "method":
         return f"method {kw['name']}"
+    if method in ("shadows", "skylight"):
+        return f"{method} {'on' if kw.get('on', True) else 'off'}"
     if method == "albedo":
         colour = kw.get("colour")
         return f"albedo {_albedo_value(colour) if colour is not None else kw['source']}"

@@ -22,6 +22,12 @@ fade zone, no bank reloaded by an update.
 
 The moves are to new values each time (azimuth +3 degrees, visibility x0.95), never back
 and forth: a double-buffered display already holds the picture of two updates ago.
+
+Beyond the paper, the cases with cast shadows and sky light (``Case.shadows``,
+``Case.skylight``) take a low sun (``LOW_SUN``) over a scene with horizon banks: their rows
+also give the error of the same configuration at that sun without them, the sun moves that
+stay within a sector apart from those that load another sector's bank, and the share of
+pixels whose shadow test lands on the wrong side (``station render``'s ``shadow``).
 """
 
 from __future__ import annotations
@@ -83,6 +89,11 @@ U8 = npt.NDArray[np.uint8]
 
 SOURCE = "sample:jacksboro"
 SUN = (315.0, 45.0)  #: azimuth, elevation of the first aspect
+#: The first sun of the shadow cases: low, so the ridges cast long shadows. Its first move
+#: passes the sector centre at 292.5 degrees (of 32 or 64 sectors: the horizon is
+#: interpolated between the two centres either side, so that move loads a bank), the next
+#: stays between the same two centres.
+LOW_SUN = (290.0, 15.0)
 VISIBILITY_KM = 10.0  #: visibility of the hazy cases' first aspect
 AZIMUTH_STEP = 3.0  #: each sun move turns the sun by this much (degrees)
 HAZE_FACTOR = 0.95  #: each haze change multiplies the visibility by this
@@ -104,17 +115,31 @@ class Case:
     hazy: bool
     mono: bool
     shading: bool = True
+    shadows: bool = False  #: cast shadows (beyond the paper; needs horizon banks)
+    skylight: bool = False  #: sky light by the sky-view factor (a bank too)
+
+    @property
+    def lit(self) -> bool:
+        """Whether the case needs the scene's horizon banks (shadows or sky light)."""
+        return self.shadows or self.skylight
+
+    @property
+    def sun(self) -> tuple[float, float]:
+        """The first sun: ``LOW_SUN`` with shadows or sky light, else ``SUN``."""
+        return LOW_SUN if self.lit else SUN
 
     def aspect(self, method: str) -> Aspect:
-        """The case's first aspect (sun ``SUN``, visibility ``VISIBILITY_KM`` if hazy)."""
+        """The case's first aspect (sun ``sun``, visibility ``VISIBILITY_KM`` if hazy)."""
         return Aspect(
-            sun_azimuth=SUN[0],
-            sun_elevation=SUN[1],
+            sun_azimuth=self.sun[0],
+            sun_elevation=self.sun[1],
             visibility_km=VISIBILITY_KM if self.hazy else math.inf,
             albedo=self.albedo,
             monochrome=self.mono,
             method=method,
             shading=self.shading,
+            shadows=self.shadows,
+            skylight=self.skylight,
         )
 
 
@@ -126,6 +151,25 @@ CASES = (
     Case("case2-col", "visibility alone (case 2), colour", "photo", True, False, False),
     Case("eq5-mono", "eq. 5: albedo x shading + haze, mono (Fig. 6)", "photo", True, True),
     Case("eq5-col", "eq. 5: albedo x shading + haze, colour", "photo", True, False),
+    Case("shadow-mono", "low sun, cast shadows, mono", "constant", False, True, shadows=True),
+    Case(
+        "shadow-sky-mono",
+        "low sun, cast shadows + sky light, mono",
+        "constant",
+        False,
+        True,
+        shadows=True,
+        skylight=True,
+    ),
+    Case(
+        "shadow-sky-axs-col",
+        "low sun, albedo x shading + shadows + sky light, colour",
+        "photo",
+        False,
+        False,
+        shadows=True,
+        skylight=True,
+    ),
 )
 
 
@@ -175,7 +219,9 @@ class Settings:
 
 FULL = Settings()
 QUICK = Settings(
-    cases=tuple(c for c in CASES if c.key in ("illum", "eq5-mono", "case2-col")),
+    # one shadow case, without sky light: the reference's dense sky-view integration takes
+    # about a minute on Jacksboro
+    cases=tuple(c for c in CASES if c.key in ("illum", "eq5-mono", "case2-col", "shadow-mono")),
     codings=("paper44", "linear3"),
     methods=("cascade",),
     targets=TARGETS[:1],
@@ -198,13 +244,16 @@ class Scenes:
     ``spec`` is a sample (``sample:NAME``: built per coding, its photograph deshaded for the
     photo cases), a DEM (a file ``load_dem`` reads, or ``synthetic:WxH``: built per coding,
     constant albedo only) or a scene bundle (``.scene``: its own coding and albedo only).
+    The shadow cases get scenes of their own, built with horizon banks (``lit``), so the
+    other cases' scenes stay as they are (a shared sample scene is not given the banks).
     """
 
     def __init__(self, spec: str) -> None:
         self.spec = spec
         self.bundle: SceneBundle | None = None
-        self.built: dict[tuple[str, str], SceneBundle | str] = {}
-        self.build_ms: dict[tuple[str, str], float] = {}
+        self.built: dict[tuple[str, str, bool], SceneBundle | str] = {}
+        self.build_ms: dict[tuple[str, str, bool], float] = {}
+        self._references: list[SceneBundle] = []
         if spec.endswith(".scene"):
             from station.scene.bundle import SceneBundle
 
@@ -216,35 +265,73 @@ class Scenes:
     def sample(self) -> bool:
         return self.spec.startswith("sample:")
 
-    def get(self, coding: str, albedo: str) -> SceneBundle | str:
-        """The scene, or why there is none (a one-line reason)."""
-        key = (coding, albedo)
+    def get(self, coding: str, albedo: str, lit: bool = False) -> SceneBundle | str:
+        """The scene (``lit``: with horizon banks), or why there is none (a one-line reason)."""
+        key = (coding, albedo, lit)
         if key not in self.built:
-            self.built[key] = self._build(coding, albedo)
+            self.built[key] = self._build(coding, albedo, lit)
         return self.built[key]
 
-    def _build(self, coding: str, albedo: str) -> SceneBundle | str:
+    def _build(self, coding: str, albedo: str, lit: bool) -> SceneBundle | str:
+        from station.scene.horizon import has_horizon
+
         if self.bundle is not None:
             own = str(self.bundle.meta.get("orientation", ""))
             if coding not in (own, NO_CODING):
                 return f"the bundle holds coding {own} only (give its DEM to compare codings)"
-            self.build_ms[(coding, albedo)] = self.load_ms
+            if lit and not has_horizon(self.bundle.banks):
+                return (
+                    "the bundle has no horizon banks (build it with station scene build --horizon)"
+                )
+            self.build_ms[(coding, albedo, lit)] = self.load_ms
             return self.bundle
         from station.scene.bundle import build_scene, load_scene
 
         if albedo == "photo" and not self.sample:
             return "a DEM has no photograph to deshade: no albedo banks (photo cases need one)"
         try:
-            if self.sample:  # built once per process (load_scene's cache)
+            if self.sample and not lit:  # built once per process (load_scene's cache)
                 scene = load_scene(self.spec, coding=coding, albedo=albedo)
             else:
-                scene = build_scene(self.spec, coding=coding, albedo=albedo)
+                photo = "sample" if self.sample and albedo == "photo" else None
+                scene = build_scene(
+                    self.spec, coding=coding, photo=photo, albedo=albedo, horizon=lit
+                )
         except SceneError as exc:
             if not self.built:
                 raise  # the first build: the scene itself is unusable
             return f"scene unavailable: {exc}"
         if scene.timings is not None:  # the build timed itself (a cached one too)
-            self.build_ms[(coding, albedo)] = scene.timings.total * 1e3
+            self.build_ms[(coding, albedo, lit)] = scene.timings.total * 1e3
+        return scene
+
+    def reference_scene(self, scene: SceneBundle, aspect: Aspect) -> SceneBundle:
+        """A scene whose float64 reference of ``aspect`` is ``scene``'s: the first one seen
+        with the same DEM, normals, mask and depth (and albedo, for a photo aspect).
+
+        The reference does not depend on the orientation coding, and the scenes of one DEM
+        then share the dense sky-view integration that sky light needs (about a minute on
+        Jacksboro), done once per scene object.
+        """
+        a = scene.attributes
+        for other in self._references:
+            b = other.attributes
+            same = all(
+                x is not None and y is not None and np.array_equal(x, y)
+                for x, y in (
+                    (getattr(a, "elevation", None), getattr(b, "elevation", None)),
+                    (a.normals, b.normals),
+                    (a.mask, b.mask),
+                    (a.depth, b.depth),
+                )
+            )
+            cells = (scene.meta.get("geometry") or {}).get("cell") == (
+                other.meta.get("geometry") or {}
+            ).get("cell")
+            albedo = aspect.albedo != "photo" or np.array_equal(a.albedo, b.albedo)
+            if same and cells and albedo:
+                return other
+        self._references.append(scene)
         return scene
 
     def elevation(self) -> tuple[Floats, float, float] | None:
@@ -258,16 +345,19 @@ class Scenes:
 
     def builds(self) -> list[dict[str, Any]]:
         out: list[dict[str, Any]] = []
-        for (coding, albedo), scene in self.built.items():
+        for (coding, albedo, lit), scene in self.built.items():
             if isinstance(scene, str):
-                out.append(dict(coding=coding, albedo=albedo, build_ms=None, note=scene))
+                out.append(
+                    dict(coding=coding, albedo=albedo, horizon=lit, build_ms=None, note=scene)
+                )
                 continue
             stages = scene.timings.stages if scene.timings is not None else {}
             out.append(
                 dict(
                     coding=coding,
                     albedo=albedo,
-                    build_ms=self.build_ms.get((coding, albedo)),
+                    horizon=lit,
+                    build_ms=self.build_ms.get((coding, albedo, lit)),
                     stages_ms={k: v * 1e3 for k, v in stages.items()},
                     shape=list(scene.shape),
                     banks=sorted(scene.banks),
@@ -318,11 +408,15 @@ def _wire(reps: Sequence[UpdateReport]) -> dict[str, Any]:
     }
 
 
-def _error(station: Station) -> dict[str, float]:
-    """RMS, p99, max and share of channel values more than 1 DN off, against float64."""
+def _error(station: Station, scene: SceneBundle | None = None) -> dict[str, float]:
+    """RMS, p99, max and share of channel values more than 1 DN off, against float64
+    (the reference of the station's aspect on ``scene``, by default the station's own)."""
     station.verify()
     frame = station.predicted_frame().astype(np.float64)
-    d = np.abs(frame - station.reference()).reshape(-1)
+    aspect = station.aspect
+    assert aspect is not None
+    reference = reference_for(scene or station.scene, aspect, station.tone)
+    d = np.abs(frame - reference).reshape(-1)
     return {
         "rmse": float(np.sqrt(np.mean(d * d))),
         "p99": float(np.percentile(d, 99)),
@@ -346,16 +440,51 @@ def _plan(rep: UpdateReport) -> dict[str, Any]:
     }
 
 
+def _shadow(station: Station) -> dict[str, Any]:
+    """The device's shadow mask against the exact reference, as ``station render`` reports
+    it (its ``shadow``: wrong-side share, the bank and sector loaded)."""
+    from station.apps.render import shadow_json
+
+    assert station.aspect is not None and station.program is not None
+    return shadow_json(station.scene, station.aspect, station.program)
+
+
+def _sun_split(reps: Sequence[UpdateReport]) -> dict[str, Any]:
+    """The sun moves of a shadow case that kept their banks (``within``: within the sector)
+    apart from those that loaded another sector's (``across``); None for a kind not seen."""
+    within = [r for r in reps if r.wire.banks == 0]
+    across = [r for r in reps if r.wire.banks > 0]
+    out: dict[str, Any] = {}
+    for key, group in (("within", within), ("across", across)):
+        out[key] = None
+        if group:
+            sectors = {r.plan.shadow.sector for r in group if r.plan.shadow is not None}
+            out[key] = _wire(group) | {
+                "moves": len(group),
+                "ms": median([r.update_ms for r in group]),
+                "sectors": sorted(k for k in sectors if k is not None),
+            }
+    return out
+
+
 def _measure_fast(
-    station: Station, first: Aspect, case: Case, moves: int, frame: dict[str, float]
+    station: Station,
+    first: Aspect,
+    case: Case,
+    moves: int,
+    frame: dict[str, float],
+    reference: SceneBundle | None = None,
 ) -> dict[str, Any]:
-    """Load, error, sun moves, haze changes and a night move of one configuration."""
+    """Load, error, sun moves, haze changes and a night move of one configuration; for a
+    shadow case also the wrong-side share, the sun moves within and across sectors and the
+    error without shadows and sky light at the same sun (``reference``: the scene whose
+    reference is this one's, ``Scenes.reference_scene``)."""
     load = station.apply(first)
     row: dict[str, Any] = {
         "ok": True,
         "note": "",
         "plan": _plan(load),
-        "error": _error(station),
+        "error": _error(station, reference),
         "load_ms": load.update_ms,
         "load_bytes": load.wire.bytes,
         "load_wire": _wire([load]),
@@ -363,6 +492,9 @@ def _measure_fast(
     row["frame_ms"] = frame.get(
         "cascade_ms" if load.plan.cascade and row["plan"]["display"] == "live" else "fast_ms"
     )
+    if case.lit:
+        row["shadow"] = _shadow(station) if case.shadows else None
+        row["load_banks"] = load.wire.banks
     update_ms: dict[str, float | None] = {}
     update_p99: dict[str, float | None] = {}
     update_bytes: dict[str, int | None] = {}
@@ -381,10 +513,15 @@ def _measure_fast(
         update_bytes[kind] = wires[kind]["bytes"]
         wires[kind]["compile_ms"] = median([r.compile_ms for r in reps])
         wires[kind]["changes"] = sorted({r.change for r in reps})
+        if kind == "sun" and case.lit:
+            row["sun_sectors"] = _sun_split(reps)
     night = [station.apply(last.with_(sun_elevation=el)) for el in NIGHT]
     station.apply(last.with_(sun_azimuth=(last.sun_azimuth or 0.0) + 15.0, sun_elevation=NIGHT[1]))
     night_move = station.last_report
     assert night_move is not None
+    if case.lit:  # the same configuration and sun, the paper's light: what they cost
+        station.apply(first.with_(shadows=False, skylight=False))
+        row["error_plain"] = _error(station)
     row.update(
         update_ms=update_ms,
         update_p99_ms=update_p99,
@@ -444,6 +581,9 @@ def _row_head(case: Case, coding: str, method: str, target: Target) -> dict[str,
     return {
         "case": case.key,
         "case_label": case.label,
+        "shadows": case.shadows,
+        "skylight": case.skylight,
+        "sun": list(case.sun),
         "coding": coding,
         "method": method,
         "profile": target.profile,
@@ -479,16 +619,18 @@ def measure_target(
             bar.note(f"{target.name} {case.key} {coding} {method}")
             row = _row_head(case, coding, method, target)
             rows.append(row)
-            scene = scenes.get(_scene_coding(case, coding), case.albedo)
+            scene = scenes.get(_scene_coding(case, coding), case.albedo, case.lit)
             if isinstance(scene, str):
                 _failed(row, scene)
                 bar.advance()
                 continue
-            row["build_ms"] = scenes.build_ms.get((_scene_coding(case, coding), case.albedo))
+            key = (_scene_coding(case, coding), case.albedo, case.lit)
+            row["build_ms"] = scenes.build_ms.get(key)
             first = case.aspect(method)
+            reference = scenes.reference_scene(scene, first) if case.lit else None
             try:
                 station = Station(dev.link, scene, video=dev.video)
-                row.update(_measure_fast(station, first, case, s.moves, frame))
+                row.update(_measure_fast(station, first, case, s.moves, frame, reference))
             except PlanError as exc:
                 _failed(row, f"PlanError: {exc}")
             else:
@@ -512,7 +654,7 @@ def measure_target(
 def _first_scene(s: Settings, scenes: Scenes, case: Case) -> tuple[str, SceneBundle | None]:
     """The first coding (paper44 first) with a scene for ``case``, and that scene."""
     for coding in sorted(s.codings, key=lambda c: c != "paper44"):
-        scene = scenes.get(_scene_coding(case, coding), case.albedo)
+        scene = scenes.get(_scene_coding(case, coding), case.albedo, case.lit)
         if not isinstance(scene, str):
             photo = any(b.startswith("albedo_") for b in scene.banks)
             if case.albedo != "photo" or photo:
@@ -607,7 +749,24 @@ def check_skips(rows: Sequence[dict[str, Any]], cases: Sequence[Case]) -> list[d
         ),
         "a sun move below the fade zone sends nothing": lambda c, r: r["night"]["move_bytes"] == 0,
         "no bank reloaded by a sun move or haze change": lambda c, r: all(
-            w is None or w["banks"] == 0 for w in r["update_wire"].values()
+            w is None or w["banks"] == 0
+            for w in (
+                [r["sun_sectors"]["within"], r["update_wire"]["haze"]]
+                if c.lit
+                else r["update_wire"].values()
+            )
+        ),
+        "no horizon bank without shadows or sky light": lambda c, r: (
+            None
+            if c.lit
+            else not any(
+                b.startswith("horizon") or b == "skyview" for b in r["plan"]["scene_banks"]
+            )
+        ),
+        "a sun move into another sector loads one bank": lambda c, r: (
+            None
+            if not c.shadows or r["sun_sectors"]["across"] is None
+            else r["sun_sectors"]["across"]["banks"] == 1
         ),
     }
     by_key = {c.key: c for c in cases}
@@ -747,10 +906,13 @@ def measure_baselines(s: Settings, scenes: Scenes, bar: Tracker) -> list[dict[st
         if scene is None:
             continue
         aspect = case.aspect("auto")
+        if case.lit:  # the float32 renderer has neither shadows nor sky light
+            scene = scenes.reference_scene(scene, aspect)
         renderers: dict[str, Callable[[], object]] = {
-            "float64 reference": partial(reference_for, scene, aspect, tone),
-            "float32 NumPy": Float32Renderer(scene, aspect, tone),
+            "float64 reference": partial(reference_for, scene, aspect, tone)
         }
+        if not case.lit:
+            renderers["float32 NumPy"] = Float32Renderer(scene, aspect, tone)
         lambert = case.key == "illum" and dem is not None and dem[0].shape == scene.shape
         if lambert and dem is not None:
             renderers["matplotlib LightSource.shade"] = _light_source(*dem, aspect, tone)
@@ -820,7 +982,8 @@ def recommendations(rows: Sequence[dict[str, Any]]) -> dict[str, str | None]:
     def pick(cands: list[dict[str, Any]], key: Callable[[dict[str, Any]], Any]) -> str | None:
         return _short(min(cands, key=key)) if cands else None
 
-    shaded = [r for r in ok if r["coding"] != NO_CODING]
+    shaded = [r for r in ok if r["coding"] != NO_CODING and not r.get("shadows", False)]
+    shaded = [r for r in shaded if not r.get("skylight", False)]
     mono = [r for r in shaded if r["case"].endswith("mono")]
     colour = [r for r in shaded if r["case"].endswith("col")]
 
@@ -868,6 +1031,7 @@ def run(settings: Settings = FULL, scene: str = SOURCE) -> dict[str, Any]:
         "scene": scene,
         "environment": environment(),
         "sun": list(SUN),
+        "low_sun": list(LOW_SUN),
         "visibility_km": VISIBILITY_KM,
         "moves": {"fast": settings.moves, "faithful": settings.faithful_moves},
         "device_frame": frames,
@@ -991,6 +1155,9 @@ def format_table(report: dict[str, Any]) -> str:
             align="llll" + "r" * 12,
         ),
     ]
+    lit = [r for r in ok if r.get("shadows") or r.get("skylight")]
+    if lit:
+        parts.append(_shadow_table(lit, report))
     failed = [r for r in rows if not r.get("ok")]
     if failed:
         parts.append("  not built:")
@@ -1101,6 +1268,66 @@ def format_table(report: dict[str, Any]) -> str:
     if note is not None:
         parts.append(note)
     return "\n".join(parts)
+
+
+def _shadow_table(rows: Sequence[dict[str, Any]], report: dict[str, Any]) -> str:
+    """The shadow cases: error with and without the light, wrong-side share, the banks."""
+
+    def ratio(r: dict[str, Any]) -> float | None:
+        plain = _g(r, "error_plain", "rmse")
+        return None if not plain else float(r["error"]["rmse"]) / float(plain)
+
+    def share(r: dict[str, Any]) -> str | None:
+        value = _g(r, "shadow", "wrong_side_share")
+        return None if value is None else f"{100 * value:.2f}%"
+
+    az, el = report.get("low_sun") or LOW_SUN
+    return table(
+        [
+            "case",
+            "coding",
+            "method",
+            "profile",
+            "rmse",
+            "p99",
+            "max",
+            "plain rmse",
+            "x plain",
+            "wrong side",
+            "load banks",
+            "in-sector B",
+            "n",
+            "new sector B",
+            "banks",
+            "n",
+        ],
+        [
+            [
+                r["case"],
+                r["coding"],
+                r["plan"]["method"],
+                f"{r['profile']}:{r['size']}",
+                _g(r, "error", "rmse"),
+                _g(r, "error", "p99"),
+                _g(r, "error", "max"),
+                _g(r, "error_plain", "rmse"),
+                ratio(r),
+                share(r),
+                r.get("load_banks"),
+                _g(r, "sun_sectors", "within", "bytes"),
+                _g(r, "sun_sectors", "within", "moves"),
+                _g(r, "sun_sectors", "across", "bytes"),
+                _g(r, "sun_sectors", "across", "banks"),
+                _g(r, "sun_sectors", "across", "moves"),
+            ]
+            for r in rows
+        ],
+        title=f"cast shadows and sky light, sun from azimuth {az:g} elevation {el:g} (error "
+        "DN against the float64 reference with the same light; plain: the same sun without "
+        "them; wrong side: pixels whose shadow test differs from the exact one; sun moves "
+        "within a sector and into a new one, median bytes, n moves)",
+        align="llll" + "r" * 12,
+    )
 
 
 def _clip(text: str, n: int) -> str:

@@ -5,7 +5,10 @@ size, filled: cascade, hollow: multipass) with a short label, placed where it ov
 other label or point (with a leader line when it had to move away); the Pareto front as a
 staircase; the software baselines as black markers. Time is on a log axis (it spans
 decades); error too where it spans more than a factor of 4, else on a linear one (errors
-near the 0.29 DN rounding floor differ by hundredths).
+near the 0.29 DN rounding floor differ by hundredths). A case with cast shadows or sky light
+has its panel titled with its low sun and its wrong-side share, and each of its points a
+hollow triangle below it, joined by a dotted line: the same configuration and sun without
+them.
 """
 
 from __future__ import annotations
@@ -112,7 +115,7 @@ def _panel(
     ax: Axes, title: str, rows: Sequence[dict[str, Any]], baselines: Sequence[dict[str, Any]]
 ) -> list[tuple[float, float, str]]:
     """Draw one case's points, front and baselines; returns the points to label."""
-    from matplotlib.ticker import FuncFormatter
+    from matplotlib.ticker import FuncFormatter, LogLocator
 
     pts = [r for r in rows if r.get("ok") and r.get("error") and update_time(r)]
     labelled: list[tuple[float, float, str]] = []
@@ -123,6 +126,12 @@ def _panel(
         marker = TARGET_MARKERS.get(f"{r['profile']}:{r['size']}", ("o", "?"))[0]
         colour = COLOURS.get(r["coding"], "0.3")
         filled = r["plan"]["method"] == "cascade"
+        without = (r.get("error_plain") or {}).get("rmse")
+        if without is not None:  # the same sun without shadows and sky light
+            yp = max(float(without), 0.05)
+            ax.plot([x, x], [y, yp], ls=":", lw=0.8, color=colour, zorder=2)
+            ax.scatter([x], [yp], s=24, marker="v", facecolors="white", edgecolors=colour, zorder=3)
+            ys.append(yp)
         ax.scatter(
             [x],
             [y],
@@ -165,6 +174,7 @@ def _panel(
         lo, hi = min(ys), max(ys)
         if hi / lo > 4.0:  # errors over decades: log
             ax.set_yscale("log")
+            ax.yaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
             ax.yaxis.set_major_formatter(plain)
             ax.yaxis.set_minor_formatter(FuncFormatter(lambda v, _: ""))
             ax.set_ylim(lo / 1.5, hi * 1.6)
@@ -174,10 +184,28 @@ def _panel(
         ax.set_ylabel(f"RMS error (DN{', log' if hi / lo > 4.0 else ''})", fontsize=8)
         if ax.get_ylim()[0] < FLOOR_DN < ax.get_ylim()[1]:
             ax.axhline(FLOOR_DN, color="0.6", lw=0.6, ls=":")
-    ax.set_title(title, fontsize=9)
+    ax.set_title(_light_title(title, pts), fontsize=9)
     ax.grid(True, which="major", lw=0.3, color="0.85")
     ax.tick_params(labelsize=7)
     return labelled
+
+
+def _light_title(title: str, rows: Sequence[dict[str, Any]]) -> str:
+    """A shadow case's title gains its sun and the range of its wrong-side shares."""
+    lit = [r for r in rows if r.get("shadows") or r.get("skylight")]
+    if not lit:
+        return title
+    az, el = lit[0].get("sun") or (0.0, 0.0)
+    shares = [
+        100 * float(r["shadow"]["wrong_side_share"]) for r in lit if r.get("shadow") is not None
+    ]
+    wrong = ""
+    if shares:
+        lo, hi = min(shares), max(shares)
+        wrong = (
+            f"; wrong side {lo:.2f} %" if hi - lo < 0.005 else f"; wrong side {lo:.2f}-{hi:.2f} %"
+        )
+    return f"{title}\nsun az {az:g} el {el:g}{wrong}; v: the same without them"
 
 
 def _legend(ax: Axes, report: dict[str, Any]) -> None:
@@ -203,6 +231,18 @@ def _legend(ax: Axes, report: dict[str, Any]) -> None:
         Line2D([], [], marker=m, ls="", color="black", label=f"{n} (software)")
         for m, n in BASELINE_MARKERS.values()
     ]
+    if any(r.get("error_plain") for r in report["rows"]):
+        handles.append(
+            Line2D(
+                [],
+                [],
+                marker="v",
+                ls=":",
+                color="0.3",
+                mfc="white",
+                label="same sun without shadows and sky light",
+            )
+        )
     handles += [
         Line2D([], [], color="0.25", ls="--", label="Pareto front"),
         Line2D([], [], color="0.6", ls=":", label=f"rounding floor {FLOOR_DN} DN"),

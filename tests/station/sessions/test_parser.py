@@ -132,6 +132,8 @@ def one(text: str) -> tuple[str, dict]:
         ("haze 20", "haze", {"visibility_km": 20.0}),
         ("haze off", "haze", {"visibility_km": math.inf}),
         ("method cascade", "method", {"name": "cascade"}),
+        ("shadows on", "shadows", {"on": True}),
+        ("skylight off", "skylight", {"on": False}),
         ("albedo photo", "albedo", {"source": "photo"}),
         ("albedo 0.5", "albedo", {"source": "constant", "colour": (0.5, 0.5, 0.5)}),
         ("apply", "apply", {}),
@@ -203,6 +205,8 @@ def test_comments_blank_lines_and_line_numbers() -> None:
         ("haze -3", "> 0 km"),
         ("haze nan", "NaN"),
         ("method fastest", "method must be one of"),
+        ("shadows yes", "shadows must be one of on|off"),
+        ("skylight", "skylight: missing on|off"),
         ("albedo 1.5", "0..1"),
         ("snapshot", "missing file"),
         ("scene", "missing scene"),
@@ -274,6 +278,8 @@ def test_every_parsed_line_is_written_back_to_an_equivalent_line() -> None:
         "expect error-p99<=2 error-max<=3.5",
         "readframe file=f.npy",
         "method multipass",
+        "shadows off",
+        "skylight on",
     ]
     for line in lines:
         step = parse_line(line)

@@ -30,6 +30,24 @@ def _finite(value: Any) -> bool:
     return isinstance(value, (int, float)) and math.isfinite(value)
 
 
+def _check_shadow_row(r: dict[str, Any]) -> None:
+    """A shadow case's row: its wrong-side share, the error beside the same sun without the
+    shadows, and the sun moves within a sector (no bank) apart from those into a new one."""
+    assert r["sun"] == list(accuracy.LOW_SUN) and r["load_banks"] >= 2  # orientation, horizon
+    assert any(b.startswith("horizon") for b in r["plan"]["scene_banks"]), r["plan"]
+    share = r["shadow"]["wrong_side_share"]
+    assert _finite(share) and 0.0 <= share <= 0.05, r["shadow"]
+    plain = r["error_plain"]["rmse"]
+    rmse, _ = BOUNDS[r["coding"]]
+    assert 0.2 <= plain <= 1.25 * rmse, r  # at a low sun the 4+4 coding is a little worse
+    # the shadows' edges add wrong-side pixels, their dark areas hide coding error: the
+    # error stays close to the same sun's without them
+    assert r["error"]["rmse"] <= plain + 3.0, r
+    within, across = r["sun_sectors"]["within"], r["sun_sectors"]["across"]
+    assert within is not None and within["banks"] == 0 and within["moves"] >= 1, r
+    assert across is not None and across["banks"] >= 1, r  # the quick moves leave the sector
+
+
 def test_quick_run_reports_every_configuration(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -57,12 +75,18 @@ def test_quick_run_reports_every_configuration(
         assert set(err) == {"rmse", "p99", "max", "share_gt1"}
         assert all(_finite(v) for v in err.values()), r
         rmse, mx = BOUNDS[r["coding"]]
-        assert 0.2 <= err["rmse"] <= rmse and err["max"] <= mx, r
+        if not r["shadows"]:
+            assert 0.2 <= err["rmse"] <= rmse and err["max"] <= mx, r
         assert 0.0 <= err["share_gt1"] <= 1.0
         assert _finite(r["update_ms"]["sun"]) and r["update_bytes"]["sun"] >= 0
-        hazy = r["case"] != "illum"
+        hazy = r["case"] not in ("illum", "shadow-mono")
         assert (r["update_bytes"]["haze"] is not None) == hazy, r
-        assert r["load_bytes"] > 0 and r["update_wire"]["sun"]["banks"] == 0
+        assert r["load_bytes"] > 0
+        if r["shadows"]:
+            _check_shadow_row(r)
+        else:
+            assert r["update_wire"]["sun"]["banks"] == 0
+            assert "shadow" not in r
         if "update_frames" in r:  # faithful timing: an update takes whole video frames
             assert r["update_frames"]["load"] >= 1
     assert not {r["case"] for r in rows if r["ok"]} ^ {c.key for c in accuracy.QUICK.cases}
@@ -88,6 +112,8 @@ def test_quick_run_reports_every_configuration(
         "one channel when monochrome",
         "no orientation bank without shading (case 2)",
         "no bank reloaded by a sun move or haze change",
+        "no horizon bank without shadows or sky light",
+        "a sun move into another sector loads one bank",
     ):
         assert skips[name]["ok"] and skips[name]["configurations"] > 0, skips[name]
     assert set(report["pareto"]) == {c.key for c in accuracy.QUICK.cases}
