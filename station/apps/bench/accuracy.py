@@ -220,7 +220,7 @@ class Settings:
 FULL = Settings()
 QUICK = Settings(
     # one shadow case, without sky light: the reference's dense sky-view integration takes
-    # about a minute on Jacksboro
+    # about 10 s on Jacksboro
     cases=tuple(c for c in CASES if c.key in ("illum", "eq5-mono", "case2-col", "shadow-mono")),
     codings=("paper44", "linear3"),
     methods=("cascade",),
@@ -310,7 +310,7 @@ class Scenes:
         with the same DEM, normals, mask and depth (and albedo, for a photo aspect).
 
         The reference does not depend on the orientation coding, and the scenes of one DEM
-        then share the dense sky-view integration that sky light needs (about a minute on
+        then share the dense sky-view integration that sky light needs (about 10 s on
         Jacksboro), done once per scene object.
         """
         a = scene.attributes

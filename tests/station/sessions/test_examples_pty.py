@@ -13,7 +13,7 @@ from station.sessions.runner import example_names
 pytestmark = pytest.mark.integration
 
 
-# low_sun's sky-view reference on the whole Jacksboro scene takes about a minute: it runs on
+# low_sun's sky-view reference on the whole Jacksboro scene takes about 10 s: it runs on
 # a corner of the scene in test_shadows_pty.py.
 @pytest.mark.parametrize("name", [n for n in example_names() if n != "low_sun"])
 def test_example_script_runs(name: str, tmp_path: Path) -> None:

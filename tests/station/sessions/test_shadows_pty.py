@@ -1,7 +1,7 @@
 """Cast shadows and sky light in sessions, through a real pty and device server.
 
 The shipped ``low_sun`` example runs on a 64 x 64 corner of the Jacksboro DEM built with its
-horizon banks (the whole scene's dense sky-view reference takes about a minute): same
+horizon banks (the whole scene's dense sky-view reference takes about 10 s): same
 commands, same bounds. Then what the example does not show: the frame is judged against the
 reference with the same light, a sample scene gets its banks, and a bundle without them
 stops the run with the compiler's reason on one line.
