@@ -41,11 +41,13 @@ from station.aspect import Aspect
 from station.compiler.build import compile_aspect, frame_for
 from station.compiler.diff import DeviceMirror, Diff, diff_step
 from station.compiler.metrics import ErrorStats, error_stats
+from station.compiler.prepare import forget_prepared
 from station.compiler.program import DeviceProgram, PassSpec, Plan, Step
 from station.errors import LinkError
 from station.physics.reference import render_reference
 from station.physics.tone import ToneCurve
 from station.scene.bundle import SceneBundle
+from station.scene.horizon import add_horizon, has_horizon
 from station.transport.link import Link
 from station.transport.video import VideoReader
 
@@ -284,6 +286,10 @@ class Station:
             )
             self.last_report = report
             return report
+        if (aspect.shadows or aspect.skylight) and not has_horizon(self.scene.banks):
+            # a sample scene gets its banks now; SceneError says how to build any other
+            add_horizon(self.scene)
+            forget_prepared()  # it was prepared without them
         program = compile_aspect(self.scene, self.profile, aspect, self.tone)
         t_compile = time.perf_counter()
         change = classify_change(self.aspect, aspect)

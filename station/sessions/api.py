@@ -573,30 +573,13 @@ class Session:
         if self._station_stale:
             self._station = Station(self.link, self._scene, tone=self.tone, video=self.video)
             self._station_stale = False
-        aspect = self.aspect
-        if aspect.shadows or aspect.skylight:
-            self._horizon_banks()
-        report = self._station.apply(aspect)
+        report = self._station.apply(self.aspect)  # a sample scene gets horizon banks there
         self._pending = False
         profile = self._profile()  # a station's reset may have changed the frame size
         self.width, self.height = int(profile.width), int(profile.height)
         self.updates.append(report)
         self._commit_frame = max(self._commit_frame, int(report.frame))
         return report
-
-    def _horizon_banks(self) -> None:
-        """Give a sample scene its horizon banks, once; a bundle file carries its own (built
-        with ``--horizon``), and the compiler's ``PlanError`` says so when it does not."""
-        from station.compiler.prepare import forget_prepared
-        from station.scene.horizon import add_horizon, has_horizon
-
-        scene = self._scene
-        if scene is None or has_horizon(scene.banks):
-            return
-        if not self._scene_args[0].startswith("sample:"):
-            return
-        add_horizon(scene)  # SceneError for a perspective view: its pixels are not DEM cells
-        forget_prepared()  # the scene may have been prepared without these banks
 
     def reconnect(self, port: str | None = None) -> UpdateReport | None:
         """Reconnect after the device went away (same port, or ``port``) and restore the

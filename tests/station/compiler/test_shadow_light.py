@@ -137,3 +137,23 @@ def test_a_shadow_or_sky_light_toggle_is_named_as_such():
     assert classify_change(plain, LOW.with_(skylight=False)) == "shadows"
     assert classify_change(plain, LOW.with_(shadows=False)) == "skylight"
     assert classify_change(plain, LOW.with_(sun_azimuth=301.0)) == "sun+shadows+skylight"
+
+
+def test_a_station_gives_a_sample_scene_its_horizon_banks_when_asked(station_for):
+    from station.errors import SceneError
+    from station.scene.bundle import load_scene
+    from station.scene.horizon import has_horizon
+
+    scene = load_scene("sample:jacksboro")
+    st = station_for(scene, "gmr270", (512, 512))
+    st.apply(LOW.with_(skylight=False, shadows=False))
+    assert not has_horizon(scene.banks)
+    rep = st.apply(LOW.with_(skylight=False))  # the console's check box, a session's line
+    assert has_horizon(scene.banks) and rep.plan.shadow is not None
+    assert rep.plan.shadow.bank is not None
+    # a scene whose DEM is not at hand says how to get the banks, in one line
+    other = make_scene("paper44")
+    st2 = station_for(other)
+    with pytest.raises(SceneError, match="scene build --horizon") as err:
+        st2.apply(LOW.with_(skylight=False))
+    assert "\n" not in str(err.value)
