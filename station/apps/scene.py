@@ -200,9 +200,13 @@ def _photo_line(albedo: dict[str, Any]) -> str:
 
 def _summary_line(m: dict[str, Any]) -> str:
     w, h = m["size"]
+    names = [b for b in m["banks"] if not b.startswith("horizon_")]
+    sectors = len(m["banks"]) - len(names)
+    if sectors:  # one name for the run of sector banks
+        names.insert(len(names) - ("skyview" in names), f"horizon_00..{sectors - 1:02d}")
     return (
         f"{w}x{h} {m['geometry']['view']} view, orientation {m['orientation']}, "
-        f"albedo {m['albedo']['mode']}, banks {', '.join(m['banks'])}"
+        f"albedo {m['albedo']['mode']}, banks {', '.join(names)}"
     )
 
 
@@ -251,7 +255,7 @@ def _cmd_info(args: argparse.Namespace) -> int:
             f"sky {100 * g.get('sky_fraction', 0):.1f}%"
         )
     for name, desc in info["banks"].items():
-        print(f"  bank {name:<9} {desc['summary']}")
+        print(f"  bank {name:<10} {desc['summary']}")
     p = m["provenance"]
     print(
         f"  source {p['source']}, photo {p.get('photo') or '-'}, built {p['built']}, "
@@ -295,4 +299,12 @@ def _coding_summary(c: dict[str, Any]) -> str:
     if t == "depth":
         sky = f", sky code {c['sky_code']}" if c.get("sky_code") is not None else ""
         return f"depth: log-uniform {c['lo']:.0f}..{c['hi']:.0f} m{sky}"
+    if t == "horizon":
+        half = 180.0 / float(c["sectors"])
+        return (
+            f"horizon: azimuth {c['azimuth']:.2f} +- {half:.2f} deg, "
+            f"{c['lo']:.2f}..{c['hi']:.2f} deg uniform, highest {c['top']:.2f} deg"
+        )
+    if t == "skyview":
+        return f"sky-view factor: {c['lo']:.3f}..{c['hi']:.3f} uniform"
     return t

@@ -33,6 +33,17 @@ def test_scene_build_horizon_writes_the_banks(horizon_scene: Path) -> None:
     assert bundle.attributes.elevation is not None
 
 
+def test_scene_info_names_the_sector_banks_once_and_each_one_s_quantisation(
+    horizon_scene: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(["scene", "info", str(horizon_scene)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert "banks orient, depth, horizon_00..63, skyview" in lines[0]
+    sector = next(line for line in lines if "bank horizon_01 " in line)
+    assert "azimuth 5.62 +- 2.81 deg" in sector and "uniform" in sector
+    assert any("bank skyview" in line and "sky-view factor" in line for line in lines)
+
+
 def test_scene_build_horizon_refuses_a_perspective_view(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
