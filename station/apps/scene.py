@@ -97,7 +97,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "--horizon",
         action="store_true",
         help="also the horizon banks (one per azimuth sector) and the sky-view bank, for "
-        "render --shadows --skylight (plan view only)",
+        "render --shadows --skylight (a perspective view's per pixel, with the DEM kept for "
+        "the reference)",
     )
     build.add_argument(
         "--out", type=a.SCENE_FILE, required=True, help="scene bundle file (.scene) to write"

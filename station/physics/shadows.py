@@ -24,7 +24,9 @@ lighting model's twilight scale, so the sky term fades through dusk as the haze 
 The reference functions here march along the exact sun direction over the DEM (bilinear
 heights, quarter-cell steps) and integrate the sky over dense azimuths: the ground truth
 the device's sector banks are measured against. They work on the DEM grid of a plan view
-(row 0 north, ``cell_x`` east-west and ``cell_y`` north-south spacing in metres).
+(row 0 north, ``cell_x`` east-west and ``cell_y`` north-south spacing in metres); the
+``*_points`` variants march from any points of the DEM instead of its cells (the ground a
+perspective view's pixels see).
 """
 
 from __future__ import annotations
@@ -49,8 +51,11 @@ __all__ = [
     "light_weights",
     "sky_view_from_horizons",
     "sky_view_reference",
+    "sky_view_reference_points",
     "sun_visibility",
+    "sun_visibility_points",
     "horizon_reference",
+    "horizon_reference_points",
 ]
 
 Floats = NDArray[np.float64]
@@ -174,6 +179,40 @@ def sky_view_from_horizons(horizons: ArrayLike, azimuths: ArrayLike, normals: Ar
     return res
 
 
+def _march_setup(
+    cell_x: float,
+    cell_y: float,
+    azimuth: float,
+    above: float,
+    step_cells: float,
+    growth: float,
+    start: float,
+    max_distance: float,
+) -> tuple[float, float, dict[str, float]]:
+    """(dr, dc, the march's keyword parameters) of :func:`horizon_reference`."""
+    a = math.radians(azimuth)
+    dr, dc = -math.cos(a) / cell_y, math.sin(a) / cell_x  # cells per metre
+    step = step_cells * min(cell_x, cell_y)
+    near = 1.0 / max(abs(dr), abs(dc))  # metres to the next row or column of cells
+    return (
+        dr,
+        dc,
+        {
+            "step": step,
+            "growth": growth,
+            "t0": start * near - max(step, growth * start * near),  # first sample at ``start``
+            "floor": math.tan(math.radians(max(above, -89.0))),
+            "curv": 1.0 / (2.0 * R_EFF),
+            "max_distance": max_distance,
+        },
+    )
+
+
+def _degrees(best: Floats) -> Floats:
+    out: Floats = np.degrees(np.arctan(best))
+    return np.nan_to_num(out, neginf=-90.0)
+
+
 def horizon_reference(
     elevation: ArrayLike,
     cell_x: float,
@@ -200,23 +239,41 @@ def horizon_reference(
     from station.physics.march import march_slopes  # numba: loaded only when marching
 
     z = np.asarray(elevation, dtype=np.float64)
-    a = math.radians(azimuth)
-    dr, dc = -math.cos(a) / cell_y, math.sin(a) / cell_x  # cells per metre
-    step = step_cells * min(cell_x, cell_y)
-    near = 1.0 / max(abs(dr), abs(dc))  # metres to the next row or column of cells
-    best = march_slopes(
-        z,
-        dr,
-        dc,
-        step=step,
-        growth=growth,
-        t0=start * near - max(step, growth * start * near),  # the first sample at ``start``
-        floor=math.tan(math.radians(max(above, -89.0))),
-        curv=1.0 / (2.0 * R_EFF),
-        max_distance=max_distance,
+    dr, dc, kw = _march_setup(
+        cell_x, cell_y, azimuth, above, step_cells, growth, start, max_distance
     )
-    out: Floats = np.degrees(np.arctan(best))
-    return np.nan_to_num(out, neginf=-90.0)
+    return _degrees(march_slopes(z, dr, dc, **kw))
+
+
+def horizon_reference_points(
+    elevation: ArrayLike,
+    cell_x: float,
+    cell_y: float,
+    azimuth: float,
+    rows: ArrayLike,
+    cols: ArrayLike,
+    *,
+    above: float = -90.0,
+    step_cells: float = STEP_CELLS,
+    growth: float = 0.0,
+    start: float = START_CELLS,
+    max_distance: float = math.inf,
+) -> Floats:
+    """:func:`horizon_reference` from points of the DEM instead of its cells: (N,) degrees.
+
+    ``rows``, ``cols`` (N,) fractional grid positions inside the DEM (what a perspective
+    view's pixels see), each at its bilinear height; the march is the cells' one, step for
+    step (a point on a cell centre gets the cell's horizon).
+    """
+    from station.physics.march import march_point_slopes
+
+    z = np.asarray(elevation, dtype=np.float64)
+    r = np.asarray(rows, dtype=np.float64)
+    c = np.asarray(cols, dtype=np.float64)
+    dr, dc, kw = _march_setup(
+        cell_x, cell_y, azimuth, above, step_cells, growth, start, max_distance
+    )
+    return _degrees(march_point_slopes(z, r, c, dr, dc, **kw))
 
 
 def sun_visibility(
@@ -251,3 +308,44 @@ def sky_view_reference(
         ]
     )
     return sky_view_from_horizons(hz, az, normals)
+
+
+def sun_visibility_points(
+    elevation: ArrayLike,
+    cell_x: float,
+    cell_y: float,
+    azimuth: float,
+    sun_elevation: float,
+    rows: ArrayLike,
+    cols: ArrayLike,
+) -> Floats:
+    """:func:`sun_visibility` of points of the DEM (fractional ``rows``, ``cols``), (N,)."""
+    lower = sun_elevation - SUN_RADIUS_DEG
+    hz = horizon_reference_points(elevation, cell_x, cell_y, azimuth, rows, cols, above=lower)
+    return disc_fraction((sun_elevation - hz) / SUN_RADIUS_DEG)
+
+
+def sky_view_reference_points(
+    elevation: ArrayLike,
+    cell_x: float,
+    cell_y: float,
+    rows: ArrayLike,
+    cols: ArrayLike,
+    normals: ArrayLike,
+    *,
+    azimuths: int = DENSE_AZIMUTHS,
+) -> Floats:
+    """:func:`sky_view_reference` of points of the DEM: (N,) from their positions
+    (fractional ``rows``, ``cols``) and (N, 3) unit ``normals`` (the surface's there)."""
+    az = (np.arange(azimuths) + 0.5) * (360.0 / azimuths)
+    hz = np.stack(
+        [
+            horizon_reference_points(
+                elevation, cell_x, cell_y, float(a), rows, cols, above=0.0, growth=SKY_GROWTH
+            )
+            for a in az
+        ]
+    )
+    n = np.asarray(normals, dtype=np.float64).reshape(-1, 1, 3)
+    out: Floats = sky_view_from_horizons(hz[:, :, None], az, n)[:, 0]
+    return out

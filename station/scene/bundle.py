@@ -155,9 +155,11 @@ class SceneBundle:
     :attr:`orientation_kind` is what the banks hold), ``albedo``
     (``{"mode": "constant"|"photo", ...}``), ``geometry`` (view, cell size, observer or
     camera), ``dem`` (what was read), ``provenance`` (source, sample, photo, built, software),
-    ``warnings`` (one-line warnings about the result, optional). ``timings`` are the stage
-    times of the build that made it (None for a loaded bundle); they are not stored in the
-    file.
+    ``warnings`` (one-line warnings about the result, optional), ``horizon`` (with horizon
+    banks: their sectors; a perspective view's also ``dem_shape``). ``timings`` are the
+    stage times of the build that made it (None for a loaded bundle); they are not stored in
+    the file. ``dem_elevation`` is the DEM grid (metres) of a perspective scene with horizon
+    banks, for their exact reference (a plan view's is ``attributes.elevation``).
     """
 
     attributes: SceneAttributes
@@ -165,6 +167,7 @@ class SceneBundle:
     codings: dict[str, BankCoding]
     meta: dict[str, Any] = field(default_factory=dict)
     timings: BuildTimings | None = field(default=None, compare=False, repr=False)
+    dem_elevation: np.ndarray | None = field(default=None, compare=False, repr=False)
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -200,6 +203,10 @@ class SceneBundle:
             arrays[f"attr_{name}"] = getattr(self.attributes, name)
         if self.attributes.elevation is not None:  # with horizon banks (station.scene.horizon)
             arrays["attr_elevation"] = self.attributes.elevation
+        if self.dem_elevation is not None:  # a perspective view's, with horizon banks
+            if not np.isfinite(self.dem_elevation).all():
+                raise SceneError(f"scene {str(path)!r}: not written: the DEM is not finite")
+            arrays["dem_elevation"] = np.asarray(self.dem_elevation, dtype=np.float64)
         try:
             text = json.dumps(self.manifest(), indent=1, sort_keys=True, allow_nan=False)
         except ValueError:
@@ -260,6 +267,10 @@ class SceneBundle:
                     attrs["elevation"] = _read_array(
                         npz, "attr_elevation", "attribute 'elevation'", (h, w), "f", where
                     )
+                dem = None
+                if "dem_elevation" in npz:  # a perspective view's, with horizon banks
+                    shape = _dem_shape(manifest, where, max_cells)
+                    dem = _read_array(npz, "dem_elevation", "the DEM", shape, "f", where)
         except SceneError:
             raise
         except (
@@ -287,8 +298,16 @@ class SceneBundle:
         missing = set(banks) - set(codings)
         if missing:
             raise SceneError(f"scene {where}: banks without a coding: {sorted(missing)}")
+        if dem is not None and not np.isfinite(dem).all():
+            raise SceneError(f"scene {where}: the DEM holds NaN or infinite values")
         meta = {k: v for k, v in manifest.items() if k not in ("banks", "codings")}
-        bundle = cls(attributes=attributes, banks=banks, codings=codings, meta=meta)
+        bundle = cls(
+            attributes=attributes,
+            banks=banks,
+            codings=codings,
+            meta=meta,
+            dem_elevation=None if dem is None else np.asarray(dem, dtype=np.float64),
+        )
         try:
             bundle.orientation_kind  # noqa: B018 (raises when no bank holds the normal)
         except SceneError as exc:
@@ -376,6 +395,24 @@ def _check_manifest(m: dict[str, Any], where: str, max_cells: int) -> tuple[int,
     notes = m.get("warnings", [])
     if not (isinstance(notes, list) and all(isinstance(n, str) for n in notes)):
         raise SceneError(f"scene {where}: manifest warnings are not a list of lines")
+    return h, w
+
+
+def _dem_shape(m: dict[str, Any], where: str, max_cells: int) -> tuple[int, int]:
+    """The (H, W) of a stored DEM, from the manifest's ``horizon.dem_shape`` (checked
+    against the limit before the array is read)."""
+    shape = (
+        (m.get("horizon") or {}).get("dem_shape") if isinstance(m.get("horizon"), dict) else None
+    )
+    if not (
+        isinstance(shape, list)
+        and len(shape) == 2
+        and all(isinstance(v, int) and not isinstance(v, bool) and v >= 2 for v in shape)
+    ):
+        raise SceneError(f"scene {where}: manifest horizon dem_shape {shape!r} is not [rows, cols]")
+    h, w = shape
+    if h * w > max_cells:
+        raise SceneError(f"scene {where}: a DEM of {h}x{w} cells exceeds the limit of {max_cells}")
     return h, w
 
 
@@ -505,8 +542,9 @@ def build_scene(
     z_factor : vertical exaggeration applied to the elevations.
     nodata : the DEM's nodata value, overriding the file's (see :func:`load_dem`).
     horizon : bool
-        Also the horizon and sky-view banks for shadows and sky light (plan view only;
-        ``station.scene.horizon``), with the elevation kept for their reference.
+        Also the horizon and sky-view banks for shadows and sky light
+        (``station.scene.horizon``), with the elevation kept for their reference (a
+        perspective view's DEM grid as ``dem_elevation``).
     out : path, optional
         Also write the bundle there (:meth:`SceneBundle.save`), timed as stage ``write``.
 
@@ -662,7 +700,9 @@ def load_scene(
     """A bundle file, or ``sample:NAME`` built on the fly and cached in-process.
 
     The cache key is (spec, coding, view, albedo); cached bundles are shared, so callers
-    must not modify their arrays (they are made read-only). For a bundle file, ``coding``,
+    must not modify their arrays (they are made read-only). The one addition allowed is
+    ``station.scene.horizon.add_horizon``'s: it only adds banks, computed from the sample's
+    own DEM, so every user of the bundle may have them. For a bundle file, ``coding``,
     ``view`` and ``albedo`` are ignored (the file says what it holds).
     """
     if not spec.startswith("sample:"):

@@ -33,6 +33,15 @@ it is swept and adds its term to the sky-view factor on the way (the integral of
 :func:`station.physics.shadows.sky_view_from_horizons`, in terms of the slopes: no angle of
 every sector is kept, and no trigonometric call is made per cell).
 
+**Perspective views.** A perspective picture's pixels are not DEM cells, but each sees one
+point of the DEM (:func:`station.scene.views.dem_positions`). Its banks are the plan-grid
+horizons and sky view of the whole DEM sampled at those points (``PERSPECTIVE_SAMPLING``),
+coded over the range the terrain pixels reach. The map is not stored: it is the render of
+the recorded camera over the DEM, made again when needed (a fraction of a second), so the
+bundle keeps only the DEM (``SceneBundle.dem_elevation``), which the exact reference needs
+anyway; the reference marches from each pixel's own point of the DEM
+(:func:`station.physics.shadows.sun_visibility_points`).
+
 Quantisation (recorded in the bundle, :class:`HorizonCoding`, :class:`SkyViewCoding`):
 horizon angles uniform in degrees over the range the sector's cells reach (clipped below
 at ``FLOOR_DEG``: a horizon below it never hides a sun that gives direct light), the
@@ -70,6 +79,7 @@ __all__ = [
     "sector_banks",
     "has_horizon",
     "add_horizon",
+    "ground_points",
     "reference_light",
 ]
 
@@ -91,6 +101,20 @@ NEAR_ROWS = 14
 #: Blocks per octave of distance in the far field's pyramid (see ``horizon_kernels.far``): the
 #: highest point of a block at most a seventh of its distance stands for the whole block.
 FAR_OFFSETS = 8
+#: How a perspective pixel takes the plan-grid horizon at the point of the DEM it sees.
+#: Bilinear: on Jacksboro (default camera, 10 degree sun, 12 azimuths, 64 sectors, through
+#: the sector bracket) the wrong-side share is 0.74 % mean against 1.93 % for the nearest
+#: cell (on the DEM itself, before ``REFINE_MAX``).
+PERSPECTIVE_SAMPLING = "bilinear"
+#: Sectors of a perspective scene swept at once (their float angles are kept to be sampled).
+PERSPECTIVE_BATCH = 8
+#: A perspective scene's DEM is refined this many times at most (bilinearly: the surface the
+#: reference marches on) before the sweep, and to at most ``REFINE_CELLS`` cells: a
+#: foreground cell spans many pixels, and the horizon between cells is not linear. On
+#: Jacksboro at a 10 degree sun the wrong-side share of the float horizons sampled at the
+#: pixels falls from 0.8 % (the DEM itself) to 0.25 % (2x), 0.18 % (3x), 0.13 % (4x).
+REFINE_MAX = 3
+REFINE_CELLS = 1 << 21
 #: Groups of sectors swept at once (threads; at most the CPUs).
 THREADS = 2
 #: Lines per chunk of the far field (the pyramid of a chunk stays in the cache).
@@ -238,14 +262,19 @@ def _unturn(a: np.ndarray, transpose: bool, flip_r: bool, flip_c: bool) -> np.nd
 
 
 def _crossings(
-    s: float, step: float
+    s: float, step: float, start: int = 1
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The near field's crossings of a cell's own line with the rows and the columns within
-    ``NEAR_ROWS`` rows: rows up ``a``, columns right ``b``, the bilinear fractions (row
-    ``i - a + fr``, column ``j + b + fc``), ``1 / d`` and the curvature drop ``d / 2R``."""
-    ts = [float(k) for k in range(1, NEAR_ROWS + 1)]  # row crossings, in rows
+    ``NEAR_ROWS`` rows, from ``start`` rows out: rows up ``a``, columns right ``b``, the
+    bilinear fractions (row ``i - a + fr``, column ``j + b + fc``), ``1 / d`` and the
+    curvature drop ``d / 2R``."""
+    ts = [float(k) for k in range(start, NEAR_ROWS + 1)]  # row crossings, in rows
     if s > 0:  # column crossings
-        ts += [m / s for m in range(1, int(NEAR_ROWS * s) + 1) if m / s < NEAR_ROWS - 1e-9]
+        ts += [
+            m / s
+            for m in range(1, int(NEAR_ROWS * s) + 1)
+            if start - 1e-9 <= m / s < NEAR_ROWS - 1e-9
+        ]
     cr: list[tuple[int, int, float, float, float, float]] = []
     for t in ts:
         a = int(math.ceil(t - 1e-9))
@@ -297,6 +326,7 @@ def _sweep(
     mask: NDArray[np.bool_],
     sky: tuple[Floats, F32, F32, F32, float] | None,
     scratch: _Scratch,
+    start: int = 1,
 ) -> tuple[F32, float, float]:
     """Horizon angles (degrees) of a grid whose obstacles lie up the rows, ``s`` columns to
     the right per row (0 <= s <= 1); -90 where nothing is in the way (in ``scratch``: valid
@@ -309,7 +339,8 @@ def _sweep(
     column apart (line ``l`` passes row ``i`` at column ``l - i s``, heights linear along
     the row), whose far horizon points (the pyramid, ``horizon_kernels.far``) each cell
     sees from its own height, weighted between the two lines beside it by its distance to
-    them.
+    them. ``start``: the rows next to a cell left out (the cell's own facet; more on a
+    refined grid).
     """
     from station.scene import horizon_kernels as hk
 
@@ -327,7 +358,7 @@ def _sweep(
     else:
         acc, px, py, nz, az = sky
     low, high = hk.sweep_rows(
-        g, hz, hr, s, step, R_EFF, curv, *_crossings(s, step),
+        g, hz, hr, s, step, R_EFF, curv, *_crossings(s, step, start),
         px, py, nz, math.sin(az), math.cos(az), acc, mask, deg,
     )  # fmt: skip
     return deg, float(low), float(high)
@@ -343,6 +374,7 @@ def _sectors(
     keep: bool,
     code: bool,
     normals: Floats | None,
+    start: int = 1,
 ) -> tuple[list[_Sector], Floats | None]:
     """Every sector's :class:`_Sector` and, given ``normals``, the sky-view integral's sum
     over them. The sectors that turn the grid the same way run together (one turned copy
@@ -401,7 +433,7 @@ def _sectors(
         for k, s in groups[how]:
             if grads is not None:
                 sky = (acc, px, py, nz, math.radians(float(azimuths[k])))
-            deg, low, high = _sweep(g, s, row_m, col_m, m, sky, scratch)
+            deg, low, high = _sweep(g, s, row_m, col_m, m, sky, scratch, start)
             angles = codes = None
             if keep:
                 angles = np.empty(z.shape, np.float32)
@@ -533,21 +565,58 @@ def horizon_banks(
 def add_horizon(
     bundle: Any, elevation: np.ndarray | None = None, *, sectors: int = SECTORS
 ) -> None:
-    """Give a plan-view scene bundle its horizon banks (in place; nothing if it has them).
+    """Give a scene bundle its horizon banks (in place; nothing if it has them).
 
-    The elevation comes from ``elevation``, the bundle's own ``elevation`` attribute, or, for
-    a sample scene, the sample DEM read again. SceneError for a perspective view (its
-    pixels are not DEM cells) or a scene whose DEM is not at hand.
+    The elevation (the DEM grid, vertical exaggeration included) comes from ``elevation``,
+    the bundle's own (``attributes.elevation`` of a plan view, ``dem_elevation`` of a
+    perspective one), or, for a sample scene, the sample DEM read again. A plan view's
+    banks are per DEM cell; a perspective view's are sampled at the point of the DEM each
+    pixel sees (:func:`perspective_horizon_banks`). SceneError for a scene whose DEM is not
+    at hand or does not match it.
     """
     if has_horizon(bundle.banks):
         return
     geometry = bundle.meta.get("geometry") or {}
-    if geometry.get("view", "plan") != "plan":
-        raise SceneError(
-            "shadows and sky light need a plan-view scene (the horizon banks are per DEM "
-            "cell); build it with --view plan"
+    view = geometry.get("view", "plan")
+    if view not in ("plan", "perspective"):
+        raise SceneError(f"shadows and sky light: unknown view {view!r}")
+    z = _scene_dem(bundle, elevation)
+    cx, cy = _cell(bundle)
+    if view == "plan":
+        if z.shape != bundle.shape:
+            raise SceneError(f"elevation {z.shape} does not match the scene {bundle.shape}")
+        hb = horizon_banks(
+            z, cx, cy, bundle.attributes.normals, bundle.attributes.mask, sectors=sectors
         )
-    z = elevation if elevation is not None else getattr(bundle.attributes, "elevation", None)
+        if getattr(bundle.attributes, "elevation", None) is None:
+            bundle.attributes.elevation = z
+        extra: dict[str, Any] = {}
+    else:
+        rows, cols, _ = _positions(bundle, z)
+        hb = perspective_horizon_banks(z, cx, cy, rows, cols, bundle.attributes.mask, sectors)
+        bundle.dem_elevation = z
+        extra = {"dem_shape": [int(z.shape[0]), int(z.shape[1])]}
+        extra |= {"sampling": PERSPECTIVE_SAMPLING, "refine": refine_factor(z.shape)}
+    for name, bank in hb.banks.items():
+        bank.setflags(write=False)
+        bundle.banks[name] = bank
+        bundle.codings[name] = hb.codings[name]
+    bundle.meta["horizon"] = {"sectors": hb.sectors, "earth_radius_m": R_EFF, **extra}
+
+
+def _cell(bundle: Any) -> tuple[float, float]:
+    cell = (bundle.meta.get("geometry") or {}).get("cell") or [1.0, 1.0]
+    return float(cell[0]), float(cell[1])
+
+
+def _scene_dem(bundle: Any, elevation: np.ndarray | None) -> Floats:
+    """The DEM grid of a scene: given, kept in the bundle, or a sample's read again."""
+    geometry = bundle.meta.get("geometry") or {}
+    plan = geometry.get("view", "plan") == "plan"
+    z = elevation
+    if z is None:
+        own = "elevation" if plan else "dem_elevation"
+        z = getattr(bundle.attributes if plan else bundle, own, None)
     if z is None:
         source = str((bundle.meta.get("provenance") or {}).get("source") or "")
         if not source.startswith("sample:"):
@@ -558,25 +627,152 @@ def add_horizon(
 
         dem = load_dem(source)
         z = dem.elevation * float(geometry.get("z_factor", 1.0))
-    cell = geometry.get("cell") or [1.0, 1.0]
-    z = np.asarray(z, dtype=np.float64)
-    if z.shape != bundle.shape:
-        raise SceneError(f"elevation {z.shape} does not match the scene {bundle.shape}")
-    hb = horizon_banks(
-        z,
-        float(cell[0]),
-        float(cell[1]),
-        bundle.attributes.normals,
-        bundle.attributes.mask,
-        sectors=sectors,
-    )
-    if getattr(bundle.attributes, "elevation", None) is None:
-        bundle.attributes.elevation = z
-    for name, bank in hb.banks.items():
-        bank.setflags(write=False)
-        bundle.banks[name] = bank
-        bundle.codings[name] = hb.codings[name]
-    bundle.meta["horizon"] = {"sectors": hb.sectors, "earth_radius_m": R_EFF}
+    return _grid(z)
+
+
+_POSITIONS: dict[int, tuple[Floats, Floats, Floats, NDArray[np.bool_]]] = {}
+
+
+def _positions(bundle: Any, z: Floats) -> tuple[Floats, Floats, NDArray[np.bool_]]:
+    """(rows, cols, seen) of a perspective scene's pixels on the DEM ``z``
+    (:func:`station.scene.views.dem_positions` of the recorded camera; kept per scene).
+    SceneError when the DEM does not give the scene's picture."""
+    from station.scene.views import Camera, dem_positions
+
+    hit = _POSITIONS.get(id(bundle))
+    if hit is not None and hit[0] is z:
+        return hit[1], hit[2], hit[3]
+    geometry = bundle.meta.get("geometry") or {}
+    try:
+        camera = Camera.from_json(geometry["camera"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise SceneError(f"the perspective scene records no usable camera ({exc})") from None
+    if (camera.height, camera.width) != tuple(bundle.shape):
+        raise SceneError(f"the camera's picture does not match the scene {bundle.shape}")
+    cx, cy = _cell(bundle)
+    rows, cols, seen = dem_positions(z, cx, cy, camera)
+    if np.any(np.asarray(bundle.attributes.mask, dtype=bool) & ~seen):
+        raise SceneError("the DEM does not give the scene's picture (terrain pixels see none)")
+    if len(_POSITIONS) > 4:
+        _POSITIONS.pop(next(iter(_POSITIONS)))
+    _POSITIONS[id(bundle)] = (z, rows, cols, seen)
+    return rows, cols, seen
+
+
+def ground_points(bundle: Any) -> tuple[Floats, Floats, Floats, NDArray[np.intp]]:
+    """(DEM, rows, cols, pixels) of a perspective scene: the flat indices of its terrain
+    pixels and the fractional DEM position each sees."""
+    z = _scene_dem(bundle, None)
+    rows, cols, _ = _positions(bundle, z)
+    pix = np.flatnonzero(np.asarray(bundle.attributes.mask, dtype=bool))
+    return z, rows.ravel()[pix], cols.ravel()[pix], pix
+
+
+def _sample_grid(grid: np.ndarray, rows: Floats, cols: Floats, how: str) -> Floats:
+    """Samples of a (H, W) grid at fractional (rows, cols) inside it: ``nearest`` cell or
+    ``bilinear`` between the four around."""
+    h, w = grid.shape
+    if how == "nearest":
+        ri = np.clip(np.rint(rows), 0, h - 1).astype(np.intp)
+        ci = np.clip(np.rint(cols), 0, w - 1).astype(np.intp)
+        out: Floats = grid[ri, ci].astype(np.float64)
+        return out
+    r0 = np.clip(np.floor(rows), 0, h - 2).astype(np.intp)
+    c0 = np.clip(np.floor(cols), 0, w - 2).astype(np.intp)
+    fr, fc = rows - r0, cols - c0
+    g = grid.astype(np.float64, copy=False)
+    top = g[r0, c0] * (1.0 - fc) + g[r0, c0 + 1] * fc
+    bottom = g[r0 + 1, c0] * (1.0 - fc) + g[r0 + 1, c0 + 1] * fc
+    values: Floats = top * (1.0 - fr) + bottom * fr
+    return values
+
+
+def refine_factor(shape: tuple[int, ...]) -> int:
+    """How many times a perspective scene's DEM of ``shape`` is refined for its horizons:
+    ``REFINE_MAX``, or less to stay within ``REFINE_CELLS`` (1 for a large DEM)."""
+    cells = max(1, int(shape[0]) * int(shape[1]))
+    return max(1, min(REFINE_MAX, math.isqrt(REFINE_CELLS // cells)))
+
+
+def _refined(z: Floats, k: int) -> Floats:
+    """The DEM on a grid ``k`` times finer: its bilinear surface (what the reference
+    marches on) sampled at the finer nodes; ``z`` itself for ``k`` = 1."""
+    if k == 1:
+        return z
+    h, w = z.shape
+    rows = np.repeat(np.arange((h - 1) * k + 1) / k, (w - 1) * k + 1)
+    cols = np.tile(np.arange((w - 1) * k + 1) / k, (h - 1) * k + 1)
+    return _sample_grid(z, rows, cols, "bilinear").reshape((h - 1) * k + 1, (w - 1) * k + 1)
+
+
+def perspective_horizon_banks(
+    elevation: np.ndarray,
+    cell_x: float,
+    cell_y: float,
+    rows: np.ndarray,
+    cols: np.ndarray,
+    mask: np.ndarray,
+    sectors: int = SECTORS,
+    *,
+    sampling: str = PERSPECTIVE_SAMPLING,
+    refine: int | None = None,
+) -> HorizonBanks:
+    """Horizon and sky-view banks of a perspective picture: per terrain pixel (``mask``),
+    the plan-grid horizon of every sector and the sky view at the fractional DEM position
+    (``rows``, ``cols``, each (H, W)) it sees, sampled ``nearest`` or ``bilinear``; coded
+    over the range the terrain pixels reach (sky pixels get code 0). The grid is the DEM
+    refined ``refine`` times (default :func:`refine_factor`), its march starting that many
+    rows out (one cell of the DEM, as the reference's)."""
+    from station.scene.orientation import horn_normals
+
+    if not 4 <= sectors <= 256:
+        raise SceneError(f"horizon sectors must be 4..256, not {sectors}")
+    if sampling not in ("nearest", "bilinear"):
+        raise SceneError(f"unknown horizon sampling {sampling!r}")
+    k = refine_factor(np.shape(elevation)) if refine is None else int(refine)
+    if not 1 <= k <= NEAR_ROWS // 2:
+        raise SceneError(f"horizon refinement must be 1..{NEAR_ROWS // 2}, not {k}")
+    z = _refined(_grid(elevation), k)
+    cell_x, cell_y = cell_x / k, cell_y / k
+    shape = np.shape(mask)
+    m = np.asarray(mask, dtype=bool).ravel()
+    if not m.any():
+        m = np.ones(m.shape, bool)
+    r = np.asarray(rows, dtype=np.float64).ravel()[m] * k
+    c = np.asarray(cols, dtype=np.float64).ravel()[m] * k
+    everywhere = np.ones(z.shape, bool)
+    normals = horn_normals(z, cell_x, cell_y)
+    az = np.arange(sectors) * (360.0 / sectors)
+    floor = float(np.float32(FLOOR_DEG))
+    banks: dict[str, np.ndarray] = {}
+    codings: dict[str, BankCoding] = {}
+    total = np.zeros(z.shape)
+    for k0 in range(0, sectors, PERSPECTIVE_BATCH):
+        batch = az[k0 : k0 + PERSPECTIVE_BATCH]
+        done, part = _sectors(
+            z, cell_x, cell_y, batch, everywhere, keep=True, code=False, normals=normals, start=k
+        )
+        assert part is not None
+        total += part
+        for j, sector in enumerate(done, start=k0):
+            assert sector.angles is not None
+            # a horizon below the floor never hides the sun: no -90 of an edge leaks in
+            seen = _sample_grid(np.maximum(sector.angles, floor), r, c, sampling)
+            low, high = float(seen.min()), float(seen.max())
+            lo, hi = _coded_range(low, high)
+            coding = HorizonCoding(j, sectors, lo, hi, high)
+            bank = np.zeros(m.size, np.uint8)
+            bank[m] = coding.encode(seen)
+            banks[sector_bank(j)] = bank.reshape(shape)
+            codings[sector_bank(j)] = coding
+    svf_grid = np.clip(total * (2.0 / sectors), 0.0, 1.0)  # (1/pi) * sum * (2 pi / K)
+    svf = np.ones(m.size)
+    svf[m] = np.clip(_sample_grid(svf_grid, r, c, sampling), 0.0, 1.0)
+    lo, hi = padded_range(svf[m])
+    sv = SkyViewCoding(lo, hi, sectors)
+    banks[SKYVIEW_BANK] = sv.encode(svf).reshape(shape)
+    codings[SKYVIEW_BANK] = sv
+    return HorizonBanks(banks, codings, svf.reshape(shape), sectors)
 
 
 # ------------------------------------------------------------------ the exact reference
@@ -591,18 +787,22 @@ def reference_light(bundle: Any, aspect: Any) -> tuple[Floats | None, Floats | N
     Both come from the scene's elevation, independently of the banks: the sun by marching
     along its exact direction (:func:`station.physics.shadows.sun_visibility`), the sky by
     dense integration (:func:`station.physics.shadows.sky_view_reference`, once per scene).
+    A perspective scene marches from the point of the DEM each terrain pixel sees (the
+    ``*_points`` variants; sky pixels get 1).
     """
-    from station.physics.shadows import sky_view_reference, sun_visibility
-
     shadows = bool(getattr(aspect, "shadows", False)) and aspect.shading
     skylight = bool(getattr(aspect, "skylight", False)) and aspect.shading
     if not (shadows or skylight):
         return None, None
+    geometry = bundle.meta.get("geometry") or {}
+    if geometry.get("view", "plan") == "perspective":
+        return _perspective_reference(bundle, aspect, shadows, skylight)
+    from station.physics.shadows import sky_view_reference, sun_visibility
+
     z = getattr(bundle.attributes, "elevation", None)
     if z is None:
         raise SceneError("the scene has no elevation: build it with station scene build --horizon")
-    cell = (bundle.meta.get("geometry") or {}).get("cell") or [1.0, 1.0]
-    cx, cy = float(cell[0]), float(cell[1])
+    cx, cy = _cell(bundle)
     vis = None
     if shadows:
         az, el = aspect.sun()
@@ -614,7 +814,37 @@ def reference_light(bundle: Any, aspect: Any) -> tuple[Floats | None, Floats | N
             svf = hit[1]
         else:
             svf = sky_view_reference(z, cx, cy, bundle.attributes.normals)
-            if len(_SVF_CACHE) > 4:
-                _SVF_CACHE.pop(next(iter(_SVF_CACHE)))
-            _SVF_CACHE[id(bundle)] = (z, svf)
+            _remember_svf(bundle, z, svf)
+    return vis, svf
+
+
+def _remember_svf(bundle: Any, key: Any, svf: Floats) -> None:
+    if len(_SVF_CACHE) > 4:
+        _SVF_CACHE.pop(next(iter(_SVF_CACHE)))
+    _SVF_CACHE[id(bundle)] = (key, svf)
+
+
+def _perspective_reference(
+    bundle: Any, aspect: Any, shadows: bool, skylight: bool
+) -> tuple[Floats | None, Floats | None]:
+    """:func:`reference_light` of a perspective scene, from its pixels' points of the DEM."""
+    from station.physics.shadows import sky_view_reference_points, sun_visibility_points
+
+    z, rows, cols, pix = ground_points(bundle)
+    cx, cy = _cell(bundle)
+    vis = None
+    if shadows:
+        az, el = aspect.sun()
+        vis = np.ones(bundle.shape)
+        vis.ravel()[pix] = sun_visibility_points(z, cx, cy, az, el, rows, cols)
+    svf = None
+    if skylight:
+        hit = _SVF_CACHE.get(id(bundle))
+        if hit is not None and hit[0] is z:
+            svf = hit[1]
+        else:
+            normals = np.asarray(bundle.attributes.normals).reshape(-1, 3)[pix]
+            svf = np.ones(bundle.shape)
+            svf.ravel()[pix] = sky_view_reference_points(z, cx, cy, rows, cols, normals)
+            _remember_svf(bundle, z, svf)
     return vis, svf

@@ -32,6 +32,7 @@ __all__ = [
     "default_observer",
     "plan_view",
     "perspective_view",
+    "dem_positions",
     "world_points",
 ]
 
@@ -150,6 +151,21 @@ class Camera:
         d = asdict(self)
         d["eye"] = [float(x) for x in self.eye]
         return d
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> Camera:
+        """The camera a scene's geometry recorded (:meth:`to_json`); ValueError if bad."""
+        eye = [float(v) for v in data["eye"]]
+        if len(eye) != 3:
+            raise ValueError(f"eye {eye} is not x, y, z")
+        return cls(
+            eye=(eye[0], eye[1], eye[2]),
+            azimuth=float(data["azimuth"]),
+            pitch=float(data["pitch"]),
+            fov=float(data["fov"]),
+            width=int(data["width"]),
+            height=int(data["height"]),
+        )
 
 
 def default_camera(
@@ -500,6 +516,20 @@ def _sample(grid: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
     bottom = grid[r1, c0] * (1.0 - fc) + grid[r1, c1] * fc
     values: np.ndarray = top * (1.0 - fr) + bottom * fr
     return values
+
+
+def dem_positions(
+    elevation: np.ndarray, cell_x: float, cell_y: float, camera: Camera
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per pixel of ``camera``'s picture, the fractional DEM (row, column) it sees and
+    whether its ray meets the terrain at all, each (H, W).
+
+    The same render as :func:`perspective_view`'s (so the same point for every pixel): the
+    map from the picture to the DEM that per-cell data (horizon angles) is sampled through.
+    """
+    zbuf, rowf, colf = _render(elevation, cell_x, cell_y, camera)
+    hw = (camera.height, camera.width)
+    return rowf.reshape(hw), colf.reshape(hw), np.isfinite(zbuf).reshape(hw)
 
 
 def perspective_view(

@@ -3,6 +3,7 @@ and sky light, rendered through a real device, each frame measured against its r
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -44,14 +45,15 @@ def test_scene_info_names_the_sector_banks_once_and_each_one_s_quantisation(
     assert any("bank skyview" in line and "sky-view factor" in line for line in lines)
 
 
-def test_scene_build_horizon_refuses_a_perspective_view(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
-) -> None:
+def test_scene_build_horizon_builds_a_perspective_view_to_render(tmp_path: Path) -> None:
     args = ["scene", "build", "--dem", "synthetic:48x40:3", "--view", "perspective"]
     out = tmp_path / "p.scene"
-    assert main([*args, "--size", "32x24", "--horizon", "--out", str(out)]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "plan-view" in err[0] and not out.exists()
+    assert main([*args, "--size", "32x24", "--horizon", "--out", str(out)]) == 0
+    assert SceneBundle.load(out).meta["horizon"]["dem_shape"] == [40, 48]
+    png, rep = tmp_path / "p.png", tmp_path / "p.json"
+    sun = ["--sun-az", "300", "--sun-el", "10", "--shadows", "--skylight"]
+    assert main(["render", "--scene", str(out), *sun, "--out", str(png), "--report", str(rep)]) == 0
+    assert 0.0 <= json.loads(rep.read_text())["shadow"]["wrong_side_share"] < 0.05
 
 
 def test_the_shadow_sheet_shows_each_sun_without_and_with_shadows(

@@ -17,7 +17,6 @@ from station.scene.horizon import (
     FLOOR_DEG,
     HorizonCoding,
     SkyViewCoding,
-    add_horizon,
     horizon_angles,
     horizon_banks,
     sector_of,
@@ -120,10 +119,35 @@ def test_banks_are_built_saved_and_loaded_with_their_quantisation(tmp_path):
     np.testing.assert_array_equal(c.attributes.elevation, b.attributes.elevation)
 
 
-def test_a_perspective_scene_is_refused():
-    b = build_scene("synthetic:40x32:2", view="perspective", size=(32, 24))
-    with pytest.raises(SceneError, match="plan-view"):
-        add_horizon(b)
+def test_a_perspective_scene_gets_per_pixel_banks_and_keeps_its_dem(tmp_path):
+    b = build_scene("synthetic:40x32:2", view="perspective", size=(32, 24), horizon=True)
+    assert b.banks["horizon_00"].shape == (24, 32) and b.dem_elevation is not None
+    assert b.meta["horizon"]["dem_shape"] == [32, 40]
+    path = b.save(tmp_path / "p.scene")
+    np.testing.assert_array_equal(SceneBundle.load(path).dem_elevation, b.dem_elevation)
+
+
+def test_a_stored_dem_of_the_wrong_shape_is_refused(tmp_path):
+    import json
+    import zipfile
+
+    b = build_scene("synthetic:40x32:2", view="perspective", size=(32, 24), horizon=True)
+    path = b.save(tmp_path / "p.scene")
+    bad = tmp_path / "bad.scene"
+    with zipfile.ZipFile(path) as src, zipfile.ZipFile(bad, "w") as dst:
+        for item in src.infolist():
+            data = src.read(item)
+            if item.filename == "manifest.npy":
+                from io import BytesIO
+
+                m = json.loads(np.load(BytesIO(data)).tobytes())
+                m["horizon"]["dem_shape"] = [32, 41]
+                out = BytesIO()
+                np.save(out, np.frombuffer(json.dumps(m).encode(), np.uint8))
+                data = out.getvalue()
+            dst.writestr(item, data)
+    with pytest.raises(SceneError, match="the DEM is float64"):
+        SceneBundle.load(bad)
 
 
 def test_horizon_banks_quantise_within_half_a_step():
