@@ -80,6 +80,7 @@ COVERED = {
     ("station", "bench", "accuracy"): "tests/station/apps/bench/test_accuracy.py",
     ("station", "bench", "stress"): "tests/station/apps/bench/test_stress.py",
     ("station", "bench", "scale"): "tests/station/apps/bench/test_scale.py",
+    ("station", "bench", "shadows"): "tests/station/apps/bench/test_shadows.py",
 }
 
 

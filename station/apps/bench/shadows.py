@@ -47,7 +47,7 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
         help="cast shadows and sky light: shadow mask, radiance error, wire, preprocessing",
         description=__doc__.split("\n\n")[0] if __doc__ else None,
     )
-    p.add_argument("--quick", action="store_true", help="fewer suns, a 1024^2 DEM (minutes)")
+    p.add_argument("--quick", action="store_true", help="fewer suns, a 1024^2 DEM (about 20 s)")
     p.add_argument(
         "--sectors",
         type=int,
