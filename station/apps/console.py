@@ -21,6 +21,7 @@ from station.apps.build_options import read_dem
 from station.apps.render import (
     add_aspect_arguments,
     add_dem_options,
+    add_light_options,
     add_look_options,
     add_profile,
     add_scene_argument,
@@ -54,6 +55,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     add_dem_options(p, size=False)  # --size is the window's here
     add_profile(p, "gmr270; extended for pair88")
     add_aspect_arguments(p)
+    add_light_options(p)
     add_look_options(p)
     p.add_argument("--port", help="device port (path or pyserial URL); default: start one")
     p.add_argument("--trackball", metavar="PORT|sim", help="serial trackball, or the simulator")

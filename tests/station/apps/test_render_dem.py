@@ -108,3 +108,7 @@ def test_console_dem_builds_the_scene_and_hands_it_over(
     # the console's --size is its window's, not a build option: fine without --dem
     assert main(["console", *SUN, "--size", "900", "600", "--screenshot", shot]) == 0
     assert seen["options"].scene == "sample:jacksboro" and seen["options"].size == (900, 600)
+    assert not (seen["aspect"].shadows or seen["aspect"].skylight)
+    # the console starts with cast shadows and sky light as render does
+    assert main(["console", *SUN, "--shadows", "--skylight", "--screenshot", shot]) == 0
+    assert seen["aspect"].shadows and seen["aspect"].skylight
