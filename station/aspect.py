@@ -56,7 +56,8 @@ class Aspect:
         horizon radiance is the daylight one, see :meth:`lighting`).
     shadows : bool
         Cast shadows: the direct term times the share of the sun's disc above the cell's
-        horizon (a horizon bank of the sun's sector; ``station.physics.shadows``).
+        horizon (interpolated between the horizon banks of the two sectors either side of
+        the sun; ``station.physics.shadows``).
     skylight : bool
         Sky light: ``I'_k = R_k ((1 - s) direct S.N v + s sky V)`` with the sky's share
         ``s`` and the sky-view factor ``V`` (the ``skyview`` bank).
