@@ -6,11 +6,12 @@ rise above what was found. As whole-array NumPy steps every cell walked until th
 finished and each step gathered a scattered sample per cell (about 20 ns each); a compiled
 loop lets every cell stop on its own and keeps its samples in the cache, so the dense
 sky-view integral of a scene (64 marched azimuths) takes seconds instead of a minute. The
-arithmetic is the NumPy version's, in float64, step for step; rows run in threads (the
+arithmetic is the NumPy version's, in float64, step for step; points run in threads (the
 loop releases the interpreter), and the compiled code is cached on disk.
 
-:func:`march_point_slopes` is the same march from arbitrary points of the DEM (fractional
-row and column, bilinear height): the ground a perspective view's pixels see.
+The march starts from points of the DEM (:func:`march_point_slopes`: fractional row and
+column, bilinear height), the ground a perspective view's pixels see; a plan view's are
+the cells' centres (:func:`march_slopes`).
 """
 
 from __future__ import annotations
@@ -27,54 +28,8 @@ __all__ = ["march_slopes", "march_point_slopes"]
 
 Floats = NDArray[np.float64]
 
-#: Rows of cells per task of the thread pool.
-ROWS_PER_TASK = 16
 #: Threads the march runs in (at most the CPUs).
 THREADS = 2
-
-
-@njit(cache=True, nogil=True, error_model="numpy")
-def _march_rows(  # pragma: no cover - compiled
-    z: Floats,
-    r0: int,
-    r1: int,
-    dr: float,
-    dc: float,
-    step: float,
-    growth: float,
-    t0: float,
-    zmax: float,
-    floor: float,
-    curv: float,
-    max_distance: float,
-    out: Floats,
-) -> None:
-    """Steepest slopes (curvature included) of the cells of rows ``r0 .. r1 - 1``."""
-    h, w = z.shape
-    for i in range(r0, r1):
-        for j in range(w):
-            zp = z[i, j]
-            best = -np.inf
-            t = t0
-            while True:
-                t += max(step, growth * t)
-                r = i + dr * t
-                c = j + dc * t
-                if r < 0.0 or r > h - 1 or c < 0.0 or c > w - 1:
-                    break
-                if (zmax - zp) / t - t * curv <= max(best, floor):
-                    break  # the highest point of the DEM can no longer rise above it
-                if t > max_distance:
-                    break
-                ri = min(max(int(math.floor(r)), 0), h - 2)
-                ci = min(max(int(math.floor(c)), 0), w - 2)
-                fr, fc = r - ri, c - ci
-                top = z[ri, ci] * (1 - fc) + z[ri, ci + 1] * fc
-                bot = z[ri + 1, ci] * (1 - fc) + z[ri + 1, ci + 1] * fc
-                slope = (top * (1 - fr) + bot * fr - zp) / t - t * curv
-                if slope > best:
-                    best = slope
-            out[i, j] = best
 
 
 @njit(cache=True, inline="always")
@@ -144,33 +99,13 @@ def march_slopes(
 ) -> Floats:
     """(H, W) the steepest slope from every cell along the direction (``dr``, ``dc`` cells
     per metre), ``-inf`` where the march meets no terrain; the parameters as
-    :func:`station.physics.shadows.horizon_reference` derives them."""
-    z = np.ascontiguousarray(z, dtype=np.float64)
-    h = z.shape[0]
-    out = np.empty(z.shape)
-    zmax = float(z.max())
-
-    def rows(a: int) -> None:
-        _march_rows(
-            z,
-            a,
-            min(a + ROWS_PER_TASK, h),
-            dr,
-            dc,
-            step,
-            growth,
-            t0,
-            zmax,
-            floor,
-            curv,
-            max_distance,
-            out,
-        )
-
-    workers = max(1, min(THREADS, os.cpu_count() or 1))
-    with ThreadPoolExecutor(workers, thread_name_prefix="march") as pool:
-        list(pool.map(rows, range(0, h, ROWS_PER_TASK)))
-    return out
+    :func:`station.physics.shadows.horizon_reference` derives them. The march from each
+    cell's centre, where the bilinear height is the cell's own."""
+    h, w = np.shape(z)
+    rows, cols = np.indices((h, w), dtype=np.float64)
+    kw = dict(step=step, growth=growth, t0=t0, floor=floor, curv=curv)
+    slopes = march_point_slopes(z, rows, cols, dr, dc, max_distance=max_distance, **kw)
+    return slopes.reshape(h, w)
 
 
 #: Points per task of the thread pool (:func:`march_point_slopes`).
