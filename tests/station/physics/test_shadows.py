@@ -64,40 +64,6 @@ def test_shadow_and_sky_light_in_the_radiance():
     assert rad[0, 1, 0] == pytest.approx((1 - SKY_SHARE) * 0.5 + SKY_SHARE)
 
 
-def _plain_horizon(z, cell, azimuth, above, growth):
-    """The march the reference describes, one cell at a time in plain Python."""
-    import math
-
-    from station.physics.shadows import R_EFF, START_CELLS, STEP_CELLS
-
-    h, w = z.shape
-    a = math.radians(azimuth)
-    dr, dc = -math.cos(a) / cell, math.sin(a) / cell
-    step = STEP_CELLS * cell
-    near = 1.0 / max(abs(dr), abs(dc))
-    floor = math.tan(math.radians(max(above, -89.0)))
-    out = np.full(z.shape, -90.0)
-    for i in range(h):
-        for j in range(w):
-            best, t = -math.inf, START_CELLS * near - max(step, growth * START_CELLS * near)
-            while True:
-                t += max(step, growth * t)
-                r, c = i + dr * t, j + dc * t
-                if not (0 <= r <= h - 1 and 0 <= c <= w - 1):
-                    break
-                if (z.max() - z[i, j]) / t - t / (2 * R_EFF) <= max(best, floor):
-                    break
-                r0, c0 = min(int(r), h - 2), min(int(c), w - 2)
-                fr, fc = r - r0, c - c0
-                zz = (z[r0, c0] * (1 - fc) + z[r0, c0 + 1] * fc) * (1 - fr) + (
-                    z[r0 + 1, c0] * (1 - fc) + z[r0 + 1, c0 + 1] * fc
-                ) * fr
-                best = max(best, (zz - z[i, j]) / t - t / (2 * R_EFF))
-            if best > -math.inf:
-                out[i, j] = math.degrees(math.atan(best))
-    return out
-
-
 @given(
     st.integers(0, 2**16),
     st.floats(0.0, 360.0),
@@ -109,7 +75,11 @@ def test_the_compiled_march_is_the_plain_march(seed, azimuth, above, growth):
 
     z = np.random.default_rng(seed).normal(0.0, 30.0, (7, 9)).cumsum(axis=0)
     got = horizon_reference(z, 25.0, 25.0, azimuth, above=above, growth=growth)
-    np.testing.assert_allclose(got, _plain_horizon(z, 25.0, azimuth, above, growth), atol=1e-9)
+    plain = [
+        [_plain_point_horizon(z, 25.0, azimuth, above, growth, i, j) for j in range(9)]
+        for i in range(7)
+    ]
+    np.testing.assert_allclose(got, plain, atol=1e-9)
 
 
 def _plain_point_horizon(z, cell, azimuth, above, growth, r0, c0):
