@@ -41,7 +41,6 @@ from station.aspect import Aspect
 from station.compiler.build import compile_aspect, frame_for
 from station.compiler.diff import DeviceMirror, Diff, diff_step
 from station.compiler.metrics import ErrorStats, error_stats
-from station.compiler.prepare import forget_prepared
 from station.compiler.program import DeviceProgram, PassSpec, Plan, Step
 from station.errors import LinkError
 from station.physics.reference import render_reference
@@ -289,7 +288,6 @@ class Station:
         if (aspect.shadows or aspect.skylight) and not has_horizon(self.scene.banks):
             # a sample scene gets its banks now; SceneError says how to build any other
             add_horizon(self.scene)
-            forget_prepared()  # it was prepared without them
         program = compile_aspect(self.scene, self.profile, aspect, self.tone)
         t_compile = time.perf_counter()
         change = classify_change(self.aspect, aspect)

@@ -442,7 +442,7 @@ def _prepare(scene: SceneBundle, frame: tuple[int, int]) -> PreparedScene:
     )
 
 
-_CACHE: dict[int, tuple[Any, dict[tuple[int, int], PreparedScene]]] = {}
+_CACHE: dict[int, tuple[Any, frozenset[str], dict[tuple[int, int], PreparedScene]]] = {}
 _LOCK = threading.Lock()
 _CACHE_SIZE = 8
 
@@ -459,26 +459,27 @@ def prepare_scene(scene: SceneBundle, frame: tuple[int, int]) -> PreparedScene:
 
     Keyed by identity (bundles are mutable dataclasses, not hashable); the entry holds a
     weak reference when the bundle allows one, so a new bundle at a recycled id is not
-    mistaken for the old one.
+    mistaken for the old one, and the bank names it was prepared with, so a bundle that
+    gained banks since (``station.scene.horizon.add_horizon``) is prepared again.
     """
-    key = id(scene)
+    key, names = id(scene), frozenset(scene.banks)
     with _LOCK:
         hit = _CACHE.get(key)
-        if hit is not None and _alive(hit[0]) is scene and frame in hit[1]:
-            return hit[1][frame]
+        if hit is not None and _alive(hit[0]) is scene and hit[1] == names and frame in hit[2]:
+            return hit[2][frame]
     prepared = _prepare(scene, frame)
     with _LOCK:
         hit = _CACHE.get(key)
-        if hit is None or _alive(hit[0]) is not scene:
-            if len(_CACHE) >= _CACHE_SIZE:
+        if hit is None or _alive(hit[0]) is not scene or hit[1] != names:
+            if len(_CACHE) >= _CACHE_SIZE and key not in _CACHE:
                 _CACHE.pop(next(iter(_CACHE)))
             try:
                 ref: Any = weakref.ref(scene)
             except TypeError:
                 ref = scene
-            hit = (ref, {})
+            hit = (ref, names, {})
             _CACHE[key] = hit
-        hit[1][frame] = prepared
+        hit[2][frame] = prepared
     return prepared
 
 

@@ -141,12 +141,12 @@ def test_a_shadow_or_sky_light_toggle_is_named_as_such():
 
 def test_a_station_gives_a_sample_scene_its_horizon_banks_when_asked(station_for):
     from station.errors import SceneError
-    from station.scene.bundle import load_scene
+    from station.scene.bundle import build_scene
     from station.scene.horizon import has_horizon
 
-    scene = load_scene("sample:jacksboro")
+    scene = build_scene("sample:jacksboro")  # not the shared one other tests give banks to
     st = station_for(scene, "gmr270", (512, 512))
-    st.apply(LOW.with_(skylight=False, shadows=False))
+    st.apply(LOW.with_(skylight=False, shadows=False))  # prepared without horizon banks
     assert not has_horizon(scene.banks)
     rep = st.apply(LOW.with_(skylight=False))  # the console's check box, a session's line
     assert has_horizon(scene.banks) and rep.plan.shadow is not None
