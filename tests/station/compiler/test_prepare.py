@@ -125,3 +125,17 @@ def test_freeing_a_code_moves_its_pixels_to_their_best_other_codeword(seed: int)
     for sun in ([0.3, -0.2, 0.93], [0.9, 0.1, 0.42]):
         s = np.asarray(sun) / np.linalg.norm(sun)
         assert np.array_equal(spread.minimax(s, np.zeros(256)), fresh.minimax(s, np.zeros(256)))
+
+
+def test_a_bundle_that_gains_banks_is_prepared_again():
+    from station.compiler.prepare import prepare_scene
+    from station.scene.bundle import build_scene
+    from station.scene.horizon import add_horizon
+
+    scene = build_scene("sample:jacksboro")
+    first = prepare_scene(scene, (512, 512))
+    assert prepare_scene(scene, (512, 512)) is first  # cached
+    add_horizon(scene)  # what a station does when an aspect first asks for shadows
+    again = prepare_scene(scene, (512, 512))
+    assert again is not first and {"horizon_00", "skyview"} <= set(again.banks)
+    assert prepare_scene(scene, (512, 512)) is again
