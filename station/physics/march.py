@@ -1,13 +1,14 @@
 """The reference horizon march as a compiled loop (``shadows.horizon_reference``).
 
-The march is a loop per cell: step along the direction, sample the DEM bilinearly, keep the
-steepest slope, stop when the grid ends or the highest point of the DEM could no longer
-rise above what was found. As whole-array NumPy steps every cell walked until the last one
-finished and each step gathered a scattered sample per cell (about 20 ns each); a compiled
-loop lets every cell stop on its own and keeps its samples in the cache, so the dense
-sky-view integral of a scene (64 marched azimuths) takes seconds instead of a minute. The
-arithmetic is the NumPy version's, in float64, step for step; points run in threads (the
-loop releases the interpreter), and the compiled code is cached on disk.
+The march is a loop per point: step along the direction, sample the DEM bilinearly, keep
+the steepest slope, stop when the grid ends or the highest point of the DEM could no longer
+rise above what was found. Written as whole-array NumPy steps, every cell walked until the
+last one finished and each step gathered a scattered sample per cell (about 20 ns each); a
+compiled loop lets every point stop on its own and keeps its samples in the cache, so the
+dense sky-view integral of a scene (64 marched azimuths) takes seconds instead of a minute.
+The arithmetic is float64, step for step as a plain Python march would do it (the tests
+compare the two); points run in threads (the loop releases the interpreter), and the
+compiled code is cached on disk.
 
 The march starts from points of the DEM (:func:`march_point_slopes`: fractional row and
 column, bilinear height), the ground a perspective view's pixels see; a plan view's are
