@@ -1,28 +1,27 @@
 """Horizon banks: the horizon angle of every cell per azimuth sector, and its sky-view factor.
 
 Preprocessing for cast shadows and sky light (``station.physics.shadows`` has the physics).
-The device tests the sun against the horizon of the sun's *sector* through a LUT, so the
-scene carries one 8-bit bank per sector (``horizon_00`` .. ``horizon_NN``, sector ``k``
-centred on azimuth ``k * 360 / N``) and one ``skyview`` bank; only the bank of the sun's
-sector is ever on the device.
+The device tests the sun against the horizon interpolated between the two sector centres
+either side of it, through LUTs, so the scene carries one 8-bit bank per sector
+(``horizon_00`` .. ``horizon_NN``, sector ``k`` centred on azimuth ``k * 360 / N``) and one
+``skyview`` bank; only the banks of the sun's two sectors are ever on the device.
 
 **The sweep.** The horizon of a cell in one direction is the steepest line from it to any
-terrain point behind it along that direction; every cell of a direction is done at once, in
-whole-array steps (no loop over lines or cells). The grid is turned so that the direction
+terrain point behind it along that direction. The grid is turned so that the direction
 points up the rows, ``s`` columns sideways per row (``0 <= s <= 1``). The near field,
 ``NEAR_ROWS`` rows, is marched exactly on each cell's own line: its crossings of the rows
-and columns are shifted copies of the grid (bilinear, one array operation per crossing).
-The far field comes from the digital lines one column apart (heights linear along each
-row), pooled along each line into a pyramid of blocks of ``2^L`` rows that keeps each
+and columns are bilinear samples of the grid. The far field comes from the digital lines
+one column apart (heights linear along each row), pooled along each line into a pyramid
+of blocks of ``2^L`` rows that keeps each
 block's highest point (a real terrain point: the pooling never raises a horizon, and a
 block is at most a seventh of its distance); from the top level down, each block keeps the
 steepest of its parent's point and the ``FAR_OFFSETS + 1`` blocks an octave of distance up
 the line, seen from the block's middle height. A cell takes the far horizon of the two
 lines beside it, weighted by its distance to them, corrected for its own height against
 theirs (exact on a plane). Against the marched reference the angles are closer than the
-exact hull walk along the lines that this replaced (RMS 0.05-0.09 deg against 0.08-0.13
-deg on Jacksboro), and 9-12 times faster (``bench shadows``). Earth curvature (with
-standard refraction, ``R_EFF``) enters the far field as ``z - u^2 / (2 R)`` on the distance
+exact hull walk along the lines that an earlier version made (RMS 0.05-0.09 deg against
+0.08-0.13 deg on Jacksboro). Earth curvature (with standard refraction, ``R_EFF``) enters
+the far field as ``z - u^2 / (2 R)`` on the distance
 ``u`` along the line, and a ``-u / R`` correction of each cell's slope; the near field
 takes ``-d / (2 R)`` on its own distance ``d``.
 
