@@ -12,7 +12,7 @@ compiled code is cached on disk.
 
 The march starts from points of the DEM (:func:`march_point_slopes`: fractional row and
 column, bilinear height), the ground a perspective view's pixels see; a plan view's are
-the cells' centres (:func:`march_slopes`).
+the cells' centres.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-__all__ = ["march_slopes", "march_point_slopes"]
+__all__ = ["march_point_slopes"]
 
 Floats = NDArray[np.float64]
 
@@ -86,29 +86,6 @@ def _march_points(  # pragma: no cover - compiled
         out[k] = best
 
 
-def march_slopes(
-    z: Floats,
-    dr: float,
-    dc: float,
-    *,
-    step: float,
-    growth: float,
-    t0: float,
-    floor: float,
-    curv: float,
-    max_distance: float,
-) -> Floats:
-    """(H, W) the steepest slope from every cell along the direction (``dr``, ``dc`` cells
-    per metre), ``-inf`` where the march meets no terrain; the parameters as
-    :func:`station.physics.shadows.horizon_reference` derives them. The march from each
-    cell's centre, where the bilinear height is the cell's own."""
-    h, w = np.shape(z)
-    rows, cols = np.indices((h, w), dtype=np.float64)
-    kw = dict(step=step, growth=growth, t0=t0, floor=floor, curv=curv)
-    slopes = march_point_slopes(z, rows, cols, dr, dc, max_distance=max_distance, **kw)
-    return slopes.reshape(h, w)
-
-
 #: Points per task of the thread pool (:func:`march_point_slopes`).
 POINTS_PER_TASK = 4096
 
@@ -127,9 +104,10 @@ def march_point_slopes(
     curv: float,
     max_distance: float,
 ) -> Floats:
-    """(N,) the steepest slope from each point (fractional ``rows``, ``cols`` inside the
-    grid; its height bilinear) along the direction, as :func:`march_slopes` marches from a
-    cell; ``-inf`` where the march meets no terrain."""
+    """(N,) the steepest slope (curvature included) from each point (fractional ``rows``,
+    ``cols`` inside the grid; its height bilinear) along the direction (``dr``, ``dc`` cells
+    per metre), ``-inf`` where the march meets no terrain; the parameters as
+    :func:`station.physics.shadows.horizon_reference_points` derives them."""
     z = np.ascontiguousarray(z, dtype=np.float64)
     r = np.ascontiguousarray(rows, dtype=np.float64).ravel()
     c = np.ascontiguousarray(cols, dtype=np.float64).ravel()

@@ -179,38 +179,10 @@ def sky_view_from_horizons(horizons: ArrayLike, azimuths: ArrayLike, normals: Ar
     return res
 
 
-def _march_setup(
-    cell_x: float,
-    cell_y: float,
-    azimuth: float,
-    above: float,
-    step_cells: float,
-    growth: float,
-    start: float,
-    max_distance: float,
-) -> tuple[float, float, dict[str, float]]:
-    """(dr, dc, the march's keyword parameters) of :func:`horizon_reference`."""
-    a = math.radians(azimuth)
-    dr, dc = -math.cos(a) / cell_y, math.sin(a) / cell_x  # cells per metre
-    step = step_cells * min(cell_x, cell_y)
-    near = 1.0 / max(abs(dr), abs(dc))  # metres to the next row or column of cells
-    return (
-        dr,
-        dc,
-        {
-            "step": step,
-            "growth": growth,
-            "t0": start * near - max(step, growth * start * near),  # first sample at ``start``
-            "floor": math.tan(math.radians(max(above, -89.0))),
-            "curv": 1.0 / (2.0 * R_EFF),
-            "max_distance": max_distance,
-        },
-    )
-
-
-def _degrees(best: Floats) -> Floats:
-    out: Floats = np.degrees(np.arctan(best))
-    return np.nan_to_num(out, neginf=-90.0)
+def _cell_centres(elevation: ArrayLike) -> tuple[Floats, Floats]:
+    """(rows, cols) of every cell of a grid, flattened: the points a plan view marches from."""
+    rows, cols = np.indices(np.shape(elevation), dtype=np.float64)
+    return rows.ravel(), cols.ravel()
 
 
 def horizon_reference(
@@ -234,15 +206,24 @@ def horizon_reference(
     soon as the highest point of the DEM could no longer rise above it, and cells whose
     horizon stays below it report at most ``above`` (they may report less). The march
     starts ``start`` cells out (the cell's own facet is its orientation, equation 3).
-    ``-inf`` (no terrain in the way) comes out as -90.
+    ``-inf`` (no terrain in the way) comes out as -90. It is the march of
+    :func:`horizon_reference_points` from the cells' centres.
     """
-    from station.physics.march import march_slopes  # numba: loaded only when marching
-
-    z = np.asarray(elevation, dtype=np.float64)
-    dr, dc, kw = _march_setup(
-        cell_x, cell_y, azimuth, above, step_cells, growth, start, max_distance
+    rows, cols = _cell_centres(elevation)
+    hz = horizon_reference_points(
+        elevation,
+        cell_x,
+        cell_y,
+        azimuth,
+        rows,
+        cols,
+        above=above,
+        step_cells=step_cells,
+        growth=growth,
+        start=start,
+        max_distance=max_distance,
     )
-    return _degrees(march_slopes(z, dr, dc, **kw))
+    return hz.reshape(np.shape(elevation))
 
 
 def horizon_reference_points(
@@ -259,21 +240,33 @@ def horizon_reference_points(
     start: float = START_CELLS,
     max_distance: float = math.inf,
 ) -> Floats:
-    """:func:`horizon_reference` from points of the DEM instead of its cells: (N,) degrees.
+    """:func:`horizon_reference` from points of the DEM: (N,) degrees.
 
     ``rows``, ``cols`` (N,) fractional grid positions inside the DEM (what a perspective
-    view's pixels see), each at its bilinear height; the march is the cells' one, step for
-    step (a point on a cell centre gets the cell's horizon).
+    view's pixels see), each at its bilinear height (a point on a cell centre has the
+    cell's own).
     """
-    from station.physics.march import march_point_slopes
+    from station.physics.march import march_point_slopes  # numba: loaded only when marching
 
-    z = np.asarray(elevation, dtype=np.float64)
-    r = np.asarray(rows, dtype=np.float64)
-    c = np.asarray(cols, dtype=np.float64)
-    dr, dc, kw = _march_setup(
-        cell_x, cell_y, azimuth, above, step_cells, growth, start, max_distance
+    a = math.radians(azimuth)
+    dr, dc = -math.cos(a) / cell_y, math.sin(a) / cell_x  # cells per metre
+    step = step_cells * min(cell_x, cell_y)
+    near = 1.0 / max(abs(dr), abs(dc))  # metres to the next row or column of cells
+    best = march_point_slopes(
+        np.asarray(elevation, dtype=np.float64),
+        np.asarray(rows, dtype=np.float64),
+        np.asarray(cols, dtype=np.float64),
+        dr,
+        dc,
+        step=step,
+        growth=growth,
+        t0=start * near - max(step, growth * start * near),  # the first sample at ``start``
+        floor=math.tan(math.radians(max(above, -89.0))),
+        curv=1.0 / (2.0 * R_EFF),
+        max_distance=max_distance,
     )
-    return _degrees(march_point_slopes(z, r, c, dr, dc, **kw))
+    out: Floats = np.degrees(np.arctan(best))
+    return np.nan_to_num(out, neginf=-90.0)
 
 
 def sun_visibility(
@@ -284,9 +277,9 @@ def sun_visibility(
     The horizon is marched along the sun's own azimuth (:func:`horizon_reference`) only as
     far as it can still reach the sun's lower limb.
     """
-    lower = sun_elevation - SUN_RADIUS_DEG
-    hz = horizon_reference(elevation, cell_x, cell_y, azimuth, above=lower)
-    return disc_fraction((sun_elevation - hz) / SUN_RADIUS_DEG)
+    rows, cols = _cell_centres(elevation)
+    vis = sun_visibility_points(elevation, cell_x, cell_y, azimuth, sun_elevation, rows, cols)
+    return vis.reshape(np.shape(elevation))
 
 
 def sky_view_reference(
@@ -299,15 +292,10 @@ def sky_view_reference(
 ) -> Floats:
     """The sky-view factor by dense integration: marched horizons in ``azimuths``
     directions (offset half a step from north, so none is a device sector's centre)."""
-    az = (np.arange(azimuths) + 0.5) * (360.0 / azimuths)
-    hz = np.stack(
-        # a horizon below the horizontal lets the whole sky in (the integral clips it)
-        [
-            horizon_reference(elevation, cell_x, cell_y, float(a), above=0.0, growth=SKY_GROWTH)
-            for a in az
-        ]
-    )
-    return sky_view_from_horizons(hz, az, normals)
+    rows, cols = _cell_centres(elevation)
+    n = np.asarray(normals, dtype=np.float64).reshape(-1, 3)
+    svf = sky_view_reference_points(elevation, cell_x, cell_y, rows, cols, n, azimuths=azimuths)
+    return svf.reshape(np.shape(elevation))
 
 
 def sun_visibility_points(
@@ -339,6 +327,7 @@ def sky_view_reference_points(
     (fractional ``rows``, ``cols``) and (N, 3) unit ``normals`` (the surface's there)."""
     az = (np.arange(azimuths) + 0.5) * (360.0 / azimuths)
     hz = np.stack(
+        # a horizon below the horizontal lets the whole sky in (the integral clips it)
         [
             horizon_reference_points(
                 elevation, cell_x, cell_y, float(a), rows, cols, above=0.0, growth=SKY_GROWTH
