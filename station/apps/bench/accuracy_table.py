@@ -23,6 +23,15 @@ def _g(row: dict[str, Any], *path: str) -> Any:
     return value
 
 
+#: The first columns of a row's table, and their cells (:func:`_head`).
+HEAD = ("case", "coding", "method", "profile")
+
+
+def _head(r: dict[str, Any]) -> list[Any]:
+    """A row's case, coding, method as planned (``auto`` resolved) and profile:size."""
+    return [r["case"], r["coding"], r["plan"]["method"], f"{r['profile']}:{r['size']}"]
+
+
 def _pct(value: float | None) -> str | None:
     return None if value is None else f"{100 * value:.1f}%"
 
@@ -34,10 +43,7 @@ def format_table(report: dict[str, Any]) -> str:
     parts = [
         table(
             [
-                "case",
-                "coding",
-                "method",
-                "profile",
+                *HEAD,
                 "rmse",
                 "p99",
                 "max",
@@ -53,10 +59,7 @@ def format_table(report: dict[str, Any]) -> str:
             ],
             [
                 [
-                    r["case"],
-                    r["coding"],
-                    r["method"] if r["method"] == r["plan"]["method"] else r["plan"]["method"],
-                    f"{r['profile']}:{r['size']}",
+                    *_head(r),
                     _g(r, "error", "rmse"),
                     _g(r, "error", "p99"),
                     _g(r, "error", "max"),
@@ -78,10 +81,7 @@ def format_table(report: dict[str, Any]) -> str:
         ),
         table(
             [
-                "case",
-                "coding",
-                "method",
-                "profile",
+                *HEAD,
                 "sun B",
                 "luts",
                 "banks",
@@ -97,10 +97,7 @@ def format_table(report: dict[str, Any]) -> str:
             ],
             [
                 [
-                    r["case"],
-                    r["coding"],
-                    r["plan"]["method"],
-                    f"{r['profile']}:{r['size']}",
+                    *_head(r),
                     _g(r, "update_bytes", "sun"),
                     _g(r, "update_wire", "sun", "luts"),
                     _g(r, "update_wire", "sun", "banks"),
@@ -249,10 +246,7 @@ def _shadow_table(rows: Sequence[dict[str, Any]], report: dict[str, Any]) -> str
     az, el = report.get("low_sun") or LOW_SUN
     return table(
         [
-            "case",
-            "coding",
-            "method",
-            "profile",
+            *HEAD,
             "rmse",
             "p99",
             "max",
@@ -268,10 +262,7 @@ def _shadow_table(rows: Sequence[dict[str, Any]], report: dict[str, Any]) -> str
         ],
         [
             [
-                r["case"],
-                r["coding"],
-                r["plan"]["method"],
-                f"{r['profile']}:{r['size']}",
+                *_head(r),
                 _g(r, "error", "rmse"),
                 _g(r, "error", "p99"),
                 _g(r, "error", "max"),
