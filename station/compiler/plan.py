@@ -372,36 +372,29 @@ def schedule(nodes: list[NodeSpec], method: str, processors: int, banks: int) ->
     order = [u[-1] for u in units if u[-1] != live_node]
     n_display = 0 if live_node is not None else (1 if mono_final else 3)
     double_needs = 0
+
+    def allocate(displays: int, allow_alias: bool = True) -> _Allocation:
+        return _allocate(
+            order,
+            by_name,
+            consumers,
+            cascade,
+            live_node,
+            scene_banks,
+            displays,
+            mono_final,
+            banks,
+            allow_alias,
+            horizon,
+        )
+
     try:  # several passes write displayed banks: give them a second set to write into
         if n_display != 3:
             raise _OverBudget(0, "one display bank at most")
-        index, work, display, writes, aliased = _allocate(
-            order,
-            by_name,
-            consumers,
-            cascade,
-            live_node,
-            scene_banks,
-            6,
-            mono_final,
-            banks,
-            allow_alias=False,
-            top=horizon,
-        )
+        index, work, display, writes, aliased = allocate(6, allow_alias=False)
     except _OverBudget as exc:
         double_needs = exc.needed
-        index, work, display, writes, aliased = _allocate(
-            order,
-            by_name,
-            consumers,
-            cascade,
-            live_node,
-            scene_banks,
-            n_display,
-            mono_final,
-            banks,
-            top=horizon,
-        )
+        index, work, display, writes, aliased = allocate(n_display)
     scene_banks += horizon
     sources = {n.name: _sources(n, index, writes, cascade) for n in nodes}
     for u, (si, where) in zip(units, unit_step, strict=True):
@@ -501,6 +494,11 @@ def _pack(
     return steps, unit_step
 
 
+#: What :func:`_allocate` gives: device bank of every scene bank, of every work value, the
+#: display banks, the bank each evaluation writes, the work values living in a display bank.
+_Allocation = tuple[dict[str, int], dict[str, int], list[int], dict[str, int], list[str]]
+
+
 def _allocate(
     order: list[str],
     by_name: dict[str, NodeSpec],
@@ -513,7 +511,7 @@ def _allocate(
     banks: int,
     allow_alias: bool = True,
     top: list[str] | None = None,
-) -> tuple[dict[str, int], dict[str, int], list[int], dict[str, int], list[str]]:
+) -> _Allocation:
     """Scene banks, then display banks, then work banks (shared only when over budget);
     the scene banks ``top`` in the last banks of the profile (the first in the last).
 
