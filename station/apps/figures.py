@@ -204,10 +204,8 @@ def render_shadow_sheet(
     from station.aspect import Aspect
     from station.controller import Station
     from station.scene.bundle import load_scene
-    from station.scene.horizon import add_horizon
 
-    scene = load_scene(scene_spec)
-    add_horizon(scene)  # a sample scene's horizon banks, once (a bundle file has them)
+    scene = load_scene(scene_spec)  # the station gives a sample its horizon banks when asked
     station = Station(session.link, scene, tone=session.tone, video=session.video)
     frames: list[np.ndarray] = []
     titles: list[str] = []

@@ -492,10 +492,6 @@ def _main(args: argparse.Namespace) -> int:
         aspect = aspect_from_args(args)
     for line in scene.warnings:  # a poor coding for this scene, a detected nodata value
         print(f"station render: warning: {line}", file=sys.stderr)
-    if aspect.shadows or aspect.skylight:
-        from station.scene.horizon import add_horizon
-
-        add_horizon(scene)  # a sample's (or --dem's) horizon banks; a bundle must have them
     coding = str(scene.manifest()["orientation"])
     profile = args.profile or ("extended" if coding == "pair88" else "gmr270")
     with connect(args.port, profile=profile) as device:
